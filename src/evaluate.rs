@@ -1,0 +1,429 @@
+//! Evaluating predictors on recorded traces: the thesis's Tables 3 and 4.
+//!
+//! For a latency L, the horizon is L in whole frames at the trace's frame rate
+//! ([`Horizon::from_latency_ms`]): 200/400/800 ms at 24 fps → 5/10/20 frames (the `sg-`
+//! predictors reach 2 frames further for their smoother, the thesis's "+2"). Each segment of the
+//! resampled trace is replayed from a fresh predictor: after observing frame k, the predictor is
+//! asked for the angles L frames ahead, and the prediction is compared with the true angles of
+//! frame k + L, the instant it predicts. Frames whose target lies beyond their segment are not
+//! scored, so every predictor is scored on the same frames.
+//!
+//! - **SSE** (thesis Table 3): Σ over scored frames of Σ over the three angles of
+//!   (predicted − true)², in degree²;
+//! - **RMSE**: √(SSE / (3·frames)), degrees per angle;
+//! - **p95**: the 95th percentile of |predicted − true| over all angles and frames, degrees;
+//! - **compute** (thesis Table 4): wall time of all `observe` and `predict` calls over the trace,
+//!   and per frame.
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::filters::{self, Angles, FilterError, Horizon, PredictorConfig};
+use crate::trace::Trace;
+
+/// Scores of one predictor at one latency on one trace (or on several, combined).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Score {
+    /// Trace name (file stem, or `all` for the combination).
+    pub trace: String,
+    /// Predictor name.
+    pub filter: String,
+    /// Latency compensated, milliseconds.
+    pub latency_ms: f64,
+    /// Horizon in frames (the `sg-` smoother reaches 2 further).
+    pub horizon_frames: u32,
+    /// Frame rate, frames per second.
+    pub fps: f64,
+    /// Frames scored.
+    pub frames: usize,
+    /// Sum of squared errors, degree² (thesis Table 3).
+    pub sse_deg2: f64,
+    /// SSE scaled to the thesis's 340 frames, degree².
+    pub sse_per_340_deg2: f64,
+    /// Root-mean-square error per angle, degrees.
+    pub rmse_deg: f64,
+    /// 95th percentile of the absolute angle error, degrees.
+    pub p95_deg: f64,
+    /// SSE relative to hold-last's on the same frames (below 1: the predictor helps).
+    pub vs_hold: Option<f64>,
+    /// Samples a filter could not take (a covariance lost positive definiteness): the filter
+    /// restarts at that sample, and it is counted here.
+    pub faults: usize,
+    /// Wall time of all observe + predict calls, milliseconds (thesis Table 4).
+    pub compute_ms: f64,
+    /// Wall time per frame, microseconds.
+    pub compute_us_per_frame: f64,
+}
+
+/// The predictions of every predictor at one latency, for plots and CSV.
+#[derive(Debug, Clone, Default)]
+pub struct Series {
+    /// Latency, milliseconds.
+    pub latency_ms: f64,
+    /// Segment index of each scored frame.
+    pub segment: Vec<usize>,
+    /// Target time of each scored frame, seconds.
+    pub t: Vec<f64>,
+    /// True angles at the target time, radians.
+    pub truth: Vec<Angles>,
+    /// Per predictor (in the order asked), its predictions, radians.
+    pub predicted: Vec<(String, Vec<Angles>)>,
+}
+
+/// The evaluation of several predictors at several latencies on one trace.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    /// Trace name.
+    pub trace: String,
+    /// One score per latency × predictor.
+    pub scores: Vec<Score>,
+    /// One series per latency.
+    pub series: Vec<Series>,
+    /// Absolute errors (degrees) per latency × predictor, for combining percentiles.
+    errors: Vec<Vec<f64>>,
+}
+
+/// Evaluate `names` at `latencies_ms` on `trace`, which must already be resampled to `fps`.
+pub fn evaluate(
+    trace: &Trace,
+    name: &str,
+    names: &[String],
+    config: &PredictorConfig,
+    latencies_ms: &[f64],
+    fps: f64,
+) -> Result<Evaluation, FilterError> {
+    let mut scores = Vec::new();
+    let mut series = Vec::new();
+    let mut errors = Vec::new();
+    for &lat in latencies_ms {
+        let horizon = Horizon::from_latency_ms(lat, fps);
+        let h = horizon.seconds();
+        let l = filters::latency_frames(lat, fps) as usize;
+        let mut s = Series {
+            latency_ms: lat,
+            ..Default::default()
+        };
+        for (si, seg) in trace.segments.iter().enumerate() {
+            let n = seg.samples.len();
+            for k in 0..n.saturating_sub(l) {
+                s.segment.push(si);
+                s.t.push(seg.samples[k + l].t);
+                s.truth.push(seg.samples[k + l].q);
+            }
+        }
+        let first_score = scores.len();
+        for n in names {
+            let mut p = filters::build(n, config)?;
+            let mut out: Vec<Angles> = Vec::with_capacity(s.t.len());
+            let mut faults = 0;
+            let start = Instant::now();
+            for seg in &trace.segments {
+                p.reset();
+                let m = seg.samples.len();
+                for (k, smp) in seg.samples.iter().enumerate() {
+                    let smp = smp.sample();
+                    if let Err(e) = p.observe(&smp) {
+                        match e {
+                            FilterError::NotPositiveDefinite { .. } => {
+                                faults += 1;
+                                p.reset();
+                                p.observe(&smp)?;
+                            }
+                            other => return Err(other),
+                        }
+                    }
+                    if k + l < m {
+                        out.push(p.predict(h));
+                    }
+                }
+            }
+            let elapsed = start.elapsed().as_secs_f64();
+            let total_frames = trace.len().max(1);
+            let mut sse = 0.0;
+            let mut abs = Vec::with_capacity(out.len() * 3);
+            for (pr, tr) in out.iter().zip(&s.truth) {
+                for i in 0..3 {
+                    let e = (pr[i] - tr[i]).to_degrees();
+                    sse += e * e;
+                    abs.push(e.abs());
+                }
+            }
+            let frames = out.len();
+            scores.push(Score {
+                trace: name.to_string(),
+                filter: p.name().to_string(),
+                latency_ms: lat,
+                horizon_frames: l as u32,
+                fps,
+                frames,
+                sse_deg2: sse,
+                sse_per_340_deg2: if frames > 0 {
+                    sse * 340.0 / frames as f64
+                } else {
+                    0.0
+                },
+                rmse_deg: if frames > 0 {
+                    (sse / (3.0 * frames as f64)).sqrt()
+                } else {
+                    0.0
+                },
+                p95_deg: percentile(&mut abs.clone(), 0.95),
+                vs_hold: None,
+                faults,
+                compute_ms: elapsed * 1e3,
+                compute_us_per_frame: elapsed * 1e6 / total_frames as f64,
+            });
+            errors.push(abs);
+            s.predicted.push((p.name().to_string(), out));
+        }
+        relative_to_hold(&mut scores[first_score..], config, trace, h, l)?;
+        series.push(s);
+    }
+    Ok(Evaluation {
+        trace: name.to_string(),
+        scores,
+        series,
+        errors,
+    })
+}
+
+/// Fill `vs_hold` for a block of scores at one latency, computing hold-last's SSE where it was
+/// not among them.
+fn relative_to_hold(
+    block: &mut [Score],
+    config: &PredictorConfig,
+    trace: &Trace,
+    h: f64,
+    l: usize,
+) -> Result<(), FilterError> {
+    let hold_sse = match block.iter().find(|s| s.filter == "hold") {
+        Some(s) => s.sse_deg2,
+        None => {
+            let mut p = filters::build("hold", config)?;
+            let mut sse = 0.0;
+            for seg in &trace.segments {
+                p.reset();
+                let m = seg.samples.len();
+                for (k, smp) in seg.samples.iter().enumerate() {
+                    p.observe(&smp.sample())?;
+                    if k + l < m {
+                        let pr = p.predict(h);
+                        let tr = seg.samples[k + l].q;
+                        for i in 0..3 {
+                            sse += (pr[i] - tr[i]).to_degrees().powi(2);
+                        }
+                    }
+                }
+            }
+            sse
+        }
+    };
+    for s in block {
+        s.vs_hold = (hold_sse > 0.0).then(|| s.sse_deg2 / hold_sse);
+    }
+    Ok(())
+}
+
+/// The `p`-quantile of `v` (nearest rank), 0 for an empty slice.
+pub fn percentile(v: &mut [f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let rank = ((p * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    v[rank - 1]
+}
+
+/// Combine evaluations of several traces into `all` scores per latency × predictor: sums of
+/// SSE, frames and compute, and percentiles over all errors.
+pub fn combine(evals: &[Evaluation]) -> Vec<Score> {
+    let Some(first) = evals.first() else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for (i, s0) in first.scores.iter().enumerate() {
+        let mut sse = 0.0;
+        let mut frames = 0;
+        let mut compute = 0.0;
+        let mut total_frames = 0.0;
+        let mut hold_sse = 0.0;
+        let mut faults = 0;
+        let mut errs = Vec::new();
+        for e in evals {
+            let s = &e.scores[i];
+            sse += s.sse_deg2;
+            frames += s.frames;
+            faults += s.faults;
+            compute += s.compute_ms;
+            if s.compute_us_per_frame > 0.0 {
+                total_frames += s.compute_ms * 1e3 / s.compute_us_per_frame;
+            }
+            if let Some(r) = s.vs_hold {
+                if r > 0.0 {
+                    hold_sse += s.sse_deg2 / r;
+                }
+            }
+            errs.extend_from_slice(&e.errors[i]);
+        }
+        out.push(Score {
+            trace: "all".into(),
+            filter: s0.filter.clone(),
+            latency_ms: s0.latency_ms,
+            horizon_frames: s0.horizon_frames,
+            fps: s0.fps,
+            frames,
+            sse_deg2: sse,
+            sse_per_340_deg2: if frames > 0 {
+                sse * 340.0 / frames as f64
+            } else {
+                0.0
+            },
+            rmse_deg: if frames > 0 {
+                (sse / (3.0 * frames as f64)).sqrt()
+            } else {
+                0.0
+            },
+            p95_deg: percentile(&mut errs, 0.95),
+            vs_hold: (hold_sse > 0.0).then(|| sse / hold_sse),
+            faults,
+            compute_ms: compute,
+            compute_us_per_frame: if total_frames > 0.0 {
+                compute * 1e3 / total_frames
+            } else {
+                0.0
+            },
+        });
+    }
+    out
+}
+
+/// The scores as a Markdown table.
+pub fn markdown_table(scores: &[Score]) -> String {
+    let mut s = String::from(
+        "| trace | latency | filter | horizon | frames | SSE (deg²) | SSE/340 fr | RMSE (°) | p95 (°) | vs hold | faults | compute (ms) | µs/frame |\n\
+         |---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for r in scores {
+        let horizon = if r.filter.starts_with("sg-") {
+            format!("{}+2", r.horizon_frames)
+        } else {
+            r.horizon_frames.to_string()
+        };
+        s.push_str(&format!(
+            "| {} | {} ms | {} | {} | {} | {:.0} | {:.0} | {:.2} | {:.2} | {} | {} | {:.2} | {:.3} |\n",
+            r.trace,
+            r.latency_ms,
+            r.filter,
+            horizon,
+            r.frames,
+            r.sse_deg2,
+            r.sse_per_340_deg2,
+            r.rmse_deg,
+            r.p95_deg,
+            r.vs_hold.map(|v| format!("{v:.3}")).unwrap_or_else(|| "–".into()),
+            r.faults,
+            r.compute_ms,
+            r.compute_us_per_frame
+        ));
+    }
+    s
+}
+
+/// Write a series as CSV: target time, segment, the true angles and each predictor's, degrees.
+pub fn write_series_csv(s: &Series, w: &mut impl std::io::Write) -> std::io::Result<()> {
+    write!(w, "t_s,segment,true_q1_deg,true_q2_deg,true_q3_deg")?;
+    for (name, _) in &s.predicted {
+        write!(w, ",{name}_q1_deg,{name}_q2_deg,{name}_q3_deg")?;
+    }
+    writeln!(w)?;
+    for k in 0..s.t.len() {
+        let tr = s.truth[k];
+        write!(
+            w,
+            "{:.6},{},{:.6},{:.6},{:.6}",
+            s.t[k],
+            s.segment[k],
+            tr[0].to_degrees(),
+            tr[1].to_degrees(),
+            tr[2].to_degrees()
+        )?;
+        for (_, p) in &s.predicted {
+            let v = p[k];
+            write!(
+                w,
+                ",{:.6},{:.6},{:.6}",
+                v[0].to_degrees(),
+                v[1].to_degrees(),
+                v[2].to_degrees()
+            )?;
+        }
+        writeln!(w)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::{Segment, TraceFormat, TraceSample};
+
+    fn ramp(n: usize) -> Trace {
+        let samples = (0..n)
+            .map(|k| {
+                let t = k as f64 / 24.0;
+                TraceSample {
+                    t,
+                    q: [0.5 * t, 0.0, 0.0],
+                    stylus: None,
+                    buttons: None,
+                }
+            })
+            .collect();
+        Trace {
+            path: "ramp".into(),
+            format: TraceFormat::Csv,
+            segments: vec![Segment { samples }],
+            gaps: 0,
+            dropped: 0,
+        }
+    }
+
+    #[test]
+    fn hold_error_on_a_ramp_is_known() {
+        // Hold-last on θ = 0.5 t at 24 fps, 5 frames ahead: error 0.5·5/24 rad on every frame.
+        let tr = ramp(100);
+        let names = vec!["hold".to_string(), "lkf".to_string()];
+        let e = evaluate(
+            &tr,
+            "ramp",
+            &names,
+            &PredictorConfig::default(),
+            &[200.0],
+            24.0,
+        )
+        .unwrap();
+        let hold = &e.scores[0];
+        assert_eq!(hold.frames, 95);
+        let err = (0.5f64 * 5.0 / 24.0).to_degrees();
+        assert!((hold.sse_deg2 - 95.0 * err * err).abs() < 1e-6 * hold.sse_deg2);
+        assert!((hold.rmse_deg - err / 3f64.sqrt()).abs() < 1e-9);
+        assert_eq!(hold.vs_hold, Some(1.0));
+        // The LKF learns the ramp: far better than holding.
+        assert!(e.scores[1].vs_hold.unwrap() < 0.05);
+        let all = combine(&[e.clone(), e]);
+        assert_eq!(all[0].frames, 190);
+        assert!((all[1].vs_hold.unwrap() - e_ratio(&all)).abs() < 1e-12);
+    }
+
+    fn e_ratio(all: &[Score]) -> f64 {
+        all[1].sse_deg2 / all[0].sse_deg2
+    }
+
+    #[test]
+    fn percentile_nearest_rank() {
+        let mut v: Vec<f64> = (1..=100).map(|x| x as f64).collect();
+        assert_eq!(percentile(&mut v, 0.95), 95.0);
+        assert_eq!(percentile(&mut [], 0.95), 0.0);
+    }
+}

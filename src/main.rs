@@ -1,0 +1,206 @@
+//! The `teletwin` command line.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+
+use teletwin::evaluate::{self, Evaluation};
+use teletwin::filters::{self, PredictorConfig};
+use teletwin::plot;
+use teletwin::trace::{self, LoadOptions, TraceFormat};
+
+#[derive(Parser)]
+#[command(
+    name = "teletwin",
+    version,
+    about = "A physics-simulated digital twin of a haptic teleoperation system that hides network latency by predicting the operator's motion"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Evaluate motion predictors on recorded traces (thesis Tables 3 and 4).
+    Predict(PredictArgs),
+}
+
+#[derive(Args)]
+struct PredictArgs {
+    /// Trace file(s) to evaluate on; repeat for several (a combined `all` table follows).
+    #[arg(long, required_unless_present_any = ["list", "print_config"])]
+    trace: Vec<PathBuf>,
+    /// Trace format.
+    #[arg(long, value_enum, default_value_t = TraceFormat::Auto)]
+    format: TraceFormat,
+    /// Predictors, comma-separated (`all` for every one; `--list` names them).
+    #[arg(long, default_value = "hold,sg-lkf,sg-ukf")]
+    filter: String,
+    /// Latencies to compensate, milliseconds, comma-separated.
+    #[arg(long, default_value = "200,400,800", value_delimiter = ',')]
+    latency_ms: Vec<f64>,
+    /// Frame rate the traces are resampled to (thesis: 24).
+    #[arg(long, default_value_t = 24.0)]
+    fps: f64,
+    /// Longest step between samples before a trace is split, milliseconds.
+    #[arg(long, default_value_t = 100.0)]
+    max_gap_ms: f64,
+    /// Predictor configuration (TOML, as printed by --print-config).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write summary.json, predictions CSV and PNG plots here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Frames shown in each plot (thesis: 340).
+    #[arg(long, default_value_t = 340)]
+    plot_frames: usize,
+    /// List the predictors and exit.
+    #[arg(long)]
+    list: bool,
+    /// Print the complete predictor configuration as TOML and exit.
+    #[arg(long)]
+    print_config: bool,
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Predict(a) => predict(a),
+    }
+}
+
+fn load_config(path: Option<&Path>) -> Result<PredictorConfig> {
+    match path {
+        None => Ok(PredictorConfig::default()),
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Ok(PredictorConfig::from_toml(&text, &p.display().to_string())?)
+        }
+    }
+}
+
+fn predict(a: PredictArgs) -> Result<()> {
+    let config = load_config(a.config.as_deref())?;
+    if a.list {
+        for n in filters::BASE_NAMES {
+            println!("{n:<10} {}", filters::describe(n));
+        }
+        println!("sg-<name>  <name> smoothed by the 5-point quadratic Savitzky–Golay filter (thesis 3.4); slkf, sukf = sg-lkf, sg-ukf");
+        println!("none       alias of hold");
+        return Ok(());
+    }
+    if a.print_config {
+        print!("{}", config.to_toml());
+        return Ok(());
+    }
+    if !(a.fps > 0.0 && a.fps.is_finite()) {
+        bail!("--fps must be > 0");
+    }
+    if a.latency_ms.iter().any(|l| !(l.is_finite() && *l >= 0.0)) {
+        bail!("--latency-ms values must be >= 0");
+    }
+    let names = filters::parse_names(&a.filter)?;
+    let opts = LoadOptions {
+        max_gap_s: a.max_gap_ms / 1000.0,
+        ..LoadOptions::default()
+    };
+    let mut evals: Vec<Evaluation> = Vec::new();
+    for path in &a.trace {
+        let raw = trace::load(path, a.format, &opts)?;
+        let tr = raw.resample(a.fps)?;
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| path.display().to_string());
+        println!(
+            "# {} ({}): {} samples, {:.1} s in {} segments ({} gaps split, {} samples left out); {} frames at {} fps",
+            path.display(),
+            raw.format,
+            raw.len(),
+            raw.duration(),
+            raw.segments.len(),
+            raw.gaps,
+            raw.dropped,
+            tr.len(),
+            a.fps
+        );
+        let e = evaluate::evaluate(&tr, &name, &names, &config, &a.latency_ms, a.fps)?;
+        evals.push(e);
+    }
+    let mut all_scores: Vec<evaluate::Score> =
+        evals.iter().flat_map(|e| e.scores.clone()).collect();
+    if evals.len() > 1 {
+        all_scores.extend(evaluate::combine(&evals));
+    }
+    println!();
+    print!("{}", evaluate::markdown_table(&all_scores));
+    if let Some(out) = &a.out {
+        write_outputs(out, &a, &evals, &all_scores, &config)?;
+        println!("\nwrote {}", out.display());
+    }
+    Ok(())
+}
+
+fn write_outputs(
+    out: &Path,
+    a: &PredictArgs,
+    evals: &[Evaluation],
+    scores: &[evaluate::Score],
+    config: &PredictorConfig,
+) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let summary = out.join("summary.json");
+    let f = File::create(&summary).with_context(|| format!("creating {}", summary.display()))?;
+    serde_json::to_writer_pretty(BufWriter::new(f), scores)
+        .with_context(|| format!("writing {}", summary.display()))?;
+    let cfg = out.join("config.toml");
+    std::fs::write(&cfg, config.to_toml()).with_context(|| format!("writing {}", cfg.display()))?;
+    let table = out.join("summary.md");
+    std::fs::write(&table, evaluate::markdown_table(scores))
+        .with_context(|| format!("writing {}", table.display()))?;
+    for e in evals {
+        for s in &e.series {
+            let stem = format!("{}_{}ms", e.trace, s.latency_ms);
+            let csv = out.join(format!("predictions_{stem}.csv"));
+            let f = File::create(&csv).with_context(|| format!("creating {}", csv.display()))?;
+            let mut w = BufWriter::new(f);
+            evaluate::write_series_csv(s, &mut w)
+                .with_context(|| format!("writing {}", csv.display()))?;
+            w.flush()
+                .with_context(|| format!("writing {}", csv.display()))?;
+            // Plot the longest segment, as the thesis plotted one continuous stretch.
+            let segment = longest_segment(s);
+            let png = out.join(format!("angles_{stem}.png"));
+            let title = format!(
+                "{}: true vs predicted angles, {} ms latency ({} frames at {} fps)",
+                e.trace,
+                s.latency_ms,
+                filters::latency_frames(s.latency_ms, a.fps),
+                a.fps
+            );
+            plot::plot_series(s, segment, a.plot_frames, &title, &png)?;
+        }
+    }
+    Ok(())
+}
+
+fn longest_segment(s: &evaluate::Series) -> usize {
+    let mut best = (0, 0);
+    let mut k = 0;
+    while k < s.segment.len() {
+        let seg = s.segment[k];
+        let start = k;
+        while k < s.segment.len() && s.segment[k] == seg {
+            k += 1;
+        }
+        if k - start > best.1 {
+            best = (seg, k - start);
+        }
+    }
+    best.0
+}

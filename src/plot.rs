@@ -1,0 +1,156 @@
+//! PNG plots of true and predicted joint angles, like the thesis's figures 13–18.
+
+use std::path::Path;
+use std::sync::OnceLock;
+
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use crate::evaluate::Series;
+
+/// Errors of plotting.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlotError {
+    /// No font to label the axes with.
+    #[error("no TrueType font found for plot labels (looked for {0}); install Debian's fonts-dejavu-core")]
+    NoFont(String),
+    /// The plotting backend failed.
+    #[error("plot {path}: {message}")]
+    Draw {
+        /// The file being drawn.
+        path: String,
+        /// What failed.
+        message: String,
+    },
+}
+
+const FONT_PATHS: [&str; 3] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+];
+
+/// Register a sans-serif font with plotters once per process.
+fn ensure_font() -> Result<(), PlotError> {
+    static FONT: OnceLock<bool> = OnceLock::new();
+    let ok = *FONT.get_or_init(|| {
+        for p in FONT_PATHS {
+            if let Ok(bytes) = std::fs::read(p) {
+                // The font must live as long as the process: plotters keeps a reference.
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(PlotError::NoFont(FONT_PATHS.join(", ")))
+    }
+}
+
+const COLOURS: [RGBColor; 7] = [
+    RGBColor(214, 39, 40),
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+];
+
+/// Plot the first `max_frames` frames of segment `segment` of a series: one panel per angle,
+/// the true angle at the target time in black, each predictor in a colour.
+pub fn plot_series(
+    s: &Series,
+    segment: usize,
+    max_frames: usize,
+    title: &str,
+    path: &Path,
+) -> Result<(), PlotError> {
+    ensure_font()?;
+    let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let idx: Vec<usize> = (0..s.t.len())
+        .filter(|&k| s.segment[k] == segment)
+        .take(max_frames)
+        .collect();
+    let root = BitMapBackend::new(path, (1200, 1000)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(&e))?;
+    let root = root
+        .titled(title, ("sans-serif", 24))
+        .map_err(|e| draw_err(&e))?;
+    let panels = root.split_evenly((3, 1));
+    let (t0, t1) = match (idx.first(), idx.last()) {
+        (Some(&a), Some(&b)) if s.t[b] > s.t[a] => (s.t[a], s.t[b]),
+        _ => (0.0, 1.0),
+    };
+    for (j, panel) in panels.iter().enumerate() {
+        let mut lo = f64::INFINITY;
+        let mut hi = f64::NEG_INFINITY;
+        for &k in &idx {
+            let mut consider = |v: f64| {
+                lo = lo.min(v);
+                hi = hi.max(v);
+            };
+            consider(s.truth[k][j].to_degrees());
+            for (_, p) in &s.predicted {
+                consider(p[k][j].to_degrees());
+            }
+        }
+        if !lo.is_finite() || hi - lo < 1e-6 {
+            lo = if lo.is_finite() { lo - 1.0 } else { -1.0 };
+            hi = lo + 2.0;
+        }
+        let pad = 0.05 * (hi - lo);
+        let mut chart = ChartBuilder::on(panel)
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+            .map_err(|e| draw_err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc(format!("θ{} (deg)", j + 1))
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw_err(&e))?;
+        chart
+            .draw_series(LineSeries::new(
+                idx.iter().map(|&k| (s.t[k], s.truth[k][j].to_degrees())),
+                BLACK.stroke_width(2),
+            ))
+            .map_err(|e| draw_err(&e))?
+            .label("true")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        for (c, (name, p)) in s.predicted.iter().enumerate() {
+            let colour = COLOURS[c % COLOURS.len()];
+            chart
+                .draw_series(LineSeries::new(
+                    idx.iter().map(|&k| (s.t[k], p[k][j].to_degrees())),
+                    colour.stroke_width(1),
+                ))
+                .map_err(|e| draw_err(&e))?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw_err(&e))?;
+    }
+    root.present().map_err(|e| draw_err(&e))?;
+    Ok(())
+}
