@@ -131,7 +131,11 @@ fn row_major(m: &nalgebra::Matrix6<f64>) -> Vec<f64> {
 
 #[test]
 fn lkf_matches_filterpy_kalman_filter() {
-    for seg in ["reference_head.json", "reference_reach.json", "reference_reach2.json"] {
+    for seg in [
+        "reference_head.json",
+        "reference_reach.json",
+        "reference_reach2.json",
+    ] {
         let fx = fixture(seg);
         let lkf = Lkf::new(&noise(&fx["lkf_config"]), &RobustConfig::off());
         let (a, b, c) = replay(&fx, "lkf", lkf, lkf_state, lkf_cov);

@@ -70,6 +70,11 @@ impl CaKf {
         }
     }
 
+    /// Each joint's 3×3 covariance of [θ ω a].
+    pub fn covariances(&self) -> [Matrix3<f64>; 3] {
+        [self.joints[0].p, self.joints[1].p, self.joints[2].p]
+    }
+
     fn init(&mut self, q: &Angles) {
         self.timeline.inits += 1;
         for (j, z) in self.joints.iter_mut().zip(q) {

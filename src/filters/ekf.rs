@@ -10,13 +10,13 @@
 //! P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ      (Joseph form, as filterpy's ExtendedKalmanFilter)
 //! ```
 
-use nalgebra::{Matrix6, SMatrix, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
 use super::lkf::CvNoise;
 use super::omni;
 use super::robust::{self, RobustConfig, Step, Timeline};
-use super::ukf::{cv6_extrapolate, cv6_predict, stylus_of};
+use super::ukf::{cv6_extrapolate, cv6_predict, joseph_update, stylus_of};
 use super::{Angles, FilterError, Predictor, Sample};
 
 /// Configuration of the EKF.
@@ -78,27 +78,9 @@ impl Ekf {
         let j = omni::jacobian(&th);
         let mut h = SMatrix::<f64, 3, 6>::zeros();
         h.fixed_view_mut::<3, 3>(0, 0).copy_from(&j);
-        let r = self.config.noise.sigma_r * self.config.noise.sigma_r;
-        let pht = self.p * h.transpose();
-        let mut s = h * pht;
-        for i in 0..3 {
-            s[(i, i)] += r;
-        }
-        let s_inv = s
-            .cholesky()
-            .ok_or(FilterError::NotPositiveDefinite {
-                filter: "ekf",
-                matrix: "innovation covariance S",
-                t,
-            })?
-            .inverse();
-        let k = pht * s_inv;
+        let r = Matrix3::identity() * (self.config.noise.sigma_r * self.config.noise.sigma_r);
         let y = z - Vector3::from(omni::forward_kinematics(&th));
-        self.x += k * y;
-        let ikh = Matrix6::identity() - k * h;
-        self.p = ikh * self.p * ikh.transpose() + k * k.transpose() * r;
-        self.p = (self.p + self.p.transpose()) * 0.5;
-        Ok(())
+        joseph_update(&mut self.x, &mut self.p, &h, &r, &y, "ekf", t)
     }
 }
 

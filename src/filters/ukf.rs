@@ -27,10 +27,14 @@
 //! K = Pxz S⁻¹,  x = x⁻ + K (z − ẑ),  P = P⁻ − K S Kᵀ
 //! ```
 //!
+//! The sums are evaluated about the centre point (see `update`): the same numbers in exact
+//! arithmetic, without cancelling the centre weight Wm0 = λ/(n+λ) ≈ −10⁶ against the others,
+//! which in the textbook order costs six digits of the covariance.
+//!
 //! Only the angle rows of a sigma point's offset enter h, and the lower Cholesky factor's last
 //! three columns have zero angle rows, so those six points share h(x⁻); the other six come in
 //! ± pairs whose sines and cosines follow from one set by the angle-sum formulas. The update costs
-//! nine `sin_cos` rather than thirty-nine.
+//! three `sin_cos` and twelve `sin` rather than thirty-nine `sin_cos`.
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
@@ -202,67 +206,124 @@ impl Ukf {
         let z0 = Vector3::from(omni::fk_trig(
             base[0].0, base[0].1, base[1].0, base[1].1, base[2].0, base[2].1,
         ));
-        // h(χ) for χ = x ± column i (i < 3); columns 3..6 leave the angles unchanged.
-        let mut zp = [Vector3::zeros(); 3];
-        let mut zm = [Vector3::zeros(); 3];
+        // δ = h(χ) − h(χ0) for χ = x ± column i (i < 3); columns 3..6 leave the angles
+        // unchanged (δ = 0, and those six points drop out of every sum below). The differences
+        // come from the angle-sum formulas, not from subtracting two forward kinematics, so they
+        // keep full relative precision however small the sigma-point spread (α = 1e-3 puts the
+        // points ~10⁻³ standard deviations out).
+        //
+        // The weighted sums are taken about the centre point, which avoids cancelling the
+        // centre weight Wm0 ≈ −10⁶ against the others. With Σ Wm = 1, δ0 = 0 and
+        // μ = Σ Wi δi = ẑ − h(χ0), the unscented transform is exactly
+        //   ẑ = h(χ0) + μ
+        //   S = Σ Wi δi δiᵀ + (β − α²) μ μᵀ + R
+        //   Pxz = Σ Wi (χi − x) δiᵀ
+        let mut dp = [Vector3::zeros(); 3];
+        let mut dm = [Vector3::zeros(); 3];
+        let mut mu = Vector3::zeros();
         for i in 0..3 {
-            let mut sp = [(0.0, 0.0); 3];
-            let mut sm = [(0.0, 0.0); 3];
-            for r in 0..3 {
-                let d = l[(r, i)];
-                let (s, c) = base[r];
-                if d == 0.0 {
-                    sp[r] = (s, c);
-                    sm[r] = (s, c);
-                } else {
-                    let (sd, cd) = d.sin_cos();
-                    sp[r] = (s * cd + c * sd, c * cd - s * sd);
-                    sm[r] = (s * cd - c * sd, c * cd + s * sd);
-                }
-            }
-            zp[i] = Vector3::from(omni::fk_trig(
-                sp[0].0, sp[0].1, sp[1].0, sp[1].1, sp[2].0, sp[2].1,
-            ));
-            zm[i] = Vector3::from(omni::fk_trig(
-                sm[0].0, sm[0].1, sm[1].0, sm[1].1, sm[2].0, sm[2].1,
-            ));
+            let col = [l[(0, i)], l[(1, i)], l[(2, i)]];
+            dp[i] = fk_delta(&base, &col, 1.0);
+            dm[i] = fk_delta(&base, &col, -1.0);
+            mu += dp[i] + dm[i];
         }
-        // Mean: 6 points equal to z0 (columns 3..6, ±), plus the pairs.
-        let mut zsum = z0 * 6.0;
+        mu *= w.wi;
+        let zhat = z0 + mu;
+        // The same update in a form that keeps P positive semi-definite in floating point. The
+        // unscented statistics are those of a linear measurement H = [Hθ 0] with noise R_eff
+        // (statistical linear regression): Pxz = P Hᵀ and S = H P Hᵀ + R_eff, where, with Lθ the
+        // leading 3×3 block of the Cholesky factor and D = [δ⁺ᵢ − δ⁻ᵢ] (i < 3),
+        //   Hθ    = ½ D Lθ⁻¹                       (central differences along the sigma axes)
+        //   R_eff = ½ Σ Wi (δ⁺ᵢ + δ⁻ᵢ)(δ⁺ᵢ + δ⁻ᵢ)ᵀ + (β − α²) μ μᵀ + R
+        // Both are exact rearrangements of the sums above (no subtraction is left), so the
+        // Joseph-form update below gives the textbook UKF's x and P, but never an indefinite P.
+        let mut d = Matrix3::zeros();
+        let mut r_eff =
+            mu * mu.transpose() * (self.config.beta - self.config.alpha * self.config.alpha);
         for i in 0..3 {
-            zsum += zp[i] + zm[i];
-        }
-        let zhat = z0 * w.wm0 + zsum * w.wi;
-        let d0 = z0 - zhat;
-        // The six points equal to z0 contribute 6·wi·d0 d0ᵀ to S, and (±col)(d0)ᵀ, which cancel,
-        // to Pxz.
-        let mut s = d0 * d0.transpose() * (w.wc0 + 6.0 * w.wi);
-        let mut pxz = SMatrix::<f64, 6, 3>::zeros();
-        for i in 0..3 {
-            let dp = zp[i] - zhat;
-            let dm = zm[i] - zhat;
-            s += (dp * dp.transpose() + dm * dm.transpose()) * w.wi;
-            let col = l.column(i);
-            pxz += col * (dp - dm).transpose() * w.wi;
+            d.set_column(i, &(dp[i] - dm[i]));
+            let sum = dp[i] + dm[i];
+            r_eff += sum * sum.transpose() * (0.5 * w.wi);
         }
         let r = self.config.noise.sigma_r * self.config.noise.sigma_r;
         for i in 0..3 {
-            s[(i, i)] += r;
+            r_eff[(i, i)] += r;
         }
-        let s_inv = s
-            .cholesky()
+        let l_theta: Matrix3<f64> = l.fixed_view::<3, 3>(0, 0).into_owned();
+        // Hθᵀ = Lθ⁻ᵀ (½ Dᵀ): an upper-triangular solve.
+        let h_theta_t = l_theta
+            .transpose()
+            .solve_upper_triangular(&(d.transpose() * 0.5))
             .ok_or(FilterError::NotPositiveDefinite {
                 filter: "ukf",
-                matrix: "innovation covariance S",
+                matrix: "P (sigma points)",
                 t,
-            })?
-            .inverse();
-        let k = pxz * s_inv;
-        self.x += k * (z - zhat);
-        self.p -= k * s * k.transpose();
-        self.p = (self.p + self.p.transpose()) * 0.5;
-        Ok(())
+            })?;
+        let mut h = SMatrix::<f64, 3, 6>::zeros();
+        h.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&h_theta_t.transpose());
+        joseph_update(&mut self.x, &mut self.p, &h, &r_eff, &(z - zhat), "ukf", t)
     }
+}
+
+/// The Kalman measurement update of a 6-state filter with a linear(ised) measurement matrix `h`
+/// and noise `r`, for the innovation `y`, in Joseph form:
+/// S = H P Hᵀ + R, K = P Hᵀ S⁻¹, x += K y, P = (I − K H) P (I − K H)ᵀ + K R Kᵀ (symmetrised).
+pub(crate) fn joseph_update(
+    x: &mut Vector6<f64>,
+    p: &mut Matrix6<f64>,
+    h: &SMatrix<f64, 3, 6>,
+    r: &Matrix3<f64>,
+    y: &Vector3<f64>,
+    filter: &'static str,
+    t: f64,
+) -> Result<(), FilterError> {
+    let pht = *p * h.transpose();
+    let s = h * pht + r;
+    let s_inv = s
+        .cholesky()
+        .ok_or(FilterError::NotPositiveDefinite {
+            filter,
+            matrix: "innovation covariance S",
+            t,
+        })?
+        .inverse();
+    let k = pht * s_inv;
+    *x += k * y;
+    let ikh = Matrix6::identity() - k * h;
+    *p = ikh * *p * ikh.transpose() + k * r * k.transpose();
+    *p = (*p + p.transpose()) * 0.5;
+    Ok(())
+}
+
+/// h(θ + sign·d) − h(θ) for the Omni's forward kinematics, from the sines and cosines of θ
+/// (`base`) and the offsets `d`, with the angle-sum formulas (sin(θ+d) − sin θ =
+/// sin θ·(cos d − 1) + cos θ·sin d, and cos d − 1 = −2 sin²(d/2)), so that small differences keep
+/// their relative precision.
+#[inline]
+fn fk_delta(base: &[(f64, f64); 3], d: &[f64; 3], sign: f64) -> Vector3<f64> {
+    let mut ds = [0.0; 3];
+    let mut dc = [0.0; 3];
+    for r in 0..3 {
+        if d[r] != 0.0 {
+            let (s, c) = base[r];
+            let half = (0.5 * d[r]).sin();
+            let cm1 = -2.0 * half * half;
+            let sd = sign * d[r].sin();
+            ds[r] = s * cm1 + c * sd;
+            dc[r] = c * cm1 - s * sd;
+        }
+    }
+    let (s1, c1) = base[0];
+    let (_, c2) = base[1];
+    let (s3, _) = base[2];
+    let a = omni::L1 * c2 + omni::L2 * s3;
+    let da = omni::L1 * dc[1] + omni::L2 * ds[2];
+    Vector3::new(
+        -(da * (s1 + ds[0]) + a * ds[0]),
+        omni::L1 * ds[1] - omni::L2 * dc[2],
+        da * (c1 + dc[0]) + a * dc[0],
+    )
 }
 
 /// The measurement of a sample: its stylus position, or the forward kinematics of its angles.
