@@ -58,6 +58,10 @@ struct PredictArgs {
     /// Frames shown in each plot (thesis: 340).
     #[arg(long, default_value_t = 340)]
     plot_frames: usize,
+    /// Predictors drawn in the plots, comma-separated (default: those of hold, sg-lkf, sg-ukf,
+    /// adaptive that were evaluated, else the first six evaluated).
+    #[arg(long)]
+    plot_filters: Option<String>,
     /// List the predictors and exit.
     #[arg(long)]
     list: bool,
@@ -154,6 +158,31 @@ fn write_outputs(
     config: &PredictorConfig,
 ) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let evaluated: Vec<String> = evals
+        .first()
+        .map(|e| e.scores.iter().map(|s| s.filter.clone()).collect())
+        .unwrap_or_default();
+    let shown: Vec<String> = match &a.plot_filters {
+        Some(list) => filters::parse_names(list)?,
+        None => {
+            let preferred: Vec<String> = ["hold", "sg-lkf", "sg-ukf", "adaptive"]
+                .iter()
+                .map(|s| s.to_string())
+                .filter(|n| evaluated.contains(n))
+                .collect();
+            if preferred.len() >= 2 {
+                preferred
+            } else {
+                let mut first: Vec<String> = Vec::new();
+                for n in &evaluated {
+                    if !first.contains(n) && first.len() < 6 {
+                        first.push(n.clone());
+                    }
+                }
+                first
+            }
+        }
+    };
     let summary = out.join("summary.json");
     let f = File::create(&summary).with_context(|| format!("creating {}", summary.display()))?;
     serde_json::to_writer_pretty(BufWriter::new(f), scores)
@@ -183,7 +212,7 @@ fn write_outputs(
                 filters::latency_frames(s.latency_ms, a.fps),
                 a.fps
             );
-            plot::plot_series(s, segment, a.plot_frames, &title, &png)?;
+            plot::plot_series(s, segment, a.plot_frames, &shown, &title, &png)?;
         }
     }
     Ok(())

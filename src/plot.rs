@@ -64,11 +64,13 @@ const COLOURS: [RGBColor; 7] = [
 ];
 
 /// Plot the first `max_frames` frames of segment `segment` of a series: one panel per angle,
-/// the true angle at the target time in black, each predictor in a colour.
+/// the true angle at the target time in black, and each predictor named in `only` (all, if
+/// empty) in a colour.
 pub fn plot_series(
     s: &Series,
     segment: usize,
     max_frames: usize,
+    only: &[String],
     title: &str,
     path: &Path,
 ) -> Result<(), PlotError> {
@@ -92,28 +94,25 @@ pub fn plot_series(
         _ => (0.0, 1.0),
     };
     for (j, panel) in panels.iter().enumerate() {
+        // The y range follows the true angle (padded), so that one wild predictor does not
+        // flatten the others; predictions beyond it are clipped at the frame.
         let mut lo = f64::INFINITY;
         let mut hi = f64::NEG_INFINITY;
         for &k in &idx {
-            let mut consider = |v: f64| {
-                lo = lo.min(v);
-                hi = hi.max(v);
-            };
-            consider(s.truth[k][j].to_degrees());
-            for (_, p) in &s.predicted {
-                consider(p[k][j].to_degrees());
-            }
+            let v = s.truth[k][j].to_degrees();
+            lo = lo.min(v);
+            hi = hi.max(v);
         }
-        if !lo.is_finite() || hi - lo < 1e-6 {
-            lo = if lo.is_finite() { lo - 1.0 } else { -1.0 };
-            hi = lo + 2.0;
+        if !lo.is_finite() {
+            (lo, hi) = (-1.0, 1.0);
         }
-        let pad = 0.05 * (hi - lo);
+        let pad = (0.5 * (hi - lo)).max(5.0);
+        let (lo, hi) = (lo - pad, hi + pad);
         let mut chart = ChartBuilder::on(panel)
             .margin(10)
             .x_label_area_size(35)
             .y_label_area_size(60)
-            .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+            .build_cartesian_2d(t0..t1, lo..hi)
             .map_err(|e| draw_err(&e))?;
         chart
             .configure_mesh()
@@ -130,11 +129,16 @@ pub fn plot_series(
             .map_err(|e| draw_err(&e))?
             .label("true")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-        for (c, (name, p)) in s.predicted.iter().enumerate() {
+        let shown = s
+            .predicted
+            .iter()
+            .filter(|(n, _)| only.is_empty() || only.contains(n));
+        for (c, (name, p)) in shown.enumerate() {
             let colour = COLOURS[c % COLOURS.len()];
             chart
                 .draw_series(LineSeries::new(
-                    idx.iter().map(|&k| (s.t[k], p[k][j].to_degrees())),
+                    idx.iter()
+                        .map(|&k| (s.t[k], p[k][j].to_degrees().clamp(lo, hi))),
                     colour.stroke_width(1),
                 ))
                 .map_err(|e| draw_err(&e))?

@@ -1,0 +1,68 @@
+//! What the beyond-the-thesis predictor claims, checked on the whole shared real traces: it beats
+//! the thesis's smoothed LKF at 400 and 800 ms, and is never worse than holding the last sample,
+//! at any latency, on any trace — where the plain constant-velocity LKF is worse than holding at
+//! 800 ms on head motion.
+
+use std::path::Path;
+
+use teletwin::evaluate::evaluate;
+use teletwin::filters::PredictorConfig;
+use teletwin::trace::{self, LoadOptions, TraceFormat};
+
+const TRACES: [&str; 4] = [
+    "multiviewpoint360/user1_quaternion.txt",
+    "multiviewpoint360/user2_quaternion.txt",
+    "multiviewpoint360/user3_quaternion.txt",
+    "kinesis_rtg/rtgData_trials00-34.txt",
+];
+
+#[test]
+fn adaptive_beats_smoothed_lkf_and_never_loses_to_hold() {
+    let names: Vec<String> = ["hold", "lkf", "sg-lkf", "adaptive"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let cfg = PredictorConfig::default();
+    let mut lkf_worse_than_hold_on_head = false;
+    for rel in TRACES {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/data")
+            .join(rel);
+        let tr = trace::load(&path, TraceFormat::Auto, &LoadOptions::default())
+            .unwrap()
+            .resample(24.0)
+            .unwrap();
+        let e = evaluate(&tr, rel, &names, &cfg, &[200.0, 400.0, 800.0], 24.0).unwrap();
+        for lat in [200.0, 400.0, 800.0] {
+            let get = |n: &str| {
+                e.scores
+                    .iter()
+                    .find(|s| s.filter == n && s.latency_ms == lat)
+                    .unwrap()
+            };
+            let (hold, lkf, slkf, ours) = (get("hold"), get("lkf"), get("sg-lkf"), get("adaptive"));
+            assert!(
+                ours.sse_deg2 < hold.sse_deg2,
+                "{rel} {lat} ms: adaptive {} vs hold {}",
+                ours.sse_deg2,
+                hold.sse_deg2
+            );
+            if lat >= 400.0 {
+                assert!(
+                    ours.sse_deg2 < slkf.sse_deg2,
+                    "{rel} {lat} ms: adaptive {} vs sg-lkf {}",
+                    ours.sse_deg2,
+                    slkf.sse_deg2
+                );
+            }
+            if lat == 800.0 && rel.starts_with("multiviewpoint360") && lkf.sse_deg2 > hold.sse_deg2
+            {
+                lkf_worse_than_hold_on_head = true;
+            }
+        }
+    }
+    assert!(
+        lkf_worse_than_hold_on_head,
+        "the premise: a plain LKF loses to hold-last at 800 ms on head motion"
+    );
+}
