@@ -6,7 +6,9 @@
 //! resampled trace is replayed from a fresh predictor: after observing frame k, the predictor is
 //! asked for the angles L frames ahead, and the prediction is compared with the true angles of
 //! frame k + L, the instant it predicts. Frames whose target lies beyond their segment are not
-//! scored, so every predictor is scored on the same frames.
+//! scored, so every predictor is scored on the same frames. Between segments a predictor is
+//! restarted ([`crate::filters::Predictor::restart`]): its motion state starts afresh, while what
+//! it learned of the operator stays, as it would in a live session after a dropout.
 //!
 //! - **SSE** (thesis Table 3): Σ over scored frames of Σ over the three angles of
 //!   (predicted − true)², in degree²;
@@ -119,7 +121,8 @@ pub fn evaluate(
             let mut faults = 0;
             let start = Instant::now();
             for seg in &trace.segments {
-                p.reset();
+                // A new segment is the same operator after an interruption.
+                p.restart();
                 let m = seg.samples.len();
                 for (k, smp) in seg.samples.iter().enumerate() {
                     let smp = smp.sample();

@@ -128,7 +128,9 @@ pub struct Adaptive {
     head: usize,
     len: usize,
     inits_seen: u64,
-    /// Error scores E[lag − 1][model][joint].
+    /// Error scores E[lag − 1][model][joint]: exponentially forgetting sums of squared errors,
+    /// starting from zero (all models of a lag share the same number of terms, so the weights,
+    /// which are normalised, need no bias correction).
     err: [[[f64; 3]; MODELS]; MAX_LAG],
     /// Gains g_c(k·Δt) for the frame period `gain_dt`.
     gains: [[f64; MODELS]; MAX_LAG],
@@ -148,7 +150,7 @@ impl Adaptive {
             head: 0,
             len: 0,
             inits_seen: 0,
-            err: [[[1.0; 3]; MODELS]; MAX_LAG],
+            err: [[[0.0; 3]; MODELS]; MAX_LAG],
             gains: [[0.0; MODELS]; MAX_LAG],
             gain_dt: 0.0,
             last_t: None,
@@ -248,9 +250,17 @@ impl Predictor for Adaptive {
         self.lkf.reset();
         self.len = 0;
         self.inits_seen = self.lkf.initialisations();
-        self.err = [[[1.0; 3]; MODELS]; MAX_LAG];
+        self.err = [[[0.0; 3]; MODELS]; MAX_LAG];
         self.last_t = None;
         self.set_gains(self.config.nominal_dt);
+    }
+
+    fn restart(&mut self) {
+        // Keep the error scores: they describe the operator, not the interrupted motion.
+        self.lkf.reset();
+        self.len = 0;
+        self.inits_seen = self.lkf.initialisations();
+        self.last_t = None;
     }
 
     fn initialisations(&self) -> u64 {
@@ -271,6 +281,27 @@ mod tests {
         }
         let w = a.weights(10, 0);
         assert!(w[MODELS - 1] > 0.9, "{w:?}");
+    }
+
+    #[test]
+    fn restart_keeps_what_was_learned_and_reset_forgets_it() {
+        let mut a = Adaptive::new(&AdaptiveConfig::default(), &RobustConfig::off()).unwrap();
+        for k in 0..300 {
+            let t = k as f64 / 24.0;
+            a.observe(&Sample::new(t, [0.4 * t, 0.0, 0.0])).unwrap();
+        }
+        let learned = a.weights(10, 0);
+        a.restart();
+        assert_eq!(a.predict(0.1), [0.0; 3]);
+        assert_eq!(a.weights(10, 0), learned);
+        a.reset();
+        let uniform = a.weights(10, 0);
+        assert!(
+            uniform
+                .iter()
+                .all(|w| (w - 1.0 / MODELS as f64).abs() < 1e-12),
+            "{uniform:?}"
+        );
     }
 
     #[test]

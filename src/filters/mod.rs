@@ -102,6 +102,12 @@ pub trait Predictor: Send {
     fn predict(&self, horizon: f64) -> Angles;
     /// Forget everything: the next sample initialises the predictor again.
     fn reset(&mut self);
+    /// The motion was interrupted (a gap, a new recording of the same operator): the next sample
+    /// initialises the motion state again, but what the predictor has learned about the operator
+    /// (if it learns anything) is kept. The default is [`Predictor::reset`].
+    fn restart(&mut self) {
+        self.reset()
+    }
     /// How many times the predictor has (re-)initialised itself (first sample, gap, jump): a
     /// wrapper that keeps history of the predictor uses it to drop history across a restart.
     fn initialisations(&self) -> u64;
@@ -119,6 +125,9 @@ impl<P: Predictor + ?Sized> Predictor for Box<P> {
     }
     fn reset(&mut self) {
         (**self).reset()
+    }
+    fn restart(&mut self) {
+        (**self).restart()
     }
     fn initialisations(&self) -> u64 {
         (**self).initialisations()

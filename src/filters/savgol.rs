@@ -177,6 +177,14 @@ impl<P: Predictor + Clone> Predictor for Smoothed<P> {
         out
     }
 
+    fn restart(&mut self) {
+        self.inner.restart();
+        self.history.clear();
+        self.inits_seen = self.inner.initialisations();
+        self.last_t = None;
+        self.dt = None;
+    }
+
     fn reset(&mut self) {
         self.inner.reset();
         self.history.clear();
