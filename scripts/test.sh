@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
-# The whole test suite, as CI runs it: formatting, lints, and every test.
+# The whole test suite, as CI runs it: formatting, lints, the benchmarks run once as smoke tests,
+# the doc tests, and every unit and integration test.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 cargo fmt --check
 cargo clippy --all-targets --quiet -- -D warnings
-cargo test --all-targets --quiet
+cargo test --quiet --benches
+cargo test --quiet --doc
+cargo test --quiet --lib --bins --tests
