@@ -8,4 +8,5 @@ cargo fmt --check
 cargo clippy --all-targets --quiet -- -D warnings
 cargo test --quiet --benches
 cargo test --quiet --doc
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet
 cargo test --quiet --lib --bins --tests

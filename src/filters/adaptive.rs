@@ -16,8 +16,8 @@
 //! joint and the horizon, so the predictor measures it as it goes: it keeps the estimates of the
 //! last `max_lag` frames, and when a sample arrives it scores, for every lag k and model c, the
 //! prediction made k frames ago for now: an exponentially forgetting mean of the squared error
-//! E[k][c][j] per joint. A prediction at horizon h (k = round(h/Δt) frames) combines the models
-//! with inverse-error weights, w_c ∝ E[k][c][j]^(−power) (a forecast combination in the manner of
+//! `E[k][c][j]` per joint. A prediction at horizon h (k = round(h/Δt) frames) combines the models
+//! with inverse-error weights, `w_c ∝ E[k][c][j]^(−power)` (a forecast combination in the manner of
 //! Bates & Granger 1969). Every score is of predictions already made against samples already
 //! seen: the predictor is causal. Where velocity keeps, the τ = ∞ model wins and the predictor
 //! is the LKF; where it does not, it falls back towards holding, so it is never much worse than

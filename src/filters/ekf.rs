@@ -96,6 +96,7 @@ impl Predictor for Ekf {
                 t: s.t,
             });
         }
+        let timeline0 = self.timeline;
         match self.timeline.step(s.t, &self.robust) {
             Step::Init => self.init(&s.q),
             Step::Advance(dt) => {
@@ -105,8 +106,10 @@ impl Predictor for Ekf {
                 if robust::is_jump(&innov, &self.robust) {
                     self.init(&s.q);
                 } else if let Err(e) = self.update(&stylus_of(s), s.t) {
+                    // The sample is not taken: the filter stays as it was before it.
                     self.x = x0;
                     self.p = p0;
+                    self.timeline = timeline0;
                     return Err(e);
                 }
             }

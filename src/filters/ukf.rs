@@ -344,6 +344,7 @@ impl Predictor for Ukf {
                 t: s.t,
             });
         }
+        let timeline0 = self.timeline;
         match self.timeline.step(s.t, &self.robust) {
             Step::Init => self.init(&s.q),
             Step::Advance(dt) => {
@@ -353,9 +354,10 @@ impl Predictor for Ukf {
                 if robust::is_jump(&innov, &self.robust) {
                     self.init(&s.q);
                 } else if let Err(e) = self.update(&stylus_of(s), s.t) {
-                    // Leave the filter as it was before this sample.
+                    // The sample is not taken: the filter stays as it was before it.
                     self.x = x0;
                     self.p = p0;
+                    self.timeline = timeline0;
                     return Err(e);
                 }
             }
@@ -430,6 +432,32 @@ mod tests {
         }
         assert!((mean - xe).norm() < 1e-12);
         assert!((cov - pe).norm() < 1e-9 * pe.norm());
+    }
+
+    #[test]
+    fn failed_cholesky_is_a_typed_error_and_leaves_the_filter_as_it_was() {
+        // P0 = 0 and no process noise: the prior covariance is singular, so the sigma points
+        // cannot be drawn.
+        let cfg = UkfConfig {
+            noise: CvNoise {
+                sigma_theta: 0.0,
+                sigma_omega: 0.0,
+                sigma_r: 0.001,
+                p0: 0.0,
+            },
+            ..UkfConfig::default()
+        };
+        let mut f = Ukf::new(&cfg, &RobustConfig::default()).unwrap();
+        f.observe(&Sample::new(0.0, [0.1, 0.3, 0.4])).unwrap();
+        let (x, p) = (*f.state(), *f.covariance());
+        let e = f
+            .observe(&Sample::new(1.0 / 24.0, [0.11, 0.3, 0.4]))
+            .unwrap_err();
+        assert!(
+            matches!(e, FilterError::NotPositiveDefinite { filter: "ukf", .. }),
+            "{e}"
+        );
+        assert_eq!((*f.state(), *f.covariance()), (x, p));
     }
 
     #[test]
