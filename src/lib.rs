@@ -11,4 +11,5 @@
 pub mod evaluate;
 pub mod filters;
 pub mod plot;
+pub mod sim;
 pub mod trace;

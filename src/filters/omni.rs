@@ -81,6 +81,13 @@ pub fn inverse_kinematics(p: &[f64; 3]) -> Result<[f64; 3], OutOfReach> {
     Ok([theta1, theta2, theta3])
 }
 
+/// HDAPI joint angles (θ3 absolute) as the relative angles of `robots/omni.urdf`'s
+/// `joint1`, `joint2`, `joint3`: (θ1, θ2, θ3 − θ2).
+#[inline]
+pub fn hdapi_to_urdf(q: &[f64; 3]) -> [f64; 3] {
+    [q[0], q[1], q[2] - q[1]]
+}
+
 /// [`forward_kinematics`] as an nalgebra vector.
 #[inline]
 pub fn fk_vec(q: &Vector3<f64>) -> Vector3<f64> {

@@ -1,0 +1,9 @@
+//! The physics twin (thesis: a graphic arm; here a simulated one).
+//!
+//! This first slice holds the robot models: [`urdf`] reads a URDF into a checked kinematic
+//! tree (links with mass, inertia and geometry; joints with axes, limits and mimics) and computes
+//! link poses. The rapier multibody, motors, gripper contacts and scenes build on it.
+
+pub mod urdf;
+
+pub use urdf::{Model, UrdfError};

@@ -1,0 +1,601 @@
+//! URDF robot models: parsing (with the `urdf-rs` crate), checking, and forward kinematics.
+//!
+//! [`Model::from_file`] / [`Model::parse_str`] read a URDF and check what a simulator needs before
+//! anything is built from it; every error names the link or joint at fault:
+//! - every joint's parent and child link exists, no link has two parent joints, the joints form
+//!   a tree with exactly one root link and no cycle;
+//! - a link with mass has mass > 0 and a positive-definite inertia that satisfies the triangle
+//!   inequality of principal moments; a link with neither mass nor inertia is a massless frame;
+//!   a negative mass, or inertia without mass, is an error;
+//! - joints are revolute, continuous, prismatic or fixed (floating, planar and spherical joints are
+//!   refused), with a non-zero axis and lower ≤ upper for limited joints;
+//! - a mimic joint names an existing joint;
+//! - every mesh file exists (relative paths resolve against the URDF's folder; `package://` and
+//!   `file://` prefixes are understood).
+//!
+//! URDF conventions: a joint's `origin` places the child frame in the parent's, `rpy` is
+//! roll-pitch-yaw about fixed x, y, z (R = Rz(yaw)·Ry(pitch)·Rx(roll)); the joint moves the child
+//! about (revolute) or along (prismatic) its axis, given in the child frame.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Matrix3, Translation3, Unit, UnitQuaternion, Vector3};
+
+/// Errors of URDF loading; each names the link or joint at fault.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum UrdfError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The XML is not a URDF robot.
+    #[error("{origin}: not a valid URDF: {message}")]
+    Parse {
+        /// The file (or "string").
+        origin: String,
+        /// The parser's message.
+        message: String,
+    },
+    /// A joint names a link that does not exist.
+    #[error("joint `{joint}`: {role} link `{link}` does not exist")]
+    MissingLink {
+        /// The joint.
+        joint: String,
+        /// "parent" or "child".
+        role: &'static str,
+        /// The missing link.
+        link: String,
+    },
+    /// Two joints have the same child link.
+    #[error("link `{link}` has two parent joints, `{first}` and `{second}`")]
+    TwoParents {
+        /// The link.
+        link: String,
+        /// One joint.
+        first: String,
+        /// The other.
+        second: String,
+    },
+    /// The joints form a cycle.
+    #[error("joint `{joint}` closes a cycle: the links do not form a tree")]
+    Cycle {
+        /// A joint on the cycle.
+        joint: String,
+    },
+    /// Not exactly one root link.
+    #[error("a URDF needs exactly one root link (one with no parent joint); found {}", if .0.is_empty() { "none".to_string() } else { .0.join(", ") })]
+    Roots(Vec<String>),
+    /// A link's mass is not usable.
+    #[error("link `{link}`: mass {mass} must be > 0 (a link with neither mass nor inertia is a massless frame)")]
+    BadMass {
+        /// The link.
+        link: String,
+        /// The mass given.
+        mass: f64,
+    },
+    /// A link's inertia is not physical.
+    #[error("link `{link}`: inertia is not positive definite or violates the triangle inequality (principal moments {moments:?})")]
+    BadInertia {
+        /// The link.
+        link: String,
+        /// Its principal moments.
+        moments: [f64; 3],
+    },
+    /// A joint type the twin does not simulate.
+    #[error(
+        "joint `{joint}`: type `{kind}` is not supported (revolute, continuous, prismatic, fixed)"
+    )]
+    UnsupportedJoint {
+        /// The joint.
+        joint: String,
+        /// Its type.
+        kind: String,
+    },
+    /// A joint's axis is zero or its limits are inverted.
+    #[error("joint `{joint}`: {message}")]
+    BadJoint {
+        /// The joint.
+        joint: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A mesh file is missing.
+    #[error("link `{link}`: mesh `{mesh}` not found (looked for {path})")]
+    MissingMesh {
+        /// The link.
+        link: String,
+        /// The file name as written.
+        mesh: String,
+        /// Where it was looked for.
+        path: PathBuf,
+    },
+}
+
+/// A collision or visual shape.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Shape {
+    /// A box with these full side lengths, metres.
+    Box([f64; 3]),
+    /// A cylinder along z.
+    Cylinder {
+        /// Radius, metres.
+        radius: f64,
+        /// Length, metres.
+        length: f64,
+    },
+    /// A capsule along z.
+    Capsule {
+        /// Radius, metres.
+        radius: f64,
+        /// Length of the cylindrical part, metres.
+        length: f64,
+    },
+    /// A sphere.
+    Sphere(f64),
+    /// A triangle mesh file.
+    Mesh {
+        /// The resolved file.
+        path: PathBuf,
+        /// Scale per axis.
+        scale: [f64; 3],
+    },
+}
+
+/// A shape placed in its link's frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Placed {
+    /// Pose in the link frame.
+    pub pose: Isometry3<f64>,
+    /// The shape.
+    pub shape: Shape,
+    /// RGBA colour where the URDF gives one (visuals only).
+    pub rgba: Option<[f64; 4]>,
+}
+
+/// A link of the model.
+#[derive(Debug, Clone)]
+pub struct Link {
+    /// Its name.
+    pub name: String,
+    /// Mass, kg (0 for a massless frame).
+    pub mass: f64,
+    /// Inertia tensor about the centre of mass, in the inertial frame, kg·m².
+    pub inertia: Matrix3<f64>,
+    /// The inertial frame (centre of mass) in the link frame.
+    pub inertial_pose: Isometry3<f64>,
+    /// Visual shapes.
+    pub visuals: Vec<Placed>,
+    /// Collision shapes.
+    pub collisions: Vec<Placed>,
+}
+
+/// The joint types the twin simulates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointKind {
+    /// Rotation about the axis within limits.
+    Revolute,
+    /// Rotation about the axis, unlimited.
+    Continuous,
+    /// Translation along the axis within limits.
+    Prismatic,
+    /// No motion.
+    Fixed,
+}
+
+/// A joint of the model.
+#[derive(Debug, Clone)]
+pub struct Joint {
+    /// Its name.
+    pub name: String,
+    /// Its type.
+    pub kind: JointKind,
+    /// Index of the parent link.
+    pub parent: usize,
+    /// Index of the child link.
+    pub child: usize,
+    /// The child frame in the parent frame at zero joint position.
+    pub origin: Isometry3<f64>,
+    /// The axis, unit, in the child frame.
+    pub axis: Unit<Vector3<f64>>,
+    /// Lower and upper position limits (rad or m); ±∞ where unlimited.
+    pub limits: (f64, f64),
+    /// Effort limit (N·m or N).
+    pub effort: f64,
+    /// Velocity limit (rad/s or m/s).
+    pub velocity: f64,
+    /// Mimic: (index of the joint followed, multiplier, offset): q = multiplier·q_other + offset.
+    pub mimic: Option<(usize, f64, f64)>,
+}
+
+/// A checked URDF model (see the module docs).
+#[derive(Debug, Clone)]
+pub struct Model {
+    /// The robot's name.
+    pub name: String,
+    /// Links, in file order.
+    pub links: Vec<Link>,
+    /// Joints, in file order.
+    pub joints: Vec<Joint>,
+    /// Index of the root link.
+    pub root: usize,
+    /// Joint indices ordered from the root outwards (each joint after its parent link's joint).
+    pub order: Vec<usize>,
+}
+
+fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(p.xyz[0], p.xyz[1], p.xyz[2]),
+        UnitQuaternion::from_euler_angles(p.rpy[0], p.rpy[1], p.rpy[2]),
+    )
+}
+
+fn resolve_mesh(filename: &str, base: Option<&Path>) -> PathBuf {
+    let stripped = filename
+        .strip_prefix("file://")
+        .or_else(|| {
+            filename
+                .strip_prefix("package://")
+                .and_then(|s| s.split_once('/').map(|(_, rest)| rest))
+        })
+        .unwrap_or(filename);
+    let p = Path::new(stripped);
+    match base {
+        Some(b) if p.is_relative() => b.join(p),
+        _ => p.to_path_buf(),
+    }
+}
+
+fn shape(g: &urdf_rs::Geometry, link: &str, base: Option<&Path>) -> Result<Shape, UrdfError> {
+    Ok(match g {
+        urdf_rs::Geometry::Box { size } => Shape::Box(size.0),
+        urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder {
+            radius: *radius,
+            length: *length,
+        },
+        urdf_rs::Geometry::Capsule { radius, length } => Shape::Capsule {
+            radius: *radius,
+            length: *length,
+        },
+        urdf_rs::Geometry::Sphere { radius } => Shape::Sphere(*radius),
+        urdf_rs::Geometry::Mesh { filename, scale } => {
+            let path = resolve_mesh(filename, base);
+            if !path.is_file() {
+                return Err(UrdfError::MissingMesh {
+                    link: link.to_string(),
+                    mesh: filename.clone(),
+                    path,
+                });
+            }
+            Shape::Mesh {
+                path,
+                scale: scale.map(|s| s.0).unwrap_or([1.0; 3]),
+            }
+        }
+    })
+}
+
+/// The value of attribute `name` in the text of one XML start tag.
+fn attribute<'a>(tag: &'a str, name: &str) -> Option<&'a str> {
+    let mut rest = tag;
+    while let Some(i) = rest.find(name) {
+        let before_ok = i == 0 || rest[..i].ends_with(|c: char| c.is_whitespace());
+        let after = rest[i + name.len()..].trim_start();
+        if before_ok {
+            if let Some(v) = after.strip_prefix('=') {
+                let v = v.trim_start();
+                let quote = v.chars().next()?;
+                if quote == '"' || quote == '\'' {
+                    let body = &v[1..];
+                    return body.find(quote).map(|end| &body[..end]);
+                }
+            }
+        }
+        rest = &rest[i + name.len()..];
+    }
+    None
+}
+
+/// The first `<joint>` whose `type` is not a URDF joint type, as (name, type).
+fn unknown_joint_type(text: &str) -> Option<(String, String)> {
+    const KNOWN: [&str; 7] = [
+        "revolute",
+        "continuous",
+        "prismatic",
+        "fixed",
+        "floating",
+        "planar",
+        "spherical",
+    ];
+    let mut rest = text;
+    while let Some(i) = rest.find("<joint") {
+        let tag_start = &rest[i..];
+        let end = tag_start.find('>')?;
+        let tag = &tag_start[..end];
+        rest = &tag_start[end..];
+        // Skip `<joint_…>` elements of other names.
+        if !tag["<joint".len()..].starts_with(|c: char| c.is_whitespace()) {
+            continue;
+        }
+        if let Some(kind) = attribute(tag, "type") {
+            if !KNOWN.contains(&kind) {
+                let name = attribute(tag, "name").unwrap_or("?").to_string();
+                return Some((name, kind.to_string()));
+            }
+        }
+    }
+    None
+}
+
+fn check_inertia(link: &str, mass: f64, i: &urdf_rs::Inertia) -> Result<Matrix3<f64>, UrdfError> {
+    let m = Matrix3::new(
+        i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
+    );
+    let zero_inertia = m.iter().all(|v| *v == 0.0);
+    if mass == 0.0 && zero_inertia {
+        return Ok(m);
+    }
+    if !(mass.is_finite() && mass > 0.0) {
+        return Err(UrdfError::BadMass {
+            link: link.to_string(),
+            mass,
+        });
+    }
+    let mut e: Vec<f64> = m.symmetric_eigen().eigenvalues.iter().copied().collect();
+    e.sort_by(|a, b| a.total_cmp(b));
+    let moments = [e[0], e[1], e[2]];
+    let tol = 1e-12 * e[2].abs();
+    if !(e.iter().all(|v| v.is_finite() && *v > 0.0) && e[0] + e[1] + tol >= e[2]) {
+        return Err(UrdfError::BadInertia {
+            link: link.to_string(),
+            moments,
+        });
+    }
+    Ok(m)
+}
+
+impl Model {
+    /// Read and check a URDF file; meshes resolve against its folder.
+    pub fn from_file(path: &Path) -> Result<Self, UrdfError> {
+        let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, &path.display().to_string(), path.parent())
+    }
+
+    /// Read and check a URDF document; relative mesh paths resolve against the working folder.
+    pub fn parse_str(text: &str) -> Result<Self, UrdfError> {
+        Self::parse(text, "URDF string", None)
+    }
+
+    fn parse(text: &str, origin: &str, base: Option<&Path>) -> Result<Self, UrdfError> {
+        let robot = urdf_rs::read_from_string(text).map_err(|e| {
+            // The XML parser reports an unknown joint type without saying which joint: find it.
+            match unknown_joint_type(text) {
+                Some((joint, kind)) => UrdfError::UnsupportedJoint { joint, kind },
+                None => UrdfError::Parse {
+                    origin: origin.to_string(),
+                    message: e.to_string(),
+                },
+            }
+        })?;
+        let mut links = Vec::with_capacity(robot.links.len());
+        let mut link_index: HashMap<&str, usize> = HashMap::new();
+        for l in &robot.links {
+            let mass = l.inertial.mass.value;
+            let inertia = check_inertia(&l.name, mass, &l.inertial.inertia)?;
+            let mut visuals = Vec::new();
+            for v in &l.visual {
+                visuals.push(Placed {
+                    pose: pose(&v.origin),
+                    shape: shape(&v.geometry, &l.name, base)?,
+                    rgba: v
+                        .material
+                        .as_ref()
+                        .and_then(|m| m.color.as_ref())
+                        .map(|c| c.rgba.0),
+                });
+            }
+            let mut collisions = Vec::new();
+            for c in &l.collision {
+                collisions.push(Placed {
+                    pose: pose(&c.origin),
+                    shape: shape(&c.geometry, &l.name, base)?,
+                    rgba: None,
+                });
+            }
+            link_index.insert(l.name.as_str(), links.len());
+            links.push(Link {
+                name: l.name.clone(),
+                mass,
+                inertia,
+                inertial_pose: pose(&l.inertial.origin),
+                visuals,
+                collisions,
+            });
+        }
+        let joint_index: HashMap<&str, usize> = robot
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| (j.name.as_str(), i))
+            .collect();
+        let mut joints = Vec::with_capacity(robot.joints.len());
+        let mut parent_of: Vec<Option<usize>> = vec![None; links.len()];
+        for (ji, j) in robot.joints.iter().enumerate() {
+            let find = |name: &str, role: &'static str| {
+                link_index
+                    .get(name)
+                    .copied()
+                    .ok_or_else(|| UrdfError::MissingLink {
+                        joint: j.name.clone(),
+                        role,
+                        link: name.to_string(),
+                    })
+            };
+            let parent = find(&j.parent.link, "parent")?;
+            let child = find(&j.child.link, "child")?;
+            if let Some(other) = parent_of[child] {
+                return Err(UrdfError::TwoParents {
+                    link: j.child.link.clone(),
+                    first: robot.joints[other].name.clone(),
+                    second: j.name.clone(),
+                });
+            }
+            parent_of[child] = Some(ji);
+            let kind = match j.joint_type {
+                urdf_rs::JointType::Revolute => JointKind::Revolute,
+                urdf_rs::JointType::Continuous => JointKind::Continuous,
+                urdf_rs::JointType::Prismatic => JointKind::Prismatic,
+                urdf_rs::JointType::Fixed => JointKind::Fixed,
+                ref other => {
+                    return Err(UrdfError::UnsupportedJoint {
+                        joint: j.name.clone(),
+                        kind: format!("{other:?}").to_lowercase(),
+                    })
+                }
+            };
+            let a = Vector3::from(j.axis.xyz.0);
+            let axis = Unit::try_new(a, 1e-12).ok_or_else(|| UrdfError::BadJoint {
+                joint: j.name.clone(),
+                message: format!("axis {:?} is zero", j.axis.xyz.0),
+            })?;
+            let limits = match kind {
+                JointKind::Revolute | JointKind::Prismatic => (j.limit.lower, j.limit.upper),
+                _ => (f64::NEG_INFINITY, f64::INFINITY),
+            };
+            if limits.0.is_nan() || limits.1.is_nan() || limits.0 > limits.1 {
+                return Err(UrdfError::BadJoint {
+                    joint: j.name.clone(),
+                    message: format!("lower limit {} is above upper limit {}", limits.0, limits.1),
+                });
+            }
+            let mimic = match &j.mimic {
+                None => None,
+                Some(m) => {
+                    let target = joint_index.get(m.joint.as_str()).copied().ok_or_else(|| {
+                        UrdfError::BadJoint {
+                            joint: j.name.clone(),
+                            message: format!("mimics joint `{}`, which does not exist", m.joint),
+                        }
+                    })?;
+                    if target == ji {
+                        return Err(UrdfError::BadJoint {
+                            joint: j.name.clone(),
+                            message: "mimics itself".into(),
+                        });
+                    }
+                    Some((target, m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0)))
+                }
+            };
+            joints.push(Joint {
+                name: j.name.clone(),
+                kind,
+                parent,
+                child,
+                origin: pose(&j.origin),
+                axis,
+                limits,
+                effort: j.limit.effort,
+                velocity: j.limit.velocity,
+                mimic,
+            });
+        }
+        let roots: Vec<usize> = (0..links.len())
+            .filter(|&l| parent_of[l].is_none())
+            .collect();
+        if roots.len() != 1 {
+            // With a cycle, every link on it has a parent: name a joint of the cycle.
+            if roots.is_empty() {
+                if let Some(j) = joints.first() {
+                    return Err(UrdfError::Cycle {
+                        joint: j.name.clone(),
+                    });
+                }
+            }
+            return Err(UrdfError::Roots(
+                roots.iter().map(|&l| links[l].name.clone()).collect(),
+            ));
+        }
+        let root = roots[0];
+        // Breadth-first from the root; joints never reached lie on a cycle.
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
+        for (ji, j) in joints.iter().enumerate() {
+            children[j.parent].push(ji);
+        }
+        let mut order = Vec::with_capacity(joints.len());
+        let mut queue = std::collections::VecDeque::from([root]);
+        while let Some(l) = queue.pop_front() {
+            for &ji in &children[l] {
+                order.push(ji);
+                queue.push_back(joints[ji].child);
+            }
+        }
+        if order.len() != joints.len() {
+            let missing = (0..joints.len()).find(|j| !order.contains(j)).unwrap_or(0);
+            return Err(UrdfError::Cycle {
+                joint: joints[missing].name.clone(),
+            });
+        }
+        Ok(Model {
+            name: robot.name,
+            links,
+            joints,
+            root,
+            order,
+        })
+    }
+
+    /// Index of a link by name.
+    pub fn link(&self, name: &str) -> Option<usize> {
+        self.links.iter().position(|l| l.name == name)
+    }
+
+    /// Index of a joint by name.
+    pub fn joint(&self, name: &str) -> Option<usize> {
+        self.joints.iter().position(|j| j.name == name)
+    }
+
+    /// The position of every joint given the positions `q` (indexed like `joints`) of the
+    /// independent ones: mimic joints follow their targets, fixed joints are 0.
+    pub fn resolve_mimics(&self, q: &[f64]) -> Vec<f64> {
+        self.joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| match (j.kind, j.mimic) {
+                (JointKind::Fixed, _) => 0.0,
+                (_, Some((t, m, o))) => m * q.get(t).copied().unwrap_or(0.0) + o,
+                _ => q.get(i).copied().unwrap_or(0.0),
+            })
+            .collect()
+    }
+
+    /// The pose of every link in the root frame for joint positions `q` (indexed like
+    /// `joints`; missing entries are 0; mimics resolved).
+    pub fn link_poses(&self, q: &[f64]) -> Vec<Isometry3<f64>> {
+        let q = self.resolve_mimics(q);
+        let mut poses = vec![Isometry3::identity(); self.links.len()];
+        for &ji in &self.order {
+            let j = &self.joints[ji];
+            let motion = match j.kind {
+                JointKind::Revolute | JointKind::Continuous => Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&j.axis, q[ji]),
+                ),
+                JointKind::Prismatic => Isometry3::from_parts(
+                    Translation3::from(j.axis.into_inner() * q[ji]),
+                    UnitQuaternion::identity(),
+                ),
+                JointKind::Fixed => Isometry3::identity(),
+            };
+            poses[j.child] = poses[j.parent] * j.origin * motion;
+        }
+        poses
+    }
+}
