@@ -27,6 +27,21 @@ struct Cli {
 enum Command {
     /// Evaluate motion predictors on recorded traces (thesis Tables 3 and 4).
     Predict(PredictArgs),
+    /// Run the physics twin headless on a scripted joint trajectory and report what happened.
+    Sim(SimArgs),
+}
+
+#[derive(Args)]
+struct SimArgs {
+    /// The scene file.
+    #[arg(long, default_value = "scenes/pick_place.toml")]
+    scene: PathBuf,
+    /// Waypoints CSV: t,q1,q2,q3,gripper (see scenes/pick_place_script.csv).
+    #[arg(long)]
+    script: PathBuf,
+    /// Seconds simulated after the last waypoint.
+    #[arg(long, default_value_t = 1.0)]
+    settle_s: f64,
 }
 
 #[derive(Args)]
@@ -74,7 +89,53 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Predict(a) => predict(a),
+        Command::Sim(a) => sim(a),
     }
+}
+
+fn sim(a: SimArgs) -> Result<()> {
+    use teletwin::sim::{script, Model, Scene, Twin};
+    if !(a.settle_s.is_finite() && a.settle_s >= 0.0) {
+        bail!("--settle-s must be >= 0");
+    }
+    let scene = Scene::from_file(&a.scene)?;
+    let model = Model::from_file(&scene.urdf_path())?;
+    let plan = script::Script::from_file(&a.script)?;
+    let mut twin = Twin::new(&scene, &model)?;
+    let start = std::time::Instant::now();
+    let report = script::run(&mut twin, &scene, &plan, a.settle_s);
+    let wall = start.elapsed().as_secs_f64();
+    println!(
+        "simulated {:.3} s at 1 kHz in {:.3} s of wall time ({:.0}x real time)",
+        report.t_end,
+        wall,
+        report.t_end / wall.max(1e-9)
+    );
+    for e in &report.contacts {
+        println!(
+            "{:8.3} s  finger {} contact {} ({:.1} N)",
+            e.t,
+            e.finger,
+            if e.started { "start" } else { "stop " },
+            e.force_n
+        );
+    }
+    for (t, g) in &report.grasps {
+        println!("{t:8.3} s  grasp {}", if *g { "on" } else { "off" });
+    }
+    let o = report.object_m;
+    println!("object at ({:.4}, {:.4}, {:.4}) m", o[0], o[1], o[2]);
+    println!(
+        "object {} the target region (centre {:?}, size {:?} m)",
+        if report.in_target {
+            "rests inside"
+        } else {
+            "is NOT inside"
+        },
+        scene.target.centre_xy_m,
+        scene.target.size_xy_m
+    );
+    Ok(())
 }
 
 fn load_config(path: Option<&Path>) -> Result<PredictorConfig> {

@@ -4,6 +4,12 @@
 //! tree (links with mass, inertia and geometry; joints with axes, limits and mimics) and computes
 //! link poses. The rapier multibody, motors, gripper contacts and scenes build on it.
 
+pub mod ik;
+pub mod physics;
+pub mod scene;
+pub mod script;
 pub mod urdf;
 
+pub use physics::{PhysicsError, Twin};
+pub use scene::{Scene, SceneError};
 pub use urdf::{Model, UrdfError};

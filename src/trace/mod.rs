@@ -163,8 +163,8 @@ impl Default for LoadOptions {
     }
 }
 
-/// A parse error at a place.
-pub(crate) fn parse_err(
+/// A parse error at a place (file, 1-based line and column).
+pub fn parse_err(
     path: &Path,
     line: usize,
     column: usize,
@@ -178,13 +178,8 @@ pub(crate) fn parse_err(
     }
 }
 
-/// Parse one numeric field, finite.
-pub(crate) fn number(
-    path: &Path,
-    line: usize,
-    column: usize,
-    field: &str,
-) -> Result<f64, TraceError> {
+/// Parse one numeric field, finite; errors name the place.
+pub fn number(path: &Path, line: usize, column: usize, field: &str) -> Result<f64, TraceError> {
     let v: f64 = field.trim().parse().map_err(|_| {
         parse_err(
             path,

@@ -1,0 +1,651 @@
+//! The twin in rapier: the URDF arm as a reduced-coordinates multibody driven by PD position
+//! servos, its gripper, the table and the pick object, stepped at 1 kHz under the loop's clock.
+//!
+//! **Building.** Every URDF link becomes a rigid body whose mass and inertia come from its
+//! `<inertial>` (colliders carry no density, so the geometry never changes the mass); every
+//! `<collision>` becomes a collider attached to it (boxes, cylinders, spheres, capsules; URDF
+//! cylinders and capsules lie along z, rapier's along y, so they are turned). The root link is
+//! fixed at the scene's base pose. Every URDF joint becomes a multibody joint whose frames put its
+//! free axis (rapier's local x) on the URDF axis: revolute and prismatic joints with their limits,
+//! fixed joints locked. Contacts between jointed links are off. A `<mimic>` joint becomes a
+//! holonomic coupling of the multibody's coordinates (q = multiplier·q_driver + offset), so the
+//! fingers stay symmetric by constraint, not by a second servo.
+//!
+//! **Servos.** The three arm joints and the gripper's driving joint are PD position servos
+//! (rapier's force-based joint motors): torque = K (target − q) − D q̇, clamped to the URDF's
+//! effort limit. Gains come from the scene. Nothing is attached or teleported: the object is held
+//! by the fingers' contact and friction alone.
+//!
+//! **Contacts.** After each step the finger–object contact pairs are read from the narrow phase:
+//! contact start and stop events with their time, the normal force (normal impulse / Δt), and the
+//! grasp state (both fingers touching, each pressing with at least `grasp_force_n`).
+//!
+//! rapier works in `f32` and glam types; they stay inside this module, converted at its boundary
+//! to `f64` arrays and nalgebra types.
+
+use rapier3d::dynamics::{
+    GenericJointBuilder, JointAxesMask, JointAxis, MassProperties, MotorModel,
+    MultibodyDofCoupling, MultibodyJointHandle, RigidBodyBuilder, RigidBodyHandle,
+};
+use rapier3d::geometry::{ColliderBuilder, ColliderHandle};
+use rapier3d::glamx::{Mat3, Quat, Vec3};
+use rapier3d::math::Pose;
+use rapier3d::pipeline::PhysicsWorld;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+
+use super::scene::Scene;
+use super::urdf::{JointKind, Model, Shape};
+
+/// Physics step, seconds (1 kHz).
+pub const DT: f64 = 0.001;
+
+/// The typical object size given to rapier's tolerances, metres.
+pub const LENGTH_UNIT: f64 = 0.1;
+
+/// Errors of building the twin.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PhysicsError {
+    /// The scene names a joint the URDF lacks, or one of the wrong kind.
+    #[error("scene: arm joint `{0}` is not a revolute or prismatic joint of the URDF")]
+    NoSuchJoint(String),
+    /// A link's collision mesh cannot be simulated yet.
+    #[error("link `{link}`: mesh collision geometry is not supported by the physics twin (use primitives)")]
+    MeshCollision {
+        /// The link.
+        link: String,
+    },
+    /// rapier refused a joint.
+    #[error("joint `{0}`: rapier could not insert it into the multibody")]
+    Insert(String),
+}
+
+/// A finger–object contact event.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ContactEvent {
+    /// Sim time, seconds.
+    pub t: f64,
+    /// Which finger: 0 = the driving finger, 1 = the mimicking one.
+    pub finger: usize,
+    /// True when the contact starts, false when it stops.
+    pub started: bool,
+    /// Normal force at that step, newtons.
+    pub force_n: f64,
+}
+
+/// The state of one joint.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct JointState {
+    /// Position, rad or m.
+    pub q: f64,
+    /// Velocity, rad/s or m/s.
+    pub v: f64,
+    /// Servo torque (or force) commanded this step, after the effort clamp.
+    pub effort: f64,
+}
+
+struct Servo {
+    joint: usize,
+    handle: MultibodyJointHandle,
+    axis: JointAxis,
+    stiffness: f64,
+    damping: f64,
+    max_effort: f64,
+    target: f64,
+}
+
+/// The simulated twin (see the module docs).
+pub struct Twin {
+    world: PhysicsWorld,
+    model: Model,
+    bodies: Vec<RigidBodyHandle>,
+    handles: Vec<Option<MultibodyJointHandle>>,
+    servos: Vec<Servo>,
+    object: RigidBodyHandle,
+    object_collider: ColliderHandle,
+    fingers: [ColliderHandle; 2],
+    touching: [bool; 2],
+    force: [f64; 2],
+    events: Vec<ContactEvent>,
+    grasp: bool,
+    grasp_events: Vec<(f64, bool)>,
+    time: f64,
+    steps: u64,
+    /// Normal force each finger must exceed for a grasp, newtons (default 1).
+    pub grasp_force_n: f64,
+    gripper_open: f64,
+    gripper_closed: f64,
+}
+
+fn v3(v: nalgebra::Vector3<f64>) -> Vec3 {
+    Vec3::new(v.x as f32, v.y as f32, v.z as f32)
+}
+
+fn to_pose(iso: &Isometry3<f64>) -> Pose {
+    let q = iso.rotation.quaternion();
+    Pose::from_parts(
+        v3(iso.translation.vector),
+        Quat::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
+}
+
+fn from_pose(p: &Pose) -> Isometry3<f64> {
+    let t = p.translation;
+    let r = p.rotation;
+    Isometry3::from_parts(
+        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            r.w as f64, r.x as f64, r.y as f64, r.z as f64,
+        )),
+    )
+}
+
+impl Twin {
+    /// Build the twin of a scene with its arm model.
+    pub fn new(scene: &Scene, model: &Model) -> Result<Self, PhysicsError> {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vec3::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = DT as f32;
+        // rapier's tolerances scale with a typical object size, 1 m by default; ours are
+        // centimetres (a 4 cm cube, 1 cm fingers): without this, 2 cm speculative contacts and
+        // 5 mm allowed penetration make fingers push an object they do not touch.
+        world.integration_parameters.length_unit = LENGTH_UNIT as f32;
+
+        // Table: a fixed box whose top face is at top_z.
+        let t = &scene.table;
+        world.insert_collider(
+            ColliderBuilder::cuboid(
+                t.size_m[0] as f32 / 2.0,
+                t.size_m[1] as f32 / 2.0,
+                t.size_m[2] as f32 / 2.0,
+            )
+            .translation(Vec3::new(
+                t.centre_xy_m[0] as f32,
+                t.centre_xy_m[1] as f32,
+                (t.top_z_m - t.size_m[2] / 2.0) as f32,
+            ))
+            .friction(t.friction as f32),
+            None,
+        );
+
+        // Arm links at the home pose.
+        let arm = &scene.arm;
+        let base = Isometry3::from_parts(
+            Translation3::new(arm.base_m[0], arm.base_m[1], arm.base_m[2]),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, arm.base_yaw_rad),
+        );
+        let find = |name: &str| {
+            model
+                .joint(name)
+                .filter(|&j| {
+                    matches!(
+                        model.joints[j].kind,
+                        JointKind::Revolute | JointKind::Prismatic | JointKind::Continuous
+                    )
+                })
+                .ok_or_else(|| PhysicsError::NoSuchJoint(name.to_string()))
+        };
+        let arm_joints = [
+            find(&arm.joints[0])?,
+            find(&arm.joints[1])?,
+            find(&arm.joints[2])?,
+        ];
+        let gripper = find(&arm.gripper_joint)?;
+        let mut home = vec![0.0; model.joints.len()];
+        for (k, &j) in arm_joints.iter().enumerate() {
+            home[j] = arm.home_rad[k];
+        }
+        home[gripper] = arm.gripper_open_m;
+        let home = model.resolve_mimics(&home);
+        let poses = model.link_poses(&home);
+        let mimicking: Vec<usize> = model
+            .joints
+            .iter()
+            .enumerate()
+            .filter(|(_, j)| j.mimic.map(|m| m.0) == Some(gripper))
+            .map(|(i, _)| i)
+            .collect();
+        let finger_links = [
+            model.joints[gripper].child,
+            mimicking
+                .first()
+                .map(|&j| model.joints[j].child)
+                .unwrap_or(model.joints[gripper].child),
+        ];
+
+        let mut bodies = Vec::with_capacity(model.links.len());
+        let mut fingers = [ColliderHandle::invalid(); 2];
+        for (li, link) in model.links.iter().enumerate() {
+            let pose = to_pose(&(base * poses[li]));
+            let builder = if li == model.root {
+                RigidBodyBuilder::fixed()
+            } else {
+                RigidBodyBuilder::dynamic()
+            };
+            let (mass, inertia) = if link.mass > 0.0 {
+                (link.mass, link.inertia)
+            } else {
+                // A massless frame link still needs a little mass to be simulated.
+                (1e-3, nalgebra::Matrix3::identity() * 1e-7)
+            };
+            let r = link.inertial_pose.rotation.to_rotation_matrix();
+            let i_body = r.matrix() * inertia * r.matrix().transpose();
+            let mut cols = [Vec3::ZERO; 3];
+            for (c, col) in cols.iter_mut().enumerate() {
+                *col = Vec3::new(
+                    i_body[(0, c)] as f32,
+                    i_body[(1, c)] as f32,
+                    i_body[(2, c)] as f32,
+                );
+            }
+            let mprops = MassProperties::with_inertia_matrix(
+                v3(link.inertial_pose.translation.vector),
+                mass as f32,
+                Mat3::from_cols(cols[0], cols[1], cols[2]),
+            );
+            let body = world.insert_body(
+                builder
+                    .pose(pose)
+                    .additional_mass_properties(mprops)
+                    .can_sleep(false)
+                    .build(),
+            );
+            for c in &link.collisions {
+                let turn_z_to_y = Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.0),
+                );
+                let (builder, local) = match &c.shape {
+                    Shape::Box(s) => (
+                        ColliderBuilder::cuboid(
+                            s[0] as f32 / 2.0,
+                            s[1] as f32 / 2.0,
+                            s[2] as f32 / 2.0,
+                        ),
+                        c.pose,
+                    ),
+                    Shape::Cylinder { radius, length } => (
+                        ColliderBuilder::cylinder(*length as f32 / 2.0, *radius as f32),
+                        c.pose * turn_z_to_y,
+                    ),
+                    Shape::Capsule { radius, length } => (
+                        ColliderBuilder::capsule_z(*length as f32 / 2.0, *radius as f32),
+                        c.pose,
+                    ),
+                    Shape::Sphere(r) => (ColliderBuilder::ball(*r as f32), c.pose),
+                    Shape::Mesh { .. } => {
+                        return Err(PhysicsError::MeshCollision {
+                            link: link.name.clone(),
+                        })
+                    }
+                };
+                let is_finger = finger_links.contains(&li);
+                let friction = if is_finger { arm.finger_friction } else { 0.5 };
+                let h = world.insert_collider(
+                    builder
+                        .position(to_pose(&local))
+                        .density(0.0)
+                        .friction(friction as f32),
+                    Some(body),
+                );
+                if is_finger {
+                    let k = if li == finger_links[0] { 0 } else { 1 };
+                    fingers[k] = h;
+                }
+            }
+            bodies.push(body);
+        }
+
+        // Joints, root outwards.
+        let mut handles = vec![None; model.joints.len()];
+        for &ji in &model.order {
+            let j = &model.joints[ji];
+            let axis_frame = Isometry3::from_parts(
+                Translation3::identity(),
+                UnitQuaternion::rotation_between(&nalgebra::Vector3::x(), &j.axis).unwrap_or_else(
+                    || {
+                        // The axis is −x: a half turn about z.
+                        UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::PI)
+                    },
+                ),
+            );
+            let (mask, axis) = match j.kind {
+                JointKind::Revolute | JointKind::Continuous => {
+                    (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX)
+                }
+                JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
+                JointKind::Fixed => (JointAxesMask::LOCKED_FIXED_AXES, JointAxis::AngX),
+            };
+            let mut b = GenericJointBuilder::new(mask)
+                .local_frame1(to_pose(&(j.origin * axis_frame)))
+                .local_frame2(to_pose(&axis_frame))
+                .contacts_enabled(false);
+            if matches!(j.kind, JointKind::Revolute | JointKind::Prismatic) {
+                b = b.limits(axis, [j.limits.0 as f32, j.limits.1 as f32]);
+            }
+            let h = world
+                .insert_multibody_joint(bodies[j.parent], bodies[j.child], b.build())
+                .ok_or_else(|| PhysicsError::Insert(j.name.clone()))?;
+            handles[ji] = Some(h);
+        }
+
+        // Start at the home pose: set the joint coordinates, then place the bodies.
+        for &ji in &model.order {
+            let Some(h) = handles[ji] else { continue };
+            let j = &model.joints[ji];
+            if j.kind == JointKind::Fixed || home[ji] == 0.0 {
+                continue;
+            }
+            if let Some((mb, link)) = world.multibody_joints.get_mut(h) {
+                if let Some(l) = mb.link_mut(link) {
+                    l.joint.apply_displacement(&[home[ji] as f32]);
+                }
+            }
+        }
+        if let Some(h) = handles.iter().flatten().next() {
+            if let Some((mb, _)) = world.multibody_joints.get_mut(*h) {
+                mb.set_self_contacts_enabled(false);
+                mb.forward_kinematics(&world.bodies, true);
+                mb.update_rigid_bodies(&mut world.bodies, true);
+            }
+        }
+
+        // Mimic joints: couple their coordinate to the driver's.
+        for (ji, j) in model.joints.iter().enumerate() {
+            let Some((driver, mult, offset)) = j.mimic else {
+                continue;
+            };
+            let (Some(h1), Some(h2)) = (handles[driver], handles[ji]) else {
+                continue;
+            };
+            let axis_of = |k: JointKind| if k == JointKind::Prismatic { 0 } else { 3 };
+            let (l1, l2) = match (
+                world.multibody_joints.get(h1),
+                world.multibody_joints.get(h2),
+            ) {
+                (Some((_, a)), Some((_, b))) => (a, b),
+                _ => continue,
+            };
+            if let Some((mb, _)) = world.multibody_joints.get_mut(h2) {
+                mb.add_dof_coupling(MultibodyDofCoupling {
+                    link1: l1,
+                    dof1: 0,
+                    axis1: axis_of(model.joints[driver].kind),
+                    link2: l2,
+                    dof2: 0,
+                    axis2: axis_of(j.kind),
+                    coeff: mult as f32,
+                    offset: offset as f32,
+                });
+            }
+        }
+
+        // Servos.
+        let mut servos = Vec::new();
+        for (k, &ji) in arm_joints.iter().enumerate() {
+            servos.push((
+                ji,
+                arm.servo_stiffness[k],
+                arm.servo_damping[k],
+                arm.home_rad[k],
+            ));
+        }
+        servos.push((
+            gripper,
+            arm.gripper_stiffness,
+            arm.gripper_damping,
+            arm.gripper_open_m,
+        ));
+        let servos: Vec<Servo> = servos
+            .into_iter()
+            .filter_map(|(ji, k, d, target)| {
+                let j = &model.joints[ji];
+                Some(Servo {
+                    joint: ji,
+                    handle: handles[ji]?,
+                    axis: if j.kind == JointKind::Prismatic {
+                        JointAxis::LinX
+                    } else {
+                        JointAxis::AngX
+                    },
+                    stiffness: k,
+                    damping: d,
+                    max_effort: if j.effort > 0.0 {
+                        j.effort
+                    } else {
+                        f64::INFINITY
+                    },
+                    target,
+                })
+            })
+            .collect();
+
+        // The pick object.
+        let o = &scene.object;
+        let half = [o.size_m[0] / 2.0, o.size_m[1] / 2.0, o.size_m[2] / 2.0];
+        let object = world.insert_body(
+            RigidBodyBuilder::dynamic()
+                .pose(to_pose(&Isometry3::from_parts(
+                    Translation3::new(o.start_m[0], o.start_m[1], o.start_m[2] + half[2]),
+                    UnitQuaternion::from_euler_angles(0.0, 0.0, o.start_yaw_rad),
+                )))
+                .can_sleep(false)
+                .build(),
+        );
+        let volume = o.size_m[0] * o.size_m[1] * o.size_m[2];
+        let object_collider = world.insert_collider(
+            ColliderBuilder::cuboid(half[0] as f32, half[1] as f32, half[2] as f32)
+                .density((o.mass_kg / volume) as f32)
+                .friction(o.friction as f32),
+            Some(object),
+        );
+
+        let mut twin = Twin {
+            world,
+            model: model.clone(),
+            bodies,
+            handles,
+            servos,
+            object,
+            object_collider,
+            fingers,
+            touching: [false; 2],
+            force: [0.0; 2],
+            events: Vec::new(),
+            grasp: false,
+            grasp_events: Vec::new(),
+            time: 0.0,
+            steps: 0,
+            grasp_force_n: 1.0,
+            gripper_open: arm.gripper_open_m,
+            gripper_closed: arm.gripper_closed_m,
+        };
+        twin.apply_servos();
+        Ok(twin)
+    }
+
+    /// Set the targets of the three arm joints, radians.
+    pub fn set_arm_targets(&mut self, targets: &[f64; 3]) {
+        for (s, t) in self.servos.iter_mut().zip(targets) {
+            s.target = *t;
+        }
+    }
+
+    /// Command the gripper open (false) or closed (true).
+    pub fn set_gripper_closed(&mut self, closed: bool) {
+        if let Some(s) = self.servos.get_mut(3) {
+            s.target = if closed {
+                self.gripper_closed
+            } else {
+                self.gripper_open
+            };
+        }
+    }
+
+    fn apply_servos(&mut self) {
+        for s in &self.servos {
+            if let Some((mb, link)) = self.world.multibody_joints.get_mut(s.handle) {
+                if let Some(l) = mb.link_mut(link) {
+                    l.joint.data.set_motor_model(s.axis, MotorModel::ForceBased);
+                    l.joint.data.set_motor_position(
+                        s.axis,
+                        s.target as f32,
+                        s.stiffness as f32,
+                        s.damping as f32,
+                    );
+                    l.joint
+                        .data
+                        .set_motor_max_force(s.axis, s.max_effort as f32);
+                }
+            }
+        }
+    }
+
+    /// Advance the simulation by one 1 ms step.
+    pub fn step(&mut self) {
+        self.apply_servos();
+        self.world.step();
+        self.steps += 1;
+        self.time = self.steps as f64 * DT;
+        for k in 0..2 {
+            let (touch, force) = match self
+                .world
+                .narrow_phase
+                .contact_pair(self.fingers[k], self.object_collider)
+            {
+                Some(p) if p.has_any_active_contact() => {
+                    (true, p.total_impulse_magnitude() as f64 / DT)
+                }
+                _ => (false, 0.0),
+            };
+            if touch != self.touching[k] {
+                self.events.push(ContactEvent {
+                    t: self.time,
+                    finger: k,
+                    started: touch,
+                    force_n: force,
+                });
+            }
+            self.touching[k] = touch;
+            self.force[k] = force;
+        }
+        let g = self.grasped();
+        if g != self.grasp {
+            self.grasp = g;
+            self.grasp_events.push((self.time, g));
+        }
+    }
+
+    /// Step until `t` seconds of sim time have passed since the start.
+    pub fn run_until(&mut self, t: f64) {
+        while self.time + 0.5 * DT < t {
+            self.step();
+        }
+    }
+
+    /// Sim time, seconds.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+
+    /// The state of a URDF joint (by index).
+    pub fn joint_state(&self, joint: usize) -> JointState {
+        let Some(h) = self.handles.get(joint).copied().flatten() else {
+            return JointState::default();
+        };
+        let Some((mb, link)) = self.world.multibody_joints.get(h) else {
+            return JointState::default();
+        };
+        let Some(l) = mb.link(link) else {
+            return JointState::default();
+        };
+        let kind = self.model.joints[joint].kind;
+        let coords = l.joint().coords();
+        let q = match kind {
+            JointKind::Prismatic => coords[0] as f64,
+            JointKind::Fixed => 0.0,
+            _ => coords[3] as f64,
+        };
+        let v = mb.joint_velocity(l).iter().next().copied().unwrap_or(0.0) as f64;
+        let effort = self
+            .servos
+            .iter()
+            .find(|s| s.joint == joint)
+            .map(|s| {
+                (s.stiffness * (s.target - q) - s.damping * v).clamp(-s.max_effort, s.max_effort)
+            })
+            .unwrap_or(0.0);
+        JointState { q, v, effort }
+    }
+
+    /// States of the three arm joints.
+    pub fn arm_state(&self) -> [JointState; 3] {
+        [
+            self.joint_state(self.servos[0].joint),
+            self.joint_state(self.servos[1].joint),
+            self.joint_state(self.servos[2].joint),
+        ]
+    }
+
+    /// State of the gripper's driving joint.
+    pub fn gripper_state(&self) -> JointState {
+        self.servos
+            .get(3)
+            .map(|s| self.joint_state(s.joint))
+            .unwrap_or_default()
+    }
+
+    /// Pose of a link in the world.
+    pub fn link_pose(&self, link: usize) -> Isometry3<f64> {
+        self.bodies
+            .get(link)
+            .and_then(|h| self.world.bodies.get(*h))
+            .map(|b| from_pose(b.position()))
+            .unwrap_or_else(Isometry3::identity)
+    }
+
+    /// Pose of the object's centre in the world.
+    pub fn object_pose(&self) -> Isometry3<f64> {
+        self.world
+            .bodies
+            .get(self.object)
+            .map(|b| from_pose(b.position()))
+            .unwrap_or_else(Isometry3::identity)
+    }
+
+    /// Normal force of each finger on the object this step, newtons.
+    pub fn finger_forces(&self) -> [f64; 2] {
+        self.force
+    }
+
+    /// Whether both fingers touch the object, each with at least `grasp_force_n`.
+    pub fn grasped(&self) -> bool {
+        self.touching.iter().all(|t| *t) && self.force.iter().all(|f| *f >= self.grasp_force_n)
+    }
+
+    /// Grasp changes since the start: (time, grasped).
+    pub fn grasp_events(&self) -> &[(f64, bool)] {
+        &self.grasp_events
+    }
+
+    /// Finger–object contact events since the start.
+    pub fn events(&self) -> &[ContactEvent] {
+        &self.events
+    }
+
+    /// The arm model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Push the object with an external impulse (N·s) at its centre: for tests of contact.
+    pub fn push_object(&mut self, impulse: [f64; 3]) {
+        if let Some(b) = self.world.bodies.get_mut(self.object) {
+            b.apply_impulse(
+                Vec3::new(impulse[0] as f32, impulse[1] as f32, impulse[2] as f32),
+                true,
+            );
+        }
+    }
+}

@@ -1,0 +1,210 @@
+//! The physics twin: servo step response, grasping by friction, placing, pushing, the table,
+//! determinism.
+
+use std::path::Path;
+
+use teletwin::sim::script::{self, Script};
+use teletwin::sim::{Model, Scene, Twin};
+
+fn scene() -> Scene {
+    Scene::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/pick_place.toml")).unwrap()
+}
+
+fn twin(scene: &Scene) -> Twin {
+    let model = Model::from_file(&scene.urdf_path()).unwrap();
+    Twin::new(scene, &model).unwrap()
+}
+
+fn pick_place() -> Script {
+    Script::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/pick_place_script.csv"))
+        .unwrap()
+}
+
+/// Step one joint by +20° from home and return (settling time to within 0.5° for good, overshoot
+/// as a fraction of the step).
+fn step_response(joint: usize) -> (f64, f64) {
+    let s = scene();
+    let mut t = twin(&s);
+    let home = s.arm.home_rad;
+    t.run_until(0.3);
+    let start = t.arm_state()[joint].q;
+    let step = 20f64.to_radians();
+    let mut target = home;
+    target[joint] += step;
+    t.set_arm_targets(&target);
+    let t0 = t.time();
+    let mut last_outside = t0;
+    let mut peak: f64 = 0.0;
+    while t.time() < t0 + 2.0 {
+        t.step();
+        let q = t.arm_state()[joint].q;
+        peak = peak.max(q - start);
+        if (q - target[joint]).abs() > 0.5f64.to_radians() {
+            last_outside = t.time();
+        }
+    }
+    (last_outside - t0, (peak - step).max(0.0) / step)
+}
+
+#[test]
+fn each_arm_joint_settles_after_a_20_degree_step() {
+    for (joint, name) in ["base yaw", "shoulder", "elbow"].iter().enumerate() {
+        let (settle, overshoot) = step_response(joint);
+        println!(
+            "{name}: settles within 0.5° in {settle:.3} s, overshoot {:.1} %",
+            overshoot * 100.0
+        );
+        assert!(settle < 0.6, "{name}: settling {settle} s");
+        assert!(overshoot < 0.15, "{name}: overshoot {overshoot}");
+    }
+}
+
+#[test]
+fn grasp_lift_and_hold_by_friction_alone() {
+    let s = scene();
+    let mut t = twin(&s);
+    let plan = pick_place();
+    let home = s.arm.home_rad;
+    let wrist = t.model().link("wrist_link").unwrap();
+    let z0 = t.object_pose().translation.z;
+    let drive_until = |t: &mut Twin, end: f64| {
+        while t.time() < end {
+            let (q, closed) = plan.at(t.time(), &home);
+            t.set_arm_targets(&q);
+            t.set_gripper_closed(closed);
+            t.step();
+        }
+    };
+    // Closed at 3.2 s, lifted by 4.2 s: hold 2 s.
+    drive_until(&mut t, 4.3);
+    assert!(
+        t.grasped(),
+        "not grasped after the lift: forces {:?}",
+        t.finger_forces()
+    );
+    let lifted = t.object_pose().translation.z - z0;
+    assert!(lifted >= 0.1, "lifted only {lifted} m");
+    let rel0 = (t.link_pose(wrist).inverse() * t.object_pose())
+        .translation
+        .vector;
+    drive_until(&mut t, 6.3);
+    let rel1 = (t.link_pose(wrist).inverse() * t.object_pose())
+        .translation
+        .vector;
+    let slip = (rel1 - rel0).norm();
+    println!(
+        "lifted {lifted:.4} m; slip over the 2 s hold {:.2} mm",
+        slip * 1e3
+    );
+    assert!(t.grasped());
+    assert!(slip < 0.005, "slipped {slip} m in the fingers");
+    // The grasp started when the fingers closed, not before.
+    let first = t.grasp_events().first().copied().unwrap();
+    assert!(
+        first.1 && first.0 > 2.5 && first.0 < 3.3,
+        "{:?}",
+        t.grasp_events()
+    );
+}
+
+#[test]
+fn carried_and_released_the_object_rests_in_the_target() {
+    let s = scene();
+    let mut t = twin(&s);
+    let report = script::run(&mut t, &s, &pick_place(), 1.0);
+    assert!(report.in_target, "object ended at {:?}", report.object_m);
+    // Both fingers touched once and let go once.
+    let starts = report.contacts.iter().filter(|e| e.started).count();
+    let stops = report.contacts.iter().filter(|e| !e.started).count();
+    assert!(starts >= 2 && stops >= 2, "{:?}", report.contacts);
+    assert_eq!(
+        report.grasps.iter().filter(|g| g.1).count(),
+        1,
+        "{:?}",
+        report.grasps
+    );
+}
+
+#[test]
+fn a_sweeping_arm_pushes_the_object_and_never_enters_the_table() {
+    let s = scene();
+    let mut t = twin(&s);
+    // Lower the open gripper beside the cube (yaw −0.35 rad), then sweep the base through it.
+    let low = [-0.35, 0.7670, -1.9032];
+    let start = t.object_pose().translation.vector;
+    let finger = t.model().link("finger_left").unwrap();
+    let mut lowest = f64::INFINITY;
+    let mut k = 0;
+    while t.time() < 4.0 {
+        let u = script::min_jerk(t.time() / 1.5);
+        let mut q = s.arm.home_rad;
+        for i in 0..3 {
+            q[i] += (low[i] - q[i]) * u;
+        }
+        if t.time() > 1.5 {
+            // Sweep yaw from −0.35 to +0.35 rad and press 3 cm lower, into the table.
+            let v = script::min_jerk((t.time() - 1.5) / 1.5);
+            q[0] = -0.35 + 0.7 * v;
+            q[1] = 0.7670 - 0.15 * v;
+        }
+        t.set_arm_targets(&q);
+        t.step();
+        k += 1;
+        if k % 10 == 0 {
+            // The finger box's lowest corner: its frame origin is at its top-back edge.
+            let p = t.link_pose(finger);
+            for dx in [0.0, 0.05] {
+                for dz in [-0.015, 0.015] {
+                    lowest = lowest.min((p * nalgebra::Point3::new(dx, 0.005, dz)).z);
+                }
+            }
+        }
+    }
+    let moved = (t.object_pose().translation.vector - start).norm();
+    println!("object pushed {moved:.3} m; lowest finger corner {lowest:.4} m");
+    assert!(
+        moved > 0.02,
+        "the arm swept through the object without moving it ({moved} m)"
+    );
+    assert!(lowest > -0.003, "a finger went {lowest} m into the table");
+}
+
+#[test]
+fn the_same_inputs_give_bit_identical_states() {
+    let s = scene();
+    let run = || {
+        let mut t = twin(&s);
+        let plan = pick_place();
+        let mut trace = Vec::new();
+        while t.time() < 4.5 {
+            let (q, closed) = plan.at(t.time(), &s.arm.home_rad);
+            t.set_arm_targets(&q);
+            t.set_gripper_closed(closed);
+            t.step();
+            let o = t.object_pose();
+            trace.push((
+                o.translation.vector,
+                t.arm_state().map(|j| j.q),
+                t.finger_forces(),
+            ));
+        }
+        trace
+    };
+    let (a, b) = (run(), run());
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert!(x.0 == y.0 && x.1 == y.1 && x.2 == y.2, "runs diverged");
+    }
+}
+
+#[test]
+fn a_scene_naming_a_missing_joint_is_an_error() {
+    let mut s = scene();
+    s.arm.joints[1] = "shoulder".into();
+    let model = Model::from_file(&s.urdf_path()).unwrap();
+    let e = Twin::new(&s, &model).err().unwrap().to_string();
+    assert_eq!(
+        e,
+        "scene: arm joint `shoulder` is not a revolute or prismatic joint of the URDF"
+    );
+}
