@@ -129,23 +129,24 @@ fn carried_and_released_the_object_rests_in_the_target() {
 fn a_sweeping_arm_pushes_the_object_and_never_enters_the_table() {
     let s = scene();
     let mut t = twin(&s);
-    // Lower the open gripper beside the cube (yaw −0.35 rad), then sweep the base through it.
-    let low = [-0.35, 0.7670, -1.9032];
+    // Lower the open gripper beside the cube (yaw −0.35 rad), sweep the base through it, then
+    // press the fingers down into the table with the shoulder.
+    let low = [-0.35, 0.7794, -2.0942];
     let start = t.object_pose().translation.vector;
     let finger = t.model().link("finger_left").unwrap();
     let mut lowest = f64::INFINITY;
     let mut k = 0;
-    while t.time() < 4.0 {
+    while t.time() < 5.0 {
         let u = script::min_jerk(t.time() / 1.5);
         let mut q = s.arm.home_rad;
         for i in 0..3 {
             q[i] += (low[i] - q[i]) * u;
         }
         if t.time() > 1.5 {
-            // Sweep yaw from −0.35 to +0.35 rad and press 3 cm lower, into the table.
-            let v = script::min_jerk((t.time() - 1.5) / 1.5);
-            q[0] = -0.35 + 0.7 * v;
-            q[1] = 0.7670 - 0.15 * v;
+            q[0] = -0.35 + 0.7 * script::min_jerk((t.time() - 1.5) / 1.5);
+        }
+        if t.time() > 3.0 {
+            q[1] -= 0.3 * script::min_jerk((t.time() - 3.0) / 1.0);
         }
         t.set_arm_targets(&q);
         t.step();
@@ -161,10 +162,15 @@ fn a_sweeping_arm_pushes_the_object_and_never_enters_the_table() {
         }
     }
     let moved = (t.object_pose().translation.vector - start).norm();
-    println!("object pushed {moved:.3} m; lowest finger corner {lowest:.4} m");
+    let pressing = t.arm_state()[1];
+    println!("object pushed {moved:.3} m; lowest finger corner {lowest:.4} m; shoulder torque pressing {:.2} N·m", pressing.effort);
     assert!(
         moved > 0.02,
         "the arm swept through the object without moving it ({moved} m)"
+    );
+    assert!(
+        pressing.effort.abs() > 2.0,
+        "the fingers were not pressed into the table"
     );
     assert!(lowest > -0.003, "a finger went {lowest} m into the table");
 }
@@ -207,4 +213,58 @@ fn a_scene_naming_a_missing_joint_is_an_error() {
         e,
         "scene: arm joint `shoulder` is not a revolute or prismatic joint of the URDF"
     );
+}
+
+#[test]
+fn a_cube_carried_by_a_moving_arm_for_10_s_does_not_creep_out() {
+    let s = scene();
+    let mut t = twin(&s);
+    let plan = pick_place();
+    let home = s.arm.home_rad;
+    while t.time() < 4.3 {
+        let (q, closed) = plan.at(t.time(), &home);
+        t.set_arm_targets(&q);
+        t.set_gripper_closed(closed);
+        t.step();
+    }
+    let wrist = t.model().link("wrist_link").unwrap();
+    let rel = |t: &Twin| {
+        (t.link_pose(wrist).inverse() * t.object_pose())
+            .translation
+            .vector
+    };
+    let (lift, _) = plan.at(4.3, &home);
+    let r0 = rel(&t);
+    let p0 = t.link_pose(wrist).inverse() * t.object_pose();
+    let t0 = t.time();
+    // Swing the base ±0.5 rad at 0.5 Hz and the shoulder ±0.15 rad at 0.3 Hz for 10 s.
+    while t.time() < t0 + 10.0 {
+        let u = t.time() - t0;
+        let w = (u / 1.0).min(1.0);
+        let q = [
+            lift[0] + w * 0.5 * (std::f64::consts::TAU * 0.5 * u).sin(),
+            lift[1] + w * 0.15 * (std::f64::consts::TAU * 0.3 * u).sin(),
+            lift[2],
+        ];
+        t.set_arm_targets(&q);
+        t.step();
+        assert!(
+            t.object_pose().translation.z > 0.05,
+            "dropped at {:.2} s",
+            t.time() - t0
+        );
+    }
+    let creep = (rel(&t) - r0).norm();
+    let turned = (p0.inverse() * (t.link_pose(wrist).inverse() * t.object_pose()))
+        .rotation
+        .angle();
+    println!(
+        "creep while carried: {:.1} mm over 10 s ({:.2} mm/s), turned {:.2} rad in the fingers",
+        creep * 1e3,
+        creep * 1e2,
+        turned
+    );
+    // Held all the way (checked every step above), and it creeps by well under its half size.
+    assert!(t.grasped());
+    assert!(creep < 0.02, "crept {creep} m in 10 s");
 }

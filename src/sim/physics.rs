@@ -2,12 +2,13 @@
 //! servos, its gripper, the table and the pick object, stepped at 1 kHz under the loop's clock.
 //!
 //! **Building.** Every URDF link becomes a rigid body whose mass and inertia come from its
-//! `<inertial>` (colliders carry no density, so the geometry never changes the mass); every
-//! `<collision>` becomes a collider attached to it (boxes, cylinders, spheres, capsules; URDF
+//! `<inertial>` (colliders carry no density, so the geometry never changes the mass); links on
+//! fixed joints ride on their parent's body, their masses summed; every `<collision>` becomes a
+//! collider attached to its link's body (boxes, cylinders, spheres, capsules; URDF
 //! cylinders and capsules lie along z, rapier's along y, so they are turned). The root link is
 //! fixed at the scene's base pose. Every URDF joint becomes a multibody joint whose frames put its
-//! free axis (rapier's local x) on the URDF axis: revolute and prismatic joints with their limits,
-//! fixed joints locked. Contacts between jointed links are off. A `<mimic>` joint becomes a
+//! free axis (rapier's local x) on the URDF axis: revolute and prismatic joints with their
+//! limits. Contacts between jointed links are off. A `<mimic>` joint becomes a
 //! holonomic coupling of the multibody's coordinates (q = multiplier·q_driver + offset), so the
 //! fingers stay symmetric by constraint, not by a second servo.
 //!
@@ -99,9 +100,13 @@ struct Servo {
 pub struct Twin {
     world: PhysicsWorld,
     model: Model,
+    /// Body of each link's carrier (links on fixed joints share their parent's body).
     bodies: Vec<RigidBodyHandle>,
+    carrier: Vec<usize>,
+    offset: Vec<Isometry3<f64>>,
     handles: Vec<Option<MultibodyJointHandle>>,
     servos: Vec<Servo>,
+    servos_dirty: bool,
     object: RigidBodyHandle,
     object_collider: ColliderHandle,
     fingers: [ColliderHandle; 2],
@@ -151,6 +156,12 @@ impl Twin {
         // centimetres (a 4 cm cube, 1 cm fingers): without this, 2 cm speculative contacts and
         // 5 mm allowed penetration make fingers push an object they do not touch.
         world.integration_parameters.length_unit = LENGTH_UNIT as f32;
+        // Substeps per 1 ms step (rapier's "solver iterations"): at 1 kHz, 2 keep the grasp and
+        // the servos stable at half the multibody work of rapier's default 4.
+        world.integration_parameters.num_solver_iterations = scene.physics.substeps;
+        // Velocity iterations per substep: 2 rather than 1 cut the creep of a held object 6-fold
+        // (5.5 mm → 0.8 mm over a 2 s hold) for about 10 % more time.
+        world.integration_parameters.num_internal_pgs_iterations = scene.physics.pgs_iterations;
 
         // Table: a fixed box whose top face is at top_z.
         let t = &scene.table;
@@ -214,15 +225,21 @@ impl Twin {
                 .unwrap_or(model.joints[gripper].child),
         ];
 
-        let mut bodies = Vec::with_capacity(model.links.len());
-        let mut fingers = [ColliderHandle::invalid(); 2];
+        // Links joined by fixed joints ride on one body (their carrier): fewer multibody links,
+        // the same physics. `carrier[l]` is the link whose body carries link l, `offset[l]` the
+        // pose of l in the carrier's frame.
+        let mut carrier: Vec<usize> = (0..model.links.len()).collect();
+        let mut offset = vec![Isometry3::identity(); model.links.len()];
+        for &ji in &model.order {
+            let j = &model.joints[ji];
+            if j.kind == JointKind::Fixed {
+                carrier[j.child] = carrier[j.parent];
+                offset[j.child] = offset[j.parent] * j.origin;
+            }
+        }
+        // Mass properties of each carrier: the sum of its links', in its frame.
+        let mut mass_of: Vec<Option<MassProperties>> = vec![None; model.links.len()];
         for (li, link) in model.links.iter().enumerate() {
-            let pose = to_pose(&(base * poses[li]));
-            let builder = if li == model.root {
-                RigidBodyBuilder::fixed()
-            } else {
-                RigidBodyBuilder::dynamic()
-            };
             let (mass, inertia) = if link.mass > 0.0 {
                 (link.mass, link.inertia)
             } else {
@@ -230,27 +247,46 @@ impl Twin {
                 (1e-3, nalgebra::Matrix3::identity() * 1e-7)
             };
             let r = link.inertial_pose.rotation.to_rotation_matrix();
-            let i_body = r.matrix() * inertia * r.matrix().transpose();
+            let i_link = r.matrix() * inertia * r.matrix().transpose();
             let mut cols = [Vec3::ZERO; 3];
             for (c, col) in cols.iter_mut().enumerate() {
                 *col = Vec3::new(
-                    i_body[(0, c)] as f32,
-                    i_body[(1, c)] as f32,
-                    i_body[(2, c)] as f32,
+                    i_link[(0, c)] as f32,
+                    i_link[(1, c)] as f32,
+                    i_link[(2, c)] as f32,
                 );
             }
             let mprops = MassProperties::with_inertia_matrix(
                 v3(link.inertial_pose.translation.vector),
                 mass as f32,
                 Mat3::from_cols(cols[0], cols[1], cols[2]),
-            );
-            let body = world.insert_body(
-                builder
-                    .pose(pose)
-                    .additional_mass_properties(mprops)
-                    .can_sleep(false)
-                    .build(),
-            );
+            )
+            .transform_by(&to_pose(&offset[li]));
+            let c = carrier[li];
+            mass_of[c] = Some(match mass_of[c] {
+                Some(m) => m + mprops,
+                None => mprops,
+            });
+        }
+        let mut bodies = vec![RigidBodyHandle::invalid(); model.links.len()];
+        for li in 0..model.links.len() {
+            if carrier[li] != li {
+                continue;
+            }
+            let builder = if li == model.root {
+                RigidBodyBuilder::fixed()
+            } else {
+                RigidBodyBuilder::dynamic()
+            };
+            let mut b = builder.pose(to_pose(&(base * poses[li]))).can_sleep(false);
+            if let Some(m) = mass_of[li] {
+                b = b.additional_mass_properties(m);
+            }
+            bodies[li] = world.insert_body(b.build());
+        }
+        let mut fingers = [ColliderHandle::invalid(); 2];
+        for (li, link) in model.links.iter().enumerate() {
+            let body = bodies[carrier[li]];
             for c in &link.collisions {
                 let turn_z_to_y = Isometry3::from_parts(
                     Translation3::identity(),
@@ -284,7 +320,7 @@ impl Twin {
                 let friction = if is_finger { arm.finger_friction } else { 0.5 };
                 let h = world.insert_collider(
                     builder
-                        .position(to_pose(&local))
+                        .position(to_pose(&(offset[li] * local)))
                         .density(0.0)
                         .friction(friction as f32),
                     Some(body),
@@ -294,13 +330,19 @@ impl Twin {
                     fingers[k] = h;
                 }
             }
-            bodies.push(body);
         }
 
-        // Joints, root outwards.
+        // Joints, root outwards (fixed joints are carried, not jointed).
         let mut handles = vec![None; model.joints.len()];
         for &ji in &model.order {
             let j = &model.joints[ji];
+            let (mask, axis) = match j.kind {
+                JointKind::Revolute | JointKind::Continuous => {
+                    (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX)
+                }
+                JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
+                JointKind::Fixed => continue,
+            };
             let axis_frame = Isometry3::from_parts(
                 Translation3::identity(),
                 UnitQuaternion::rotation_between(&nalgebra::Vector3::x(), &j.axis).unwrap_or_else(
@@ -310,22 +352,15 @@ impl Twin {
                     },
                 ),
             );
-            let (mask, axis) = match j.kind {
-                JointKind::Revolute | JointKind::Continuous => {
-                    (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX)
-                }
-                JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
-                JointKind::Fixed => (JointAxesMask::LOCKED_FIXED_AXES, JointAxis::AngX),
-            };
             let mut b = GenericJointBuilder::new(mask)
-                .local_frame1(to_pose(&(j.origin * axis_frame)))
+                .local_frame1(to_pose(&(offset[j.parent] * j.origin * axis_frame)))
                 .local_frame2(to_pose(&axis_frame))
                 .contacts_enabled(false);
             if matches!(j.kind, JointKind::Revolute | JointKind::Prismatic) {
                 b = b.limits(axis, [j.limits.0 as f32, j.limits.1 as f32]);
             }
             let h = world
-                .insert_multibody_joint(bodies[j.parent], bodies[j.child], b.build())
+                .insert_multibody_joint(bodies[carrier[j.parent]], bodies[j.child], b.build())
                 .ok_or_else(|| PhysicsError::Insert(j.name.clone()))?;
             handles[ji] = Some(h);
         }
@@ -441,12 +476,15 @@ impl Twin {
             Some(object),
         );
 
-        let mut twin = Twin {
+        let twin = Twin {
             world,
             model: model.clone(),
             bodies,
+            carrier,
+            offset,
             handles,
             servos,
+            servos_dirty: true,
             object,
             object_collider,
             fingers,
@@ -461,14 +499,16 @@ impl Twin {
             gripper_open: arm.gripper_open_m,
             gripper_closed: arm.gripper_closed_m,
         };
-        twin.apply_servos();
         Ok(twin)
     }
 
     /// Set the targets of the three arm joints, radians.
     pub fn set_arm_targets(&mut self, targets: &[f64; 3]) {
         for (s, t) in self.servos.iter_mut().zip(targets) {
-            s.target = *t;
+            if s.target != *t {
+                s.target = *t;
+                self.servos_dirty = true;
+            }
         }
     }
 
@@ -504,7 +544,10 @@ impl Twin {
 
     /// Advance the simulation by one 1 ms step.
     pub fn step(&mut self) {
-        self.apply_servos();
+        if self.servos_dirty {
+            self.apply_servos();
+            self.servos_dirty = false;
+        }
         self.world.step();
         self.steps += 1;
         self.time = self.steps as f64 * DT;
@@ -598,10 +641,13 @@ impl Twin {
 
     /// Pose of a link in the world.
     pub fn link_pose(&self, link: usize) -> Isometry3<f64> {
-        self.bodies
-            .get(link)
-            .and_then(|h| self.world.bodies.get(*h))
-            .map(|b| from_pose(b.position()))
+        let Some(&c) = self.carrier.get(link) else {
+            return Isometry3::identity();
+        };
+        self.world
+            .bodies
+            .get(self.bodies[c])
+            .map(|b| from_pose(b.position()) * self.offset[link])
             .unwrap_or_else(Isometry3::identity)
     }
 

@@ -166,6 +166,31 @@ pub struct Background {
     pub source: String,
 }
 
+/// Settings of the physics engine.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Physics {
+    /// Solver substeps per 1 ms step (default: 2).
+    #[serde(default = "default_two")]
+    pub substeps: usize,
+    /// Velocity (PGS) iterations per substep (default: 2).
+    #[serde(default = "default_two")]
+    pub pgs_iterations: usize,
+}
+
+fn default_two() -> usize {
+    2
+}
+
+impl Default for Physics {
+    fn default() -> Self {
+        Physics {
+            substeps: 2,
+            pgs_iterations: 2,
+        }
+    }
+}
+
 /// A whole scene.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -186,6 +211,9 @@ pub struct Scene {
     pub lights: Vec<Light>,
     /// The background of the video.
     pub background: Background,
+    /// Physics engine settings (default: see [`Physics`]).
+    #[serde(default)]
+    pub physics: Physics,
     /// Folder of the scene file, for relative paths (not read from the file).
     #[serde(skip)]
     pub dir: PathBuf,
@@ -264,6 +292,14 @@ impl Scene {
                 "target.size_xy_m",
                 format!("must be > 0 (got {:?})", self.target.size_xy_m),
             ));
+        }
+        for (key, v) in [
+            ("physics.substeps", self.physics.substeps),
+            ("physics.pgs_iterations", self.physics.pgs_iterations),
+        ] {
+            if v == 0 || v > 64 {
+                return Err(bad(key, format!("must be in 1..=64 (got {v})")));
+            }
         }
         if self.camera.width == 0
             || self.camera.height == 0
