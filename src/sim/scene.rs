@@ -338,6 +338,19 @@ mod tests {
     }
 
     #[test]
+    fn omni_angles_map_to_clamped_arm_targets() {
+        let s = Scene::parse_str(&default_scene(), "pick_place.toml").unwrap();
+        let m = &s.mapping;
+        let t = m.targets(&[0.1, 0.2, 0.3]);
+        for i in 0..3 {
+            let want = m.offset_rad[i] + m.sign[i] * m.scale[i] * [0.1, 0.2, 0.3][i];
+            assert!((t[i] - want).abs() < 1e-12);
+        }
+        let t = m.targets(&[100.0, -100.0, 100.0]);
+        assert_eq!(t, [m.max_rad[0], m.min_rad[1], if m.sign[2] < 0.0 { m.min_rad[2] } else { m.max_rad[2] }]);
+    }
+
+    #[test]
     fn errors_name_the_key_path() {
         let text = default_scene().replace("mass_kg", "mass");
         let e = Scene::parse_str(&text, "s.toml").unwrap_err().to_string();
