@@ -347,7 +347,18 @@ mod tests {
             assert!((t[i] - want).abs() < 1e-12);
         }
         let t = m.targets(&[100.0, -100.0, 100.0]);
-        assert_eq!(t, [m.max_rad[0], m.min_rad[1], if m.sign[2] < 0.0 { m.min_rad[2] } else { m.max_rad[2] }]);
+        assert_eq!(
+            t,
+            [
+                m.max_rad[0],
+                m.min_rad[1],
+                if m.sign[2] < 0.0 {
+                    m.min_rad[2]
+                } else {
+                    m.max_rad[2]
+                }
+            ]
+        );
     }
 
     #[test]
