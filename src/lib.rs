@@ -10,6 +10,7 @@
 
 pub mod evaluate;
 pub mod filters;
+pub mod haptics;
 pub mod plot;
 pub mod sim;
 pub mod trace;

@@ -29,6 +29,27 @@ enum Command {
     Predict(PredictArgs),
     /// Run the physics twin headless on a scripted joint trajectory and report what happened.
     Sim(SimArgs),
+    /// Run a haptic device's servo loop on its own: achieved rate, latest state, faults.
+    Haptics(HapticsArgs),
+}
+
+#[derive(Args)]
+struct HapticsArgs {
+    /// `omni` (OpenHaptics: libHD from --libhd or TELETWIN_LIBHD) or `replay:FILE` (a trace).
+    #[arg(long, default_value = "omni")]
+    device: String,
+    /// Path of OpenHaptics' libHD.so (default: $TELETWIN_LIBHD).
+    #[arg(long)]
+    libhd: Option<PathBuf>,
+    /// Seconds to run.
+    #[arg(long, default_value_t = 5.0)]
+    duration: f64,
+    /// Record the device's trace to this CSV (t,q1,q2,q3,x,y,z,buttons).
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Servo rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
 }
 
 #[derive(Args)]
@@ -85,12 +106,100 @@ struct PredictArgs {
     print_config: bool,
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Predict(a) => predict(a),
         Command::Sim(a) => sim(a),
+        Command::Haptics(a) => haptics(a),
     }
+}
+
+fn haptics(a: HapticsArgs) -> Result<()> {
+    use teletwin::haptics::openhaptics::OpenHaptics;
+    use teletwin::haptics::replay::Replay;
+    use teletwin::haptics::servo::ServoLoop;
+    use teletwin::haptics::{ForceClamp, HapticDevice, Recorder};
+    if !(a.duration.is_finite() && a.duration > 0.0 && a.rate_hz.is_finite() && a.rate_hz >= 1.0) {
+        bail!("--duration must be > 0 and --rate-hz >= 1");
+    }
+    let device: Box<dyn HapticDevice> = if a.device == "omni" {
+        let path = OpenHaptics::library_path(a.libhd.as_deref())?;
+        Box::new(ForceClamp::new(OpenHaptics::open(&path)?))
+    } else if let Some(file) = a.device.strip_prefix("replay:") {
+        Box::new(Replay::from_file(Path::new(file))?)
+    } else {
+        bail!(
+            "unknown --device `{}`: use `omni` or `replay:FILE`",
+            a.device
+        );
+    };
+    let caps = device.capabilities();
+    if caps.force_output {
+        println!(
+            "{}: max force {:.2} N, continuous {:.2} N (every command is clamped to it), workspace {:?} m",
+            device.name(),
+            caps.max_force_n,
+            caps.max_continuous_force_n,
+            caps.workspace_m
+        );
+    } else {
+        println!("{}: no force output", device.name());
+    }
+    let device: Box<dyn HapticDevice> = match &a.record {
+        Some(path) => {
+            let f = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+            Box::new(Recorder::new(device, BufWriter::new(f), path.clone()))
+        }
+        None => device,
+    };
+    let servo =
+        ServoLoop::spawn(device, a.rate_hz, 4096, 0.05).context("starting the servo thread")?;
+    let mut samples = 0usize;
+    let mut last = None;
+    let mut faults = Vec::new();
+    while servo.now() < a.duration {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let s = servo.drain_samples();
+        samples += s.len();
+        if let Some(x) = s.last() {
+            last = Some(*x);
+        }
+        faults.extend(servo.drain_faults());
+    }
+    let elapsed = servo.now();
+    let stats = servo.stop();
+    println!(
+        "servo loop: {} ticks in {:.3} s ({:.0} Hz, asked {:.0} Hz), {} samples, {} faults",
+        stats.ticks,
+        elapsed,
+        stats.ticks as f64 / elapsed,
+        a.rate_hz,
+        samples,
+        stats.faults
+    );
+    if let Some(s) = last {
+        println!(
+            "latest: device t {:.3} s, joints [{:.4} {:.4} {:.4}] rad, gimbal [{:.4} {:.4} {:.4}] rad, stylus [{:.4} {:.4} {:.4}] m, buttons {:#04b}",
+            s.device_t, s.joints[0], s.joints[1], s.joints[2], s.gimbal[0], s.gimbal[1], s.gimbal[2], s.stylus_m[0], s.stylus_m[1], s.stylus_m[2], s.buttons
+        );
+    }
+    for f in faults.iter().take(10) {
+        println!("fault at {:.3} s: {}", f.t, f.message);
+    }
+    if let Some(p) = &a.record {
+        println!("recorded to {}", p.display());
+    }
+    Ok(())
 }
 
 fn sim(a: SimArgs) -> Result<()> {

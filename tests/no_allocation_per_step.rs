@@ -1,7 +1,8 @@
 //! Every predictor's `observe` + `predict` allocates nothing once built, counted by a global
-//! allocator wrapper.
+//! allocator wrapper on the test's own thread (the test harness's threads may allocate).
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use teletwin::filters::{self, PredictorConfig, Sample};
@@ -10,16 +11,26 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTING.with(|c| c.get()) {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -53,6 +64,7 @@ fn observe_and_predict_allocate_nothing() {
         .collect();
     let mut sink = 0.0;
     let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
     for p in predictors.iter_mut() {
         for s in &samples {
             p.observe(s).unwrap();
@@ -62,6 +74,7 @@ fn observe_and_predict_allocate_nothing() {
         }
         p.restart();
     }
+    COUNTING.with(|c| c.set(false));
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     assert!(sink.is_finite());
     assert_eq!(
