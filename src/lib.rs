@@ -14,3 +14,4 @@ pub mod haptics;
 pub mod plot;
 pub mod sim;
 pub mod trace;
+pub mod trial;

@@ -268,3 +268,26 @@ fn a_cube_carried_by_a_moving_arm_for_10_s_does_not_creep_out() {
     assert!(t.grasped());
     assert!(creep < 0.02, "crept {creep} m in 10 s");
 }
+
+/// Regression: a gripper command given while the arm's targets did not change was never applied
+/// (the servo update was only flagged by arm targets).
+#[test]
+fn the_gripper_obeys_a_command_with_the_arm_at_rest() {
+    let s = scene();
+    let mut t = twin(&s);
+    t.run_until(0.5);
+    t.set_gripper_closed(true);
+    t.run_until(0.8);
+    assert!(
+        (t.gripper_state().q - s.arm.gripper_closed_m).abs() < 1e-3,
+        "{}",
+        t.gripper_state().q
+    );
+    t.set_gripper_closed(false);
+    t.run_until(1.1);
+    assert!(
+        (t.gripper_state().q - s.arm.gripper_open_m).abs() < 1e-3,
+        "{}",
+        t.gripper_state().q
+    );
+}

@@ -14,6 +14,7 @@
 //! its own clock (its servo frames), reported as the state's `device_t`.
 
 pub mod openhaptics;
+pub mod operator;
 pub mod replay;
 pub mod servo;
 pub mod vibration;

@@ -515,11 +515,15 @@ impl Twin {
     /// Command the gripper open (false) or closed (true).
     pub fn set_gripper_closed(&mut self, closed: bool) {
         if let Some(s) = self.servos.get_mut(3) {
-            s.target = if closed {
+            let target = if closed {
                 self.gripper_closed
             } else {
                 self.gripper_open
             };
+            if s.target != target {
+                s.target = target;
+                self.servos_dirty = true;
+            }
         }
     }
 

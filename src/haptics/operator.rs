@@ -1,0 +1,391 @@
+//! A scripted human operator: a model of a person doing the thesis's task (4.1) with the Omni,
+//! who acts only on what the display shows.
+//!
+//! The task is a list of goals in the arm's joint space (reach a pose, close or open the
+//! gripper). The operator moves its hand — the Omni's three joint angles, which the scene's
+//! mapping turns into arm targets — in **minimum-jerk sub-movements** (Flash & Hogan, J.
+//! Neurosci. 1985): x(τ) = x0 + (x1 − x0)(10τ³ − 15τ⁴ + 6τ⁵). Facts it is built on:
+//! - the **primary sub-movement** covers most of the distance and falls slightly short, with an
+//!   endpoint scatter that grows with its amplitude; **corrective sub-movements** follow when
+//!   what is seen is off target (Meyer et al., Psychological Review 1988);
+//! - its duration keeps the **rotational speed roughly constant** (the thesis's instruction),
+//!   T = max(T_min, |Δθ| / ω), with the speed varying from trial to trial;
+//! - a change on the display is acted on after a **visual reaction time** of ≈ 200–250 ms;
+//! - under delay, operators **move and wait**: after a sub-movement they wait until the display
+//!   shows the arm has come to rest, react, then correct (Ferrell 1965; Sheridan & Ferrell 1963),
+//!   so completion time grows by about (number of checks) × delay;
+//! - it presses the grasp button and **waits to see the grasp** before lifting, and waits to see
+//!   the release before leaving.
+//!
+//! Everything random (speed, undershoot, scatter) comes from a seed: the same seed gives the same
+//! operator.
+
+use serde::{Deserialize, Serialize};
+
+use super::{Capabilities, DeviceState, HapticDevice, HapticError};
+use crate::filters::omni;
+use crate::sim::scene::Mapping;
+
+/// Parameters of the operator model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OperatorConfig {
+    /// Visual reaction time, seconds (default: 0.22; 200–250 ms for a change on a display).
+    pub reaction_s: f64,
+    /// Mean rotational speed of the hand's joints during a sub-movement, rad/s (default: 3.0).
+    pub speed_rad_s: f64,
+    /// Trial-to-trial relative spread of that speed (default: 0.1).
+    pub speed_spread: f64,
+    /// Shortest sub-movement, seconds (default: 0.15).
+    pub min_move_s: f64,
+    /// Mean fraction of the distance the primary sub-movement falls short (default: 0.05).
+    pub undershoot: f64,
+    /// Endpoint scatter, relative to the amplitude, standard deviation (default: 0.04).
+    pub scatter: f64,
+    /// Largest arm-joint error the operator accepts as "on target", radians (default: 0.015,
+    /// about 4 mm at the gripper).
+    pub tolerance_rad: f64,
+    /// Displayed arm joint speed below which the arm "has come to rest", rad/s (default: 0.1).
+    pub rest_rad_s: f64,
+    /// How long the operator waits to see the arm respond before judging it anyway, seconds
+    /// (default: 2).
+    pub give_up_s: f64,
+    /// Random seed.
+    pub seed: u64,
+}
+
+impl Default for OperatorConfig {
+    fn default() -> Self {
+        OperatorConfig {
+            reaction_s: 0.22,
+            speed_rad_s: 3.0,
+            speed_spread: 0.1,
+            min_move_s: 0.15,
+            undershoot: 0.05,
+            scatter: 0.04,
+            tolerance_rad: 0.015,
+            rest_rad_s: 0.1,
+            give_up_s: 2.0,
+            seed: 1,
+        }
+    }
+}
+
+/// A step of the task.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Goal {
+    /// Bring the arm to these joint angles (base yaw, shoulder, elbow), radians.
+    Reach([f64; 3]),
+    /// Press (true) or release (false) the grasp button, and wait to see the gripper respond.
+    Grip(bool),
+}
+
+/// What the operator sees: the state carried by the last displayed frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shown {
+    /// When it was displayed (loop time), seconds.
+    pub t: f64,
+    /// The arm's joint angles in the frame, radians.
+    pub arm_q: [f64; 3],
+    /// Whether the frame shows the object grasped.
+    pub grasped: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Move {
+    from: [f64; 3],
+    to: [f64; 3],
+    t0: f64,
+    duration: f64,
+}
+
+/// What the operator expects to see after a sub-movement: the displayed arm leaving where it was
+/// when the movement began, by at least half the movement.
+#[derive(Debug, Clone, Copy)]
+struct Expect {
+    from_arm: [f64; 3],
+    amplitude: f64,
+}
+
+/// A small deterministic generator (splitmix64).
+#[derive(Debug, Clone)]
+struct Rng(u64);
+
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    /// A standard normal deviate (Box–Muller).
+    fn normal(&mut self) -> f64 {
+        let u1 = self.uniform().max(1e-300);
+        let u2 = self.uniform();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+}
+
+/// The scripted operator (see the module docs). It is a [`HapticDevice`]: `read` gives its hand's
+/// joint angles and buttons; [`ScriptedOperator::show`] gives it what the display shows.
+#[derive(Debug, Clone)]
+pub struct ScriptedOperator {
+    config: OperatorConfig,
+    mapping: Mapping,
+    goals: Vec<Goal>,
+    goal: usize,
+    hand: [f64; 3],
+    buttons: u32,
+    moving: Option<Move>,
+    /// Sub-movements made for the current goal.
+    attempts: usize,
+    /// Loop time before which the operator does nothing (reacting).
+    busy_until: f64,
+    /// When the current wait for the display began (a movement ended or a button changed).
+    waiting_since: Option<f64>,
+    /// The response the last sub-movement should show, until it has been seen.
+    expect: Option<Expect>,
+    speed: f64,
+    rng: Rng,
+    shown: Option<Shown>,
+    prev_shown: Option<Shown>,
+    done_at: Option<f64>,
+    submovements: usize,
+}
+
+impl ScriptedOperator {
+    /// An operator doing `goals`, its hand starting at `start_hand` (HDAPI angles), its hand →
+    /// arm mapping `mapping`.
+    pub fn new(
+        config: &OperatorConfig,
+        mapping: &Mapping,
+        goals: Vec<Goal>,
+        start_hand: [f64; 3],
+    ) -> Self {
+        let mut rng = Rng(config.seed ^ 0x5DEE_CE66_D1CE_4E5B);
+        let speed = config.speed_rad_s * (1.0 + config.speed_spread * rng.normal()).max(0.3);
+        ScriptedOperator {
+            config: *config,
+            mapping: mapping.clone(),
+            goals,
+            goal: 0,
+            hand: start_hand,
+            buttons: 0,
+            moving: None,
+            attempts: 0,
+            busy_until: 0.0,
+            waiting_since: None,
+            expect: None,
+            speed,
+            rng,
+            shown: None,
+            prev_shown: None,
+            done_at: None,
+            submovements: 0,
+        }
+    }
+
+    /// The hand angles whose mapping gives `arm` (the inverse of the scene's mapping).
+    pub fn hand_for(&self, arm: &[f64; 3]) -> [f64; 3] {
+        let m = &self.mapping;
+        let mut h = [0.0; 3];
+        for i in 0..3 {
+            h[i] = (arm[i] - m.offset_rad[i]) / (m.sign[i] * m.scale[i]);
+        }
+        h
+    }
+
+    /// Give the operator the frame now on the display.
+    pub fn show(&mut self, shown: Shown) {
+        if let Some(e) = self.expect {
+            let moved = (0..3).fold(0.0f64, |m, i| m.max((shown.arm_q[i] - e.from_arm[i]).abs()));
+            if moved >= 0.5 * e.amplitude {
+                self.expect = None;
+            }
+        }
+        self.prev_shown = self.shown.replace(shown);
+    }
+
+    /// When the operator saw the task done, if it has.
+    pub fn done_at(&self) -> Option<f64> {
+        self.done_at
+    }
+
+    /// Sub-movements made so far.
+    pub fn submovements(&self) -> usize {
+        self.submovements
+    }
+
+    /// The goal being worked on (index), `goals.len()` when done.
+    pub fn goal_index(&self) -> usize {
+        self.goal
+    }
+
+    fn arm_at_rest(&self) -> bool {
+        match (self.prev_shown, self.shown) {
+            (Some(a), Some(b)) if b.t > a.t => {
+                let dt = b.t - a.t;
+                (0..3).all(|i| ((b.arm_q[i] - a.arm_q[i]) / dt).abs() < self.config.rest_rad_s)
+            }
+            _ => false,
+        }
+    }
+
+    /// Plan a sub-movement from the hand's position towards `to`, starting at `t0` (the hand holds
+    /// still until then).
+    fn start_move(&mut self, t0: f64, to: [f64; 3], corrective: bool) {
+        let from = self.hand;
+        let mut end = [0.0; 3];
+        let mut dist: f64 = 0.0;
+        for i in 0..3 {
+            let d = to[i] - from[i];
+            dist = dist.max(d.abs());
+            // The primary sub-movement falls short on average; corrections aim at the error.
+            let short = if corrective {
+                0.0
+            } else {
+                self.config.undershoot * (1.0 + 0.5 * self.rng.normal())
+            };
+            end[i] =
+                from[i] + d * (1.0 - short) + self.config.scatter * d.abs() * self.rng.normal();
+        }
+        let duration = (dist / self.speed).max(self.config.min_move_s);
+        self.moving = Some(Move {
+            from,
+            to: end,
+            t0,
+            duration,
+        });
+        // The arm moves by the mapped amplitude; the operator will look for that response.
+        let m = &self.mapping;
+        let amplitude = (0..3).fold(0.0f64, |a, i| {
+            a.max(((end[i] - from[i]) * m.sign[i] * m.scale[i]).abs())
+        });
+        let from_arm = self
+            .shown
+            .map(|s| s.arm_q)
+            .unwrap_or_else(|| self.mapping.targets(&from));
+        self.expect = Some(Expect {
+            from_arm,
+            amplitude,
+        });
+        self.submovements += 1;
+        self.attempts += 1;
+    }
+
+    fn advance(&mut self, now: f64) {
+        // Carry on with the current sub-movement.
+        if let Some(m) = self.moving {
+            let u = crate::sim::script::min_jerk((now - m.t0) / m.duration);
+            for i in 0..3 {
+                self.hand[i] = m.from[i] + (m.to[i] - m.from[i]) * u;
+            }
+            if now >= m.t0 + m.duration {
+                self.moving = None;
+                self.waiting_since = Some(now);
+            }
+            return;
+        }
+        if now < self.busy_until || self.done_at.is_some() {
+            return;
+        }
+        let Some(goal) = self.goals.get(self.goal).copied() else {
+            self.done_at = Some(now);
+            return;
+        };
+        match goal {
+            Goal::Reach(target) => {
+                if self.attempts == 0 {
+                    // The primary sub-movement needs no look: the operator knows where to go.
+                    let to = self.hand_for(&target);
+                    self.start_move(now, to, false);
+                    return;
+                }
+                // Move and wait: act only once the display has shown the arm respond to the
+                // movement and come to rest (or, if the response never shows, after
+                // `give_up_s`).
+                let Some(shown) = self.shown else { return };
+                let since = self.waiting_since.unwrap_or(now);
+                let responded = self.expect.is_none() || now - since > self.config.give_up_s;
+                if shown.t < since || !responded || !self.arm_at_rest() {
+                    return;
+                }
+                let err: Vec<f64> = (0..3).map(|i| target[i] - shown.arm_q[i]).collect();
+                let worst = err.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+                if worst <= self.config.tolerance_rad {
+                    self.next_goal(now);
+                } else {
+                    // React, then correct by the error seen, carried back to the hand: the
+                    // corrective sub-movement starts one reaction time from now.
+                    let m = &self.mapping;
+                    let mut to = self.hand;
+                    for i in 0..3 {
+                        to[i] += err[i] / (m.sign[i] * m.scale[i]);
+                    }
+                    self.waiting_since = None;
+                    self.start_move(now + self.config.reaction_s, to, true);
+                }
+            }
+            Goal::Grip(close) => {
+                let want = if close { 1 } else { 0 };
+                if self.buttons != want {
+                    self.buttons = want;
+                    self.waiting_since = Some(now);
+                    return;
+                }
+                let Some(shown) = self.shown else { return };
+                let since = self.waiting_since.unwrap_or(now);
+                if shown.t >= since && shown.grasped == close {
+                    self.next_goal(now);
+                }
+            }
+        }
+    }
+
+    fn next_goal(&mut self, now: f64) {
+        self.goal += 1;
+        self.attempts = 0;
+        self.waiting_since = None;
+        // A goal reached as expected continues the planned sequence at once (people chain planned
+        // movements); only a correction waits out the reaction time.
+        self.busy_until = now;
+        if self.goal >= self.goals.len() {
+            self.done_at = Some(now);
+        }
+    }
+}
+
+impl HapticDevice for ScriptedOperator {
+    fn name(&self) -> &str {
+        "scripted"
+    }
+
+    fn capabilities(&self) -> Capabilities {
+        Capabilities {
+            max_force_n: 3.3,
+            max_continuous_force_n: 0.88,
+            workspace_m: [-0.08, -0.06, -0.035, 0.08, 0.06, 0.035],
+            force_output: false,
+        }
+    }
+
+    fn read(&mut self, now: f64) -> Result<DeviceState, HapticError> {
+        self.advance(now);
+        Ok(DeviceState {
+            t: now,
+            device_t: now,
+            joints: self.hand,
+            gimbal: [0.0; 3],
+            stylus_m: omni::forward_kinematics(&self.hand),
+            buttons: self.buttons,
+        })
+    }
+
+    fn command_force(&mut self, _force_n: [f64; 3]) -> Result<(), HapticError> {
+        Ok(())
+    }
+}

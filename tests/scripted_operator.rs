@@ -1,0 +1,67 @@
+//! The scripted operator does the thesis's pick-and-place task on the physics twin through a
+//! delayed link (state mode): it completes it without latency, and without prediction latency
+//! slows it by more than the latency itself (move and wait, thesis Table 2).
+
+use std::path::Path;
+
+use teletwin::sim::{Model, Scene};
+use teletwin::trial::{run_trial, TrialConfig, TrialResult};
+
+fn trial(latency_ms: f64, filter: &str, seed: u64) -> TrialResult {
+    let scene =
+        Scene::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/pick_place.toml"))
+            .unwrap();
+    let model = Model::from_file(&scene.urdf_path()).unwrap();
+    let mut cfg = TrialConfig {
+        latency_ms,
+        filter: filter.into(),
+        ..Default::default()
+    };
+    cfg.operator.seed = seed;
+    run_trial(&scene, &model, &cfg).unwrap()
+}
+
+#[test]
+fn completes_the_task_without_latency() {
+    for seed in 1..=3 {
+        let r = trial(0.0, "hold", seed);
+        let t = r
+            .completion_s
+            .unwrap_or_else(|| panic!("seed {seed} did not finish: {:?}", r.events));
+        println!("seed {seed}: {t:.2} s, {} sub-movements", r.submovements);
+        assert!(r.success, "seed {seed}: object not in the target");
+        // The thesis's operator took about 2.85 s; ours waits to see each pose reached.
+        assert!((2.5..6.0).contains(&t), "seed {seed}: {t} s");
+    }
+}
+
+#[test]
+fn latency_without_prediction_costs_more_than_the_latency() {
+    let base = trial(0.0, "hold", 2).completion_s.unwrap();
+    let mut prev = base;
+    for latency in [200.0, 400.0, 800.0] {
+        let r = trial(latency, "hold", 2);
+        let t = r.completion_s.unwrap();
+        println!(
+            "{latency} ms: {t:.2} s (+{:.2} s), success {}",
+            t - base,
+            r.success
+        );
+        assert!(r.success);
+        assert!(t > prev, "{latency} ms: {t} s is not slower than {prev} s");
+        assert!(
+            t - base > latency / 1000.0,
+            "{latency} ms: deviation {} s",
+            t - base
+        );
+        prev = t;
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_trial() {
+    let (a, b) = (trial(200.0, "hold", 7), trial(200.0, "hold", 7));
+    assert_eq!(a, b);
+    let c = trial(200.0, "hold", 8);
+    assert_ne!(a.completion_s, c.completion_s);
+}
