@@ -31,6 +31,36 @@ enum Command {
     Sim(SimArgs),
     /// Run a haptic device's servo loop on its own: achieved rate, latest state, faults.
     Haptics(HapticsArgs),
+    /// Automated pick-and-place trials with the scripted operator (thesis Table 2), state mode.
+    Trials(TrialsArgs),
+}
+
+#[derive(Args)]
+struct TrialsArgs {
+    /// The scene file.
+    #[arg(long, default_value = "scenes/pick_place.toml")]
+    scene: PathBuf,
+    /// Latencies, milliseconds, comma-separated.
+    #[arg(long, default_value = "0,200,400,800", value_delimiter = ',')]
+    latency_ms: Vec<f64>,
+    /// Predictors, comma-separated (`hold` = no prediction).
+    #[arg(long, default_value = "hold,sg-lkf,sg-ukf")]
+    filter: String,
+    /// Trials per predictor × latency (thesis: 10).
+    #[arg(long, default_value_t = 10)]
+    repeats: usize,
+    /// Seed of the first repeat.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Worker threads (default: the number of cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Predictor configuration (TOML).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Write summary.json, trials.csv and summary.md here.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -121,7 +151,68 @@ fn run(cli: Cli) -> Result<()> {
         Command::Predict(a) => predict(a),
         Command::Sim(a) => sim(a),
         Command::Haptics(a) => haptics(a),
+        Command::Trials(a) => trials(a),
     }
+}
+
+fn trials(a: TrialsArgs) -> Result<()> {
+    use teletwin::sim::{Model, Scene};
+    use teletwin::trial::{self, TrialConfig};
+    let scene = Scene::from_file(&a.scene)?;
+    let model = Model::from_file(&scene.urdf_path())?;
+    let names = filters::parse_names(&a.filter)?;
+    if a.repeats == 0 || a.latency_ms.iter().any(|l| !(l.is_finite() && *l >= 0.0)) {
+        bail!("--repeats must be >= 1 and --latency-ms values >= 0");
+    }
+    let base = TrialConfig {
+        predictors: load_config(a.config.as_deref())?,
+        ..TrialConfig::default()
+    };
+    let threads = a.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let started = std::time::Instant::now();
+    let spec = trial::SweepSpec {
+        filters: names,
+        latencies_ms: a.latency_ms.clone(),
+        repeats: a.repeats,
+        seed: a.seed,
+        threads,
+    };
+    let (rows, all) = trial::sweep(&scene, &model, &base, &spec)?;
+    println!(
+        "{} trials (state mode: the displayed state crosses the delayed link without pixels) in {:.1} s on {threads} threads\n",
+        all.len(),
+        started.elapsed().as_secs_f64()
+    );
+    print!("{}", trial::markdown_table(&rows));
+    if let Some(out) = &a.out {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let f = File::create(out.join("summary.json")).context("creating summary.json")?;
+        serde_json::to_writer_pretty(BufWriter::new(f), &rows).context("writing summary.json")?;
+        std::fs::write(out.join("summary.md"), trial::markdown_table(&rows))
+            .context("writing summary.md")?;
+        let mut csv = String::from("filter,latency_ms,seed,completion_ms,success,submovements,frames,sse_deg2,compute_ms\n");
+        for run in &all {
+            let (f, l, seed, r) = (&run.filter, run.latency_ms, run.seed, &run.result);
+            csv.push_str(&format!(
+                "{f},{l},{seed},{},{},{},{},{},{}\n",
+                r.completion_s
+                    .map(|t| format!("{:.0}", t * 1e3))
+                    .unwrap_or_default(),
+                r.success,
+                r.submovements,
+                r.frames,
+                r.sse_deg2,
+                r.compute_ms
+            ));
+        }
+        std::fs::write(out.join("trials.csv"), csv).context("writing trials.csv")?;
+        println!("\nwrote {}", out.display());
+    }
+    Ok(())
 }
 
 fn haptics(a: HapticsArgs) -> Result<()> {

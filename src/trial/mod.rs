@@ -14,6 +14,8 @@
 //!    the latency); the operator sees each frame when it arrives.
 //!
 //! The task is done when the operator sees the arm back home after releasing the object.
+//! [`sweep`] runs many trials in parallel and tabulates them as thesis Table 2
+//! (`teletwin trials`).
 
 use std::collections::VecDeque;
 
@@ -85,6 +87,9 @@ pub struct TrialResult {
     pub submovements: usize,
     /// Frames displayed.
     pub frames: usize,
+    /// Wall time spent in the predictor's observe and predict calls, milliseconds (thesis
+    /// Table 4; a measurement of the computer, not part of the simulated loop).
+    pub compute_ms: f64,
     /// What happened, in time order: (sim time, event).
     pub events: Vec<(f64, String)>,
     /// Σ over displayed frames of the squared difference between the hand angles the display
@@ -190,6 +195,7 @@ pub fn run_trial(
     let mut grasp_seen = 0;
     let mut contacts_seen = 0;
     let mut buttons_seen = 0;
+    let mut compute = std::time::Duration::ZERO;
     while done.is_none() {
         let t = k as f64 * DT;
         if t > cfg.timeout_s {
@@ -202,8 +208,10 @@ pub fn run_trial(
         }
         if t + 1e-9 >= next_up {
             next_up += frame;
+            let started = std::time::Instant::now();
             predictor.observe(&Sample::new(t, hand.joints))?;
             let q = predictor.predict(horizon);
+            compute += started.elapsed();
             uplink.push_back((t + up_delay, q, hand.buttons));
         }
         while uplink.front().is_some_and(|m| m.0 <= t + 1e-9) {
@@ -291,7 +299,218 @@ pub fn run_trial(
         success,
         submovements: op.submovements(),
         frames,
+        compute_ms: compute.as_secs_f64() * 1e3,
         events,
         sse_deg2: sse,
     })
+}
+
+/// One row of the sweep's table: a predictor at a latency over all repeats (thesis Table 2, with
+/// Tables 3 and 4's measures).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SweepRow {
+    /// Predictor.
+    pub filter: String,
+    /// Latency, milliseconds.
+    pub latency_ms: f64,
+    /// Trials run.
+    pub repeats: usize,
+    /// Trials that finished with the object in the target.
+    pub successes: usize,
+    /// Trials that finished at all (the rest timed out).
+    pub finished: usize,
+    /// Mean completion time of the finished trials, milliseconds.
+    pub completion_ms_mean: f64,
+    /// Its standard deviation across repeats, milliseconds.
+    pub completion_ms_sd: f64,
+    /// Mean completion time minus that of the same predictor's 0 ms row (or of hold-last at 0 ms),
+    /// milliseconds (thesis Table 2's "dt").
+    pub deviation_ms: f64,
+    /// Mean SSE per trial between displayed and true hand angles, degree².
+    pub sse_deg2: f64,
+    /// Mean frames displayed per trial.
+    pub frames: f64,
+    /// Mean predictor compute time per trial, milliseconds.
+    pub compute_ms: f64,
+    /// Mean sub-movements per trial.
+    pub submovements: f64,
+}
+
+/// What a sweep runs.
+#[derive(Debug, Clone)]
+pub struct SweepSpec {
+    /// Predictors.
+    pub filters: Vec<String>,
+    /// Latencies, milliseconds.
+    pub latencies_ms: Vec<f64>,
+    /// Trials per predictor × latency.
+    pub repeats: usize,
+    /// Seed of the first repeat; repeat r uses seed + r.
+    pub seed: u64,
+    /// Worker threads.
+    pub threads: usize,
+}
+
+/// One trial of a sweep.
+#[derive(Debug, Clone)]
+pub struct TrialRun {
+    /// Predictor.
+    pub filter: String,
+    /// Latency, milliseconds.
+    pub latency_ms: f64,
+    /// Operator seed.
+    pub seed: u64,
+    /// What it measured.
+    pub result: TrialResult,
+}
+
+/// Run `spec.repeats` trials (seeds `seed`, `seed + 1`, …) for every filter × latency, on
+/// `spec.threads` threads. The same seeds give the same numbers whatever the thread count.
+pub fn sweep(
+    scene: &Scene,
+    model: &Model,
+    base: &TrialConfig,
+    spec: &SweepSpec,
+) -> Result<(Vec<SweepRow>, Vec<TrialRun>), TrialError> {
+    let (filters, latencies_ms, repeats, seed, threads) = (
+        &spec.filters,
+        &spec.latencies_ms,
+        spec.repeats,
+        spec.seed,
+        spec.threads,
+    );
+    let mut jobs = Vec::new();
+    for f in filters {
+        for &l in latencies_ms {
+            for r in 0..repeats as u64 {
+                jobs.push((f.clone(), l, seed + r));
+            }
+        }
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results: std::sync::Mutex<Vec<Option<Result<TrialResult, TrialError>>>> =
+        std::sync::Mutex::new((0..jobs.len()).map(|_| None).collect());
+    std::thread::scope(|s| {
+        for _ in 0..threads.max(1) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some((f, l, sd)) = jobs.get(i) else { break };
+                let mut cfg = base.clone();
+                cfg.filter = f.clone();
+                cfg.latency_ms = *l;
+                cfg.operator.seed = *sd;
+                let r = run_trial(scene, model, &cfg);
+                if let Ok(mut v) = results.lock() {
+                    v[i] = Some(r);
+                }
+            });
+        }
+    });
+    let results = results
+        .into_inner()
+        .map_err(|_| TrialError::Plan("a trial thread panicked".into()))?;
+    let mut all = Vec::with_capacity(jobs.len());
+    for ((filter, latency_ms, seed), r) in jobs.into_iter().zip(results) {
+        let result = r.ok_or_else(|| TrialError::Plan("a trial did not run".into()))??;
+        all.push(TrialRun {
+            filter,
+            latency_ms,
+            seed,
+            result,
+        });
+    }
+    let mut rows: Vec<SweepRow> = Vec::new();
+    for f in filters {
+        for &l in latencies_ms {
+            let trials: Vec<&TrialResult> = all
+                .iter()
+                .filter(|x| &x.filter == f && x.latency_ms == l)
+                .map(|x| &x.result)
+                .collect();
+            let times: Vec<f64> = trials
+                .iter()
+                .filter_map(|r| r.completion_s)
+                .map(|t| t * 1e3)
+                .collect();
+            let n = trials.len().max(1) as f64;
+            let mean = if times.is_empty() {
+                f64::NAN
+            } else {
+                times.iter().sum::<f64>() / times.len() as f64
+            };
+            let sd = if times.len() > 1 {
+                (times.iter().map(|t| (t - mean).powi(2)).sum::<f64>() / (times.len() - 1) as f64)
+                    .sqrt()
+            } else {
+                0.0
+            };
+            rows.push(SweepRow {
+                filter: f.clone(),
+                latency_ms: l,
+                repeats: trials.len(),
+                successes: trials
+                    .iter()
+                    .filter(|r| r.success && r.completion_s.is_some())
+                    .count(),
+                finished: times.len(),
+                completion_ms_mean: mean,
+                completion_ms_sd: sd,
+                deviation_ms: f64::NAN,
+                sse_deg2: trials.iter().map(|r| r.sse_deg2).sum::<f64>() / n,
+                frames: trials.iter().map(|r| r.frames as f64).sum::<f64>() / n,
+                compute_ms: trials.iter().map(|r| r.compute_ms).sum::<f64>() / n,
+                submovements: trials.iter().map(|r| r.submovements as f64).sum::<f64>() / n,
+            });
+        }
+    }
+    // Deviation from the no-latency time: the hold-last 0 ms row if there is one, else the
+    // predictor's own lowest latency.
+    let reference = rows
+        .iter()
+        .find(|r| r.filter == "hold" && r.latency_ms == 0.0)
+        .map(|r| r.completion_ms_mean);
+    let own: Vec<(String, f64)> = filters
+        .iter()
+        .filter_map(|f| {
+            rows.iter()
+                .filter(|r| &r.filter == f)
+                .min_by(|a, b| a.latency_ms.total_cmp(&b.latency_ms))
+                .map(|r| (f.clone(), r.completion_ms_mean))
+        })
+        .collect();
+    for r in &mut rows {
+        let base = reference.or_else(|| own.iter().find(|(f, _)| *f == r.filter).map(|x| x.1));
+        r.deviation_ms = base.map(|b| r.completion_ms_mean - b).unwrap_or(f64::NAN);
+    }
+    Ok((rows, all))
+}
+
+/// The sweep as thesis Table 2 (Markdown), with success rates and Tables 3–4's measures.
+pub fn markdown_table(rows: &[SweepRow]) -> String {
+    let mut s = String::from(
+        "| latency | filter | completion (ms) | ± sd | deviation (ms) | success | sub-movements | SSE/trial (deg²) | compute/trial (ms) |\n|---:|---|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    let ms = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.0}")
+        } else {
+            "–".into()
+        }
+    };
+    for r in rows {
+        s.push_str(&format!(
+            "| {} ms | {} | {} | {} | {} | {}/{} | {:.1} | {:.0} | {:.3} |\n",
+            r.latency_ms,
+            r.filter,
+            ms(r.completion_ms_mean),
+            ms(r.completion_ms_sd),
+            ms(r.deviation_ms),
+            r.successes,
+            r.repeats,
+            r.submovements,
+            r.sse_deg2,
+            r.compute_ms
+        ));
+    }
+    s
 }
