@@ -60,7 +60,10 @@ fn latency_without_prediction_costs_more_than_the_latency() {
 
 #[test]
 fn the_same_seed_gives_the_same_trial() {
-    let (a, b) = (trial(200.0, "hold", 7), trial(200.0, "hold", 7));
+    let (mut a, mut b) = (trial(200.0, "hold", 7), trial(200.0, "hold", 7));
+    // The predictor's compute time is wall time, the one thing allowed to differ.
+    a.compute_ms = 0.0;
+    b.compute_ms = 0.0;
     assert_eq!(a, b);
     let c = trial(200.0, "hold", 8);
     assert_ne!(a.completion_s, c.completion_s);
