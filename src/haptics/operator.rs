@@ -50,6 +50,11 @@ pub struct OperatorConfig {
     /// How long the operator waits to see the arm respond before judging it anyway, seconds
     /// (default: 2).
     pub give_up_s: f64,
+    /// Corrective sub-movements per goal before the operator accepts the pose (default: 4).
+    pub max_corrections: usize,
+    /// Largest offset of the hand from the target's hand position that corrections may build up,
+    /// radians (default: 0.1).
+    pub max_offset_rad: f64,
     /// Random seed.
     pub seed: u64,
 }
@@ -66,6 +71,8 @@ impl Default for OperatorConfig {
             tolerance_rad: 0.015,
             rest_rad_s: 0.1,
             give_up_s: 2.0,
+            max_corrections: 4,
+            max_offset_rad: 0.1,
             seed: 1,
         }
     }
@@ -321,10 +328,20 @@ impl ScriptedOperator {
                 } else {
                     // React, then correct by the error seen, carried back to the hand: the
                     // corrective sub-movement starts one reaction time from now.
+                    if self.attempts > self.config.max_corrections {
+                        // Good enough: people accept a pose they cannot improve.
+                        self.next_goal(now);
+                        return;
+                    }
                     let m = &self.mapping;
+                    let aim = self.hand_for(&target);
                     let mut to = self.hand;
                     for i in 0..3 {
-                        to[i] += err[i] / (m.sign[i] * m.scale[i]);
+                        // Never wander more than `max_offset_rad` from where the target should be:
+                        // an arm that does not follow (blocked, lagging) must not wind the hand up.
+                        let off = self.config.max_offset_rad;
+                        to[i] = (to[i] + err[i] / (m.sign[i] * m.scale[i]))
+                            .clamp(aim[i] - off, aim[i] + off);
                     }
                     self.waiting_since = None;
                     self.start_move(now + self.config.reaction_s, to, true);
@@ -339,7 +356,12 @@ impl ScriptedOperator {
                 }
                 let Some(shown) = self.shown else { return };
                 let since = self.waiting_since.unwrap_or(now);
-                if shown.t >= since && shown.grasped == close {
+                // Carry on once the display shows the gripper's effect, or, if it never does (the
+                // object was knocked away), after `give_up_s`: the trial then fails honestly
+                // instead of waiting for ever.
+                if (shown.t >= since && shown.grasped == close)
+                    || now - since > self.config.give_up_s
+                {
                     self.next_goal(now);
                 }
             }
