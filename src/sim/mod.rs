@@ -5,6 +5,7 @@
 //! link poses. The rapier multibody, motors, gripper contacts and scenes build on it.
 
 pub mod ik;
+pub mod mesh;
 pub mod physics;
 pub mod scene;
 pub mod script;

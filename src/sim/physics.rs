@@ -5,7 +5,8 @@
 //! `<inertial>` (colliders carry no density, so the geometry never changes the mass); links on
 //! fixed joints ride on their parent's body, their masses summed; every `<collision>` becomes a
 //! collider attached to its link's body (boxes, cylinders, spheres, capsules; URDF
-//! cylinders and capsules lie along z, rapier's along y, so they are turned). The root link is
+//! cylinders and capsules lie along z, rapier's along y, so they are turned; a mesh becomes the
+//! convex hull of its vertices, [`super::mesh`]). The root link is
 //! fixed at the scene's base pose. Every URDF joint becomes a multibody joint whose frames put its
 //! free axis (rapier's local x) on the URDF axis: revolute and prismatic joints with their
 //! limits. Contacts between jointed links are off. A `<mimic>` joint becomes a
@@ -51,11 +52,13 @@ pub enum PhysicsError {
     /// The scene names a joint the URDF lacks, or one of the wrong kind.
     #[error("scene: arm joint `{0}` is not a revolute or prismatic joint of the URDF")]
     NoSuchJoint(String),
-    /// A link's collision mesh cannot be simulated yet.
-    #[error("link `{link}`: mesh collision geometry is not supported by the physics twin (use primitives)")]
+    /// A link's collision mesh cannot be read or has no volume.
+    #[error("link `{link}`: collision mesh: {message}")]
     MeshCollision {
         /// The link.
         link: String,
+        /// What is wrong.
+        message: String,
     },
     /// rapier refused a joint.
     #[error("joint `{0}`: rapier could not insert it into the multibody")]
@@ -310,10 +313,21 @@ impl Twin {
                         c.pose,
                     ),
                     Shape::Sphere(r) => (ColliderBuilder::ball(*r as f32), c.pose),
-                    Shape::Mesh { .. } => {
-                        return Err(PhysicsError::MeshCollision {
+                    Shape::Mesh { path, scale } => {
+                        let err = |message: String| PhysicsError::MeshCollision {
                             link: link.name.clone(),
-                        })
+                            message,
+                        };
+                        let v =
+                            super::mesh::vertices(path, *scale).map_err(|e| err(e.to_string()))?;
+                        let pts: Vec<Vec3> = v
+                            .iter()
+                            .map(|p| Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32))
+                            .collect();
+                        let hull = ColliderBuilder::convex_hull(&pts).ok_or_else(|| {
+                            err(format!("{}: the vertices span no volume", path.display()))
+                        })?;
+                        (hull, c.pose)
                     }
                 };
                 let is_finger = finger_links.contains(&li);
