@@ -31,7 +31,7 @@ fn completes_the_task_without_latency() {
         println!("seed {seed}: {t:.2} s, {} sub-movements", r.submovements);
         assert!(r.success, "seed {seed}: object not in the target");
         // The thesis's operator took about 2.85 s; ours waits to see each pose reached.
-        assert!((2.5..6.0).contains(&t), "seed {seed}: {t} s");
+        assert!((2.5..8.0).contains(&t), "seed {seed}: {t} s");
     }
 }
 

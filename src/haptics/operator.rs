@@ -47,6 +47,9 @@ pub struct OperatorConfig {
     pub tolerance_rad: f64,
     /// Displayed arm joint speed below which the arm "has come to rest", rad/s (default: 0.1).
     pub rest_rad_s: f64,
+    /// How long the displayed arm must look still to be judged at rest, seconds (default: 0.15;
+    /// seeing that something has stopped takes a moment).
+    pub rest_dwell_s: f64,
     /// How long the operator waits to see the arm respond before judging it anyway, seconds
     /// (default: 2).
     pub give_up_s: f64,
@@ -70,6 +73,7 @@ impl Default for OperatorConfig {
             scatter: 0.04,
             tolerance_rad: 0.015,
             rest_rad_s: 0.1,
+            rest_dwell_s: 0.15,
             give_up_s: 2.0,
             max_corrections: 4,
             max_offset_rad: 0.1,
@@ -159,7 +163,8 @@ pub struct ScriptedOperator {
     speed: f64,
     rng: Rng,
     shown: Option<Shown>,
-    prev_shown: Option<Shown>,
+    /// Since when (display time) the displayed arm has looked still.
+    still_since: Option<f64>,
     done_at: Option<f64>,
     submovements: usize,
 }
@@ -190,7 +195,7 @@ impl ScriptedOperator {
             speed,
             rng,
             shown: None,
-            prev_shown: None,
+            still_since: None,
             done_at: None,
             submovements: 0,
         }
@@ -214,7 +219,18 @@ impl ScriptedOperator {
                 self.expect = None;
             }
         }
-        self.prev_shown = self.shown.replace(shown);
+        // The arm looks still while its displayed speed stays below `rest_rad_s`; a brief slow
+        // moment (the turn of an overshoot) does not count until it has lasted the dwell time.
+        let still = self.shown.filter(|p| shown.t > p.t).is_some_and(|p| {
+            let dt = shown.t - p.t;
+            (0..3).all(|i| ((shown.arm_q[i] - p.arm_q[i]) / dt).abs() < self.config.rest_rad_s)
+        });
+        if !still {
+            self.still_since = None;
+        } else if self.still_since.is_none() {
+            self.still_since = self.shown.map(|p| p.t);
+        }
+        self.shown = Some(shown);
     }
 
     /// When the operator saw the task done, if it has.
@@ -232,14 +248,12 @@ impl ScriptedOperator {
         self.goal
     }
 
+    /// Whether the display has shown the arm still for the dwell time.
     fn arm_at_rest(&self) -> bool {
-        match (self.prev_shown, self.shown) {
-            (Some(a), Some(b)) if b.t > a.t => {
-                let dt = b.t - a.t;
-                (0..3).all(|i| ((b.arm_q[i] - a.arm_q[i]) / dt).abs() < self.config.rest_rad_s)
-            }
-            _ => false,
-        }
+        self.still_since.is_some_and(|t0| {
+            self.shown
+                .is_some_and(|s| s.t - t0 >= self.config.rest_dwell_s)
+        })
     }
 
     /// Plan a sub-movement from the hand's position towards `to`, starting at `t0` (the hand holds
