@@ -10,7 +10,7 @@
 //! `HDCallbackCode (*)(void *)` returning `HD_CALLBACK_DONE` (0) or `HD_CALLBACK_CONTINUE` (1)
 //! (hdScheduler.h).
 //!
-//! **The servo loop.** `hdScheduleAsynchronous` runs [`servo_callback`] on libHD's 1 kHz servo
+//! **The servo loop.** `hdScheduleAsynchronous` runs `servo_callback` on libHD's 1 kHz servo
 //! thread. Each frame it reads the joint angles, gimbal angles, stylus position (mm → m) and
 //! buttons between `hdBeginFrame` and `hdEndFrame`, writes the commanded force with
 //! `hdSetDoublev(HD_CURRENT_FORCE)`, and checks `hdGetError` after every call. The state and the
