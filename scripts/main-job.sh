@@ -1,13 +1,19 @@
 #!/usr/bin/env bash
 # The main job: evaluate every predictor at the thesis's latencies on the shared real traces
-# (head motion and reach-to-grasp), writing tables, summary.json, CSV and plots to out/predict.
+# (head motion and reach-to-grasp; tables, summary.json, CSV and plots in out/predict), then run the
+# automated pick-and-place trial sweep on the default scene (state mode, thesis Table 2; out/trials).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 data=${TELETWIN_DATA:-../shared/data}
-cargo run --release --quiet -- predict \
+out=${1:-out}
+cargo build --release --quiet
+target/release/teletwin predict \
   --trace "$data/multiviewpoint360/user1_quaternion.txt" \
   --trace "$data/multiviewpoint360/user2_quaternion.txt" \
   --trace "$data/multiviewpoint360/user3_quaternion.txt" \
   --trace "$data/kinesis_rtg/rtgData_trials00-34.txt" \
-  --filter all --latency-ms 200,400,800 --fps 24 --out "${1:-out/predict}"
+  --filter all --latency-ms 200,400,800 --fps 24 --out "$out/predict"
+echo
+target/release/teletwin trials --scene scenes/pick_place.toml \
+  --latency-ms 0,200,400,800 --filter hold,sg-lkf,sg-ukf,adaptive --repeats 10 --out "$out/trials"
