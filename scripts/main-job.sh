@@ -16,4 +16,4 @@ target/release/teletwin predict \
   --filter all --latency-ms 200,400,800 --fps 24 --out "$out/predict"
 echo
 target/release/teletwin trials --scene scenes/pick_place.toml \
-  --latency-ms 0,200,400,800 --filter hold,sg-lkf,sg-ukf,adaptive --repeats 10 --out "$out/trials"
+  --latency-ms 0,200,400,800 --filter hold,lkf,sg-lkf,sg-ukf,adaptive --repeats 10 --out "$out/trials"

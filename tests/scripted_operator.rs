@@ -68,3 +68,38 @@ fn the_same_seed_gives_the_same_trial() {
     let c = trial(200.0, "hold", 8);
     assert_ne!(a.completion_s, c.completion_s);
 }
+
+fn mean_completion(
+    latency_ms: f64,
+    filter: &str,
+    seeds: std::ops::RangeInclusive<u64>,
+) -> (f64, usize) {
+    let runs: Vec<TrialResult> = seeds.map(|s| trial(latency_ms, filter, s)).collect();
+    let ok = runs.iter().filter(|r| r.success).count();
+    let t: f64 = runs
+        .iter()
+        .map(|r| r.completion_s.unwrap_or(f64::INFINITY))
+        .sum::<f64>()
+        / runs.len() as f64;
+    (t, ok)
+}
+
+#[test]
+fn prediction_wins_back_time() {
+    // Thesis Table 2: the LKF wins back time at 200 ms; our adaptive predictor at every latency,
+    // without losing a grasp.
+    let (hold200, _) = mean_completion(200.0, "hold", 1..=5);
+    let (lkf200, lkf_ok) = mean_completion(200.0, "lkf", 1..=5);
+    println!("200 ms: hold {hold200:.2} s, lkf {lkf200:.2} s");
+    assert!(lkf200 < hold200 && lkf_ok == 5);
+    for latency in [200.0, 400.0, 800.0] {
+        let (hold, _) = mean_completion(latency, "hold", 1..=5);
+        let (ours, ok) = mean_completion(latency, "adaptive", 1..=5);
+        println!("{latency} ms: hold {hold:.2} s, adaptive {ours:.2} s ({ok}/5 placed)");
+        assert!(
+            ours < hold,
+            "{latency} ms: adaptive {ours} s vs hold {hold} s"
+        );
+        assert_eq!(ok, 5);
+    }
+}

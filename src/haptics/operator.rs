@@ -58,6 +58,10 @@ pub struct OperatorConfig {
     /// Largest offset of the hand from the target's hand position that corrections may build up,
     /// radians (default: 0.1).
     pub max_offset_rad: f64,
+    /// Velocity profile of the sub-movements (default: minimum jerk).
+    pub profile: Profile,
+    /// Ramp fraction of the constant-speed profile (default: 0.15).
+    pub ramp: f64,
     /// Random seed.
     pub seed: u64,
 }
@@ -77,8 +81,37 @@ impl Default for OperatorConfig {
             give_up_s: 2.0,
             max_corrections: 4,
             max_offset_rad: 0.1,
+            profile: Profile::MinimumJerk,
+            ramp: 0.15,
             seed: 1,
         }
+    }
+}
+
+/// The velocity profile of a sub-movement.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Profile {
+    /// Minimum jerk (Flash & Hogan 1985): the natural shape of a point-to-point movement.
+    MinimumJerk,
+    /// Constant speed between short ramps: the thesis's instruction to "keep the rotational
+    /// speed constant".
+    ConstantSpeed,
+}
+
+/// Position fraction at time fraction τ of a trapezoidal velocity profile whose acceleration and
+/// deceleration ramps each take `ramp` of the duration.
+pub fn constant_speed(tau: f64, ramp: f64) -> f64 {
+    let t = tau.clamp(0.0, 1.0);
+    let r = ramp.clamp(1e-6, 0.5);
+    let v = 1.0 / (1.0 - r); // peak speed, so that the area is 1
+    if t < r {
+        0.5 * v * t * t / r
+    } else if t <= 1.0 - r {
+        0.5 * v * r + v * (t - r)
+    } else {
+        let d = 1.0 - t;
+        1.0 - 0.5 * v * d * d / r
     }
 }
 
@@ -301,7 +334,11 @@ impl ScriptedOperator {
     fn advance(&mut self, now: f64) {
         // Carry on with the current sub-movement.
         if let Some(m) = self.moving {
-            let u = crate::sim::script::min_jerk((now - m.t0) / m.duration);
+            let tau = (now - m.t0) / m.duration;
+            let u = match self.config.profile {
+                Profile::MinimumJerk => crate::sim::script::min_jerk(tau),
+                Profile::ConstantSpeed => constant_speed(tau, self.config.ramp),
+            };
             for i in 0..3 {
                 self.hand[i] = m.from[i] + (m.to[i] - m.from[i]) * u;
             }
@@ -326,22 +363,24 @@ impl ScriptedOperator {
                     self.start_move(now, to, false);
                     return;
                 }
-                // Move and wait: act only once the display has shown the arm respond to the
-                // movement and come to rest (or, if the response never shows, after
-                // `give_up_s`).
                 let Some(shown) = self.shown else { return };
                 let since = self.waiting_since.unwrap_or(now);
+                let err: Vec<f64> = (0..3).map(|i| target[i] - shown.arm_q[i]).collect();
+                let worst = err.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+                // Seeing the arm arrive — on a frame shown after the hand stopped — is enough to
+                // go on: the operator does not wait for it to settle when it is where it should be.
+                if shown.t >= since && worst <= self.config.tolerance_rad {
+                    self.next_goal(now);
+                    return;
+                }
+                // Otherwise move and wait: act only once the display has shown the arm respond to
+                // the movement and come to rest (or, if the response never shows, after
+                // `give_up_s`), then correct.
                 let responded = self.expect.is_none() || now - since > self.config.give_up_s;
                 if shown.t < since || !responded || !self.arm_at_rest() {
                     return;
                 }
-                let err: Vec<f64> = (0..3).map(|i| target[i] - shown.arm_q[i]).collect();
-                let worst = err.iter().fold(0.0f64, |m, e| m.max(e.abs()));
-                if worst <= self.config.tolerance_rad {
-                    self.next_goal(now);
-                } else {
-                    // React, then correct by the error seen, carried back to the hand: the
-                    // corrective sub-movement starts one reaction time from now.
+                {
                     if self.attempts > self.config.max_corrections {
                         // Good enough: people accept a pose they cannot improve.
                         self.next_goal(now);
@@ -423,5 +462,30 @@ impl HapticDevice for ScriptedOperator {
 
     fn command_force(&mut self, _force_n: [f64; 3]) -> Result<(), HapticError> {
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constant_speed_profile_is_a_trapezoid() {
+        assert_eq!(constant_speed(0.0, 0.15), 0.0);
+        assert!((constant_speed(1.0, 0.15) - 1.0).abs() < 1e-12);
+        assert!((constant_speed(0.5, 0.15) - 0.5).abs() < 1e-12);
+        // Constant speed in the middle: equal steps.
+        let (a, b, c) = (
+            constant_speed(0.3, 0.15),
+            constant_speed(0.4, 0.15),
+            constant_speed(0.5, 0.15),
+        );
+        assert!(((b - a) - (c - b)).abs() < 1e-12);
+        let mut prev = 0.0;
+        for k in 1..=100 {
+            let x = constant_speed(k as f64 / 100.0, 0.15);
+            assert!(x >= prev);
+            prev = x;
+        }
     }
 }
