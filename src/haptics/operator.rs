@@ -11,9 +11,13 @@
 //! - its duration keeps the **rotational speed roughly constant** (the thesis's instruction),
 //!   T = max(T_min, |Δθ| / ω), with the speed varying from trial to trial;
 //! - a change on the display is acted on after a **visual reaction time** of ≈ 200–250 ms;
-//! - under delay, operators **move and wait**: after a sub-movement they wait until the display
-//!   shows the arm has come to rest, react, then correct (Ferrell 1965; Sheridan & Ferrell 1963),
-//!   so completion time grows by about (number of checks) × delay;
+//! - a sub-movement is done when a frame shown after the hand stopped has the arm on target;
+//!   otherwise, under delay, operators **move and wait**: they wait until the display shows the
+//!   arm still (for a dwell time), react, then correct (Ferrell 1965; Sheridan & Ferrell 1963),
+//!   so completion time grows by about (number of checks) × delay, and a predictor that makes the
+//!   display show the arm arrive sooner wins that time back. (A variant that waited for rest
+//!   before every next step made every predictor lose: a prediction's overshoot at each stop
+//!   only delays the moment the arm looks still.)
 //! - it presses the grasp button and **waits to see the grasp** before lifting, and waits to see
 //!   the release before leaving.
 //!
