@@ -240,12 +240,7 @@ impl ScriptedOperator {
 
     /// The hand angles whose mapping gives `arm` (the inverse of the scene's mapping).
     pub fn hand_for(&self, arm: &[f64; 3]) -> [f64; 3] {
-        let m = &self.mapping;
-        let mut h = [0.0; 3];
-        for i in 0..3 {
-            h[i] = (arm[i] - m.offset_rad[i]) / (m.sign[i] * m.scale[i]);
-        }
-        h
+        self.mapping.hand_for(arm)
     }
 
     /// Give the operator the frame now on the display.

@@ -121,6 +121,16 @@ pub struct Mapping {
 }
 
 impl Mapping {
+    /// The Omni joint angles whose (unclamped) mapping gives the arm joint angles `arm`: the
+    /// inverse of [`Mapping::targets`] within the limits.
+    pub fn hand_for(&self, arm: &[f64; 3]) -> [f64; 3] {
+        let mut h = [0.0; 3];
+        for i in 0..3 {
+            h[i] = (arm[i] - self.offset_rad[i]) / (self.sign[i] * self.scale[i]);
+        }
+        h
+    }
+
     /// Arm joint targets for HDAPI Omni joint angles.
     pub fn targets(&self, omni: &[f64; 3]) -> [f64; 3] {
         let mut t = [0.0; 3];
@@ -313,6 +323,13 @@ impl Scene {
         for i in 0..3 {
             if self.mapping.min_rad[i] > self.mapping.max_rad[i] {
                 return Err(bad("mapping.min_rad", format!("joint {i}: min above max")));
+            }
+            let gain = self.mapping.sign[i] * self.mapping.scale[i];
+            if !(gain.is_finite() && gain != 0.0) {
+                return Err(bad(
+                    "mapping.scale",
+                    format!("joint {i}: sign × scale must be non-zero (got {gain})"),
+                ));
             }
         }
         Ok(())

@@ -175,8 +175,7 @@ pub fn run_trial(
     let mut twin = Twin::new(scene, model)?;
     let goals = task_goals(scene, model)?;
     let mut predictor = filters::build(&cfg.filter, &cfg.predictors)?;
-    let probe = ScriptedOperator::new(&cfg.operator, &scene.mapping, Vec::new(), [0.0; 3]);
-    let start_hand = probe.hand_for(&scene.arm.home_rad);
+    let start_hand = scene.mapping.hand_for(&scene.arm.home_rad);
     let mut op = ScriptedOperator::new(&cfg.operator, &scene.mapping, goals, start_hand);
     let latency = cfg.latency_ms.max(0.0) / 1000.0;
     let up_delay = latency * cfg.uplink_share.clamp(0.0, 1.0);
