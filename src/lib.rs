@@ -15,3 +15,4 @@ pub mod plot;
 pub mod sim;
 pub mod trace;
 pub mod trial;
+pub mod video;

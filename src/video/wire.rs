@@ -1,0 +1,697 @@
+//! The wire format: every datagram between the operator site and the remote site.
+//!
+//! A datagram is at most [`MAX_DATAGRAM`] (1200) bytes: a 40-byte header, the payload, and a
+//! 16-byte ChaCha20-Poly1305 tag. The header is authenticated as associated data and the payload
+//! encrypted, under a pre-shared 32-byte session key; the 96-bit nonce is the sender's direction
+//! byte, the kind, the stream and the sequence number, so no nonce repeats under one key. Header
+//! fields, little-endian:
+//!
+//! | offset | size | field      | meaning                                                        |
+//! |-------:|-----:|------------|----------------------------------------------------------------|
+//! | 0      | 2    | magic      | 0x5754 ("TW")                                                   |
+//! | 2      | 1    | version    | 1                                                               |
+//! | 3      | 1    | kind       | 1 video fragment, 2 control (uplink), 3 feedback (downlink), 4 keyframe request |
+//! | 4      | 2    | stream     | stream id (several cameras or operators)                        |
+//! | 6      | 2    | flags      | bit 0 keyframe, bit 1 the fragment continues a NAL unit         |
+//! | 8      | 8    | sequence   | per sender, kind and stream, strictly increasing                |
+//! | 16     | 4    | frame id   | video frame number (0 for other kinds)                          |
+//! | 20     | 2    | fragment   | index of this fragment in its frame                             |
+//! | 22     | 2    | fragments  | number of fragments of the frame (≥ 1)                          |
+//! | 24     | 8    | sim time   | the sim time of the state the datagram shows or commands, s (f64) |
+//! | 32     | 8    | state id   | id of that state (sim step)                                     |
+//!
+//! A receiver checks, in this order: length, magic, version, kind, fragment fields, then the tag,
+//! then the sequence against a 64-entry replay window; a datagram failing any check is dropped and
+//! counted by reason ([`Receiver::rejected`]), and its payload is never parsed. Parsing never
+//! panics on any input (property-tested).
+
+use chacha20poly1305::aead::{AeadInPlace, KeyInit};
+use chacha20poly1305::{ChaCha20Poly1305, Key, Nonce, Tag};
+
+/// Largest datagram, bytes (fits a 1280-byte IPv6 minimum MTU with room for IP and UDP headers).
+pub const MAX_DATAGRAM: usize = 1200;
+/// Header length, bytes.
+pub const HEADER: usize = 40;
+/// Authentication tag length, bytes.
+pub const TAG: usize = 16;
+/// Largest payload of one datagram, bytes.
+pub const MAX_PAYLOAD: usize = MAX_DATAGRAM - HEADER - TAG;
+const MAGIC: u16 = 0x5754;
+const VERSION: u8 = 1;
+
+/// Flag: the frame is a keyframe.
+pub const FLAG_KEYFRAME: u16 = 1;
+/// Flag: the fragment's payload continues a NAL unit begun in the previous fragment.
+pub const FLAG_CONTINUES: u16 = 2;
+
+/// What a datagram carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Kind {
+    /// A fragment of an encoded video frame (downlink).
+    Video = 1,
+    /// Joint targets and buttons (uplink).
+    Control = 2,
+    /// Contacts, vibration, echoed time stamp (downlink).
+    Feedback = 3,
+    /// The receiver asks for a keyframe (uplink).
+    KeyframeRequest = 4,
+}
+
+impl Kind {
+    fn from_u8(v: u8) -> Option<Kind> {
+        Some(match v {
+            1 => Kind::Video,
+            2 => Kind::Control,
+            3 => Kind::Feedback,
+            4 => Kind::KeyframeRequest,
+            _ => return None,
+        })
+    }
+}
+
+/// A datagram's header.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Header {
+    /// What it carries.
+    pub kind: Kind,
+    /// Stream id.
+    pub stream: u16,
+    /// Flags ([`FLAG_KEYFRAME`], [`FLAG_CONTINUES`]).
+    pub flags: u16,
+    /// Sequence number (set by the [`Sender`]).
+    pub sequence: u64,
+    /// Video frame number.
+    pub frame_id: u32,
+    /// Fragment index within the frame.
+    pub fragment: u16,
+    /// Fragments in the frame.
+    pub fragments: u16,
+    /// Sim time of the state shown or commanded, seconds.
+    pub sim_time: f64,
+    /// Id of that state.
+    pub state_id: u64,
+}
+
+impl Header {
+    /// A header of `kind` with every other field zero (one fragment).
+    pub fn new(kind: Kind) -> Self {
+        Header {
+            kind,
+            stream: 0,
+            flags: 0,
+            sequence: 0,
+            frame_id: 0,
+            fragment: 0,
+            fragments: 1,
+            sim_time: 0.0,
+            state_id: 0,
+        }
+    }
+
+    fn write(&self, out: &mut [u8]) {
+        out[0..2].copy_from_slice(&MAGIC.to_le_bytes());
+        out[2] = VERSION;
+        out[3] = self.kind as u8;
+        out[4..6].copy_from_slice(&self.stream.to_le_bytes());
+        out[6..8].copy_from_slice(&self.flags.to_le_bytes());
+        out[8..16].copy_from_slice(&self.sequence.to_le_bytes());
+        out[16..20].copy_from_slice(&self.frame_id.to_le_bytes());
+        out[20..22].copy_from_slice(&self.fragment.to_le_bytes());
+        out[22..24].copy_from_slice(&self.fragments.to_le_bytes());
+        out[24..32].copy_from_slice(&self.sim_time.to_le_bytes());
+        out[32..40].copy_from_slice(&self.state_id.to_le_bytes());
+    }
+}
+
+/// Why a datagram was rejected; each names the field at fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, thiserror::Error)]
+#[non_exhaustive]
+pub enum WireError {
+    /// Shorter than a header and a tag, or longer than [`MAX_DATAGRAM`].
+    #[error("datagram length {0} outside {min}..={MAX_DATAGRAM}", min = HEADER + TAG)]
+    Length(usize),
+    /// Field `magic` is not 0x5754.
+    #[error("field `magic`: 0x{0:04x} is not a teletwin datagram")]
+    Magic(u16),
+    /// Field `version` unknown.
+    #[error("field `version`: {0} is not supported (expected 1)")]
+    Version(u8),
+    /// Field `kind` unknown.
+    #[error("field `kind`: {0} is not a datagram kind")]
+    Kind(u8),
+    /// Fields `fragment` / `fragments` inconsistent.
+    #[error("fields `fragment`/`fragments`: {0} of {1}")]
+    Fragment(u16, u16),
+    /// The tag does not authenticate the datagram under the session key.
+    #[error("authentication failed (wrong key or altered datagram)")]
+    Auth,
+    /// Field `sequence` already seen or too old for the replay window.
+    #[error("field `sequence`: {0} is a replay or too old")]
+    Replay(u64),
+    /// A payload does not fit one datagram.
+    #[error("payload of {0} bytes exceeds {MAX_PAYLOAD}")]
+    PayloadTooLong(usize),
+    /// A payload's own fields are malformed.
+    #[error("payload of kind {0:?}: {1}")]
+    Payload(Kind, &'static str),
+}
+
+fn nonce(direction: u8, kind: Kind, stream: u16, sequence: u64) -> Nonce {
+    let mut n = [0u8; 12];
+    n[0] = direction;
+    n[1] = kind as u8;
+    n[2..4].copy_from_slice(&stream.to_le_bytes());
+    n[4..12].copy_from_slice(&sequence.to_le_bytes());
+    *Nonce::from_slice(&n)
+}
+
+/// Seals datagrams for one direction of a session.
+pub struct Sender {
+    cipher: ChaCha20Poly1305,
+    direction: u8,
+    next: std::collections::HashMap<(Kind, u16), u64>,
+}
+
+impl Sender {
+    /// A sender with the 32-byte session `key`; `direction` (0 uplink, 1 downlink) keeps the two
+    /// directions' nonces apart.
+    pub fn new(key: &[u8; 32], direction: u8) -> Self {
+        Sender {
+            cipher: ChaCha20Poly1305::new(Key::from_slice(key)),
+            direction,
+            next: Default::default(),
+        }
+    }
+
+    /// Seal `payload` under `header` (its sequence number is assigned here) into `out`.
+    pub fn seal(
+        &mut self,
+        mut header: Header,
+        payload: &[u8],
+        out: &mut Vec<u8>,
+    ) -> Result<Header, WireError> {
+        if payload.len() > MAX_PAYLOAD {
+            return Err(WireError::PayloadTooLong(payload.len()));
+        }
+        let seq = self.next.entry((header.kind, header.stream)).or_insert(1);
+        header.sequence = *seq;
+        *seq += 1;
+        out.clear();
+        out.resize(HEADER, 0);
+        header.write(out);
+        out.extend_from_slice(payload);
+        let (head, body) = out.split_at_mut(HEADER);
+        let tag = self
+            .cipher
+            .encrypt_in_place_detached(
+                &nonce(self.direction, header.kind, header.stream, header.sequence),
+                head,
+                body,
+            )
+            .map_err(|_| WireError::Auth)?;
+        out.extend_from_slice(&tag);
+        Ok(header)
+    }
+}
+
+/// Why datagrams were dropped, counted.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Rejected {
+    /// By reason (the error's field, as in its message).
+    pub by_reason: std::collections::BTreeMap<&'static str, u64>,
+}
+
+impl Rejected {
+    fn count(&mut self, e: &WireError) {
+        let key = match e {
+            WireError::Length(_) => "length",
+            WireError::Magic(_) => "magic",
+            WireError::Version(_) => "version",
+            WireError::Kind(_) => "kind",
+            WireError::Fragment(..) => "fragment",
+            WireError::Auth => "auth",
+            WireError::Replay(_) => "replay",
+            WireError::PayloadTooLong(_) => "payload",
+            WireError::Payload(..) => "payload",
+        };
+        *self.by_reason.entry(key).or_insert(0) += 1;
+    }
+
+    /// Total dropped.
+    pub fn total(&self) -> u64 {
+        self.by_reason.values().sum()
+    }
+}
+
+/// A sliding replay window over the last 64 sequence numbers.
+#[derive(Debug, Clone, Copy, Default)]
+struct Window {
+    highest: u64,
+    seen: u64,
+}
+
+impl Window {
+    /// Accept `seq` once; reject repeats and anything 64 or more behind the highest.
+    fn accept(&mut self, seq: u64) -> bool {
+        if seq == 0 {
+            return false;
+        }
+        if seq > self.highest {
+            let shift = seq - self.highest;
+            self.seen = if shift >= 64 { 0 } else { self.seen << shift };
+            self.seen |= 1;
+            self.highest = seq;
+            true
+        } else {
+            let back = self.highest - seq;
+            if back >= 64 || self.seen & (1 << back) != 0 {
+                false
+            } else {
+                self.seen |= 1 << back;
+                true
+            }
+        }
+    }
+}
+
+/// Opens datagrams of one direction: checks, authenticates, rejects replays.
+pub struct Receiver {
+    cipher: ChaCha20Poly1305,
+    direction: u8,
+    windows: std::collections::HashMap<(Kind, u16), Window>,
+    rejected: Rejected,
+}
+
+impl Receiver {
+    /// A receiver with the session `key` for datagrams sent in `direction`.
+    pub fn new(key: &[u8; 32], direction: u8) -> Self {
+        Receiver {
+            cipher: ChaCha20Poly1305::new(Key::from_slice(key)),
+            direction,
+            windows: Default::default(),
+            rejected: Rejected::default(),
+        }
+    }
+
+    /// Check and open `datagram`; returns its header and decrypted payload. A rejected datagram
+    /// is counted and its error returned.
+    pub fn open(&mut self, datagram: &[u8]) -> Result<(Header, Vec<u8>), WireError> {
+        let r = self.open_inner(datagram);
+        if let Err(e) = &r {
+            self.rejected.count(e);
+        }
+        r
+    }
+
+    /// Datagrams dropped so far, by reason.
+    pub fn rejected(&self) -> &Rejected {
+        &self.rejected
+    }
+
+    fn open_inner(&mut self, d: &[u8]) -> Result<(Header, Vec<u8>), WireError> {
+        let header = parse_header(d)?;
+        let (head, rest) = d.split_at(HEADER);
+        let (body, tag) = rest.split_at(rest.len() - TAG);
+        let mut payload = body.to_vec();
+        self.cipher
+            .decrypt_in_place_detached(
+                &nonce(self.direction, header.kind, header.stream, header.sequence),
+                head,
+                &mut payload,
+                Tag::from_slice(tag),
+            )
+            .map_err(|_| WireError::Auth)?;
+        if !self
+            .windows
+            .entry((header.kind, header.stream))
+            .or_default()
+            .accept(header.sequence)
+        {
+            return Err(WireError::Replay(header.sequence));
+        }
+        Ok((header, payload))
+    }
+}
+
+/// Parse and check a datagram's header fields (no authentication).
+pub fn parse_header(d: &[u8]) -> Result<Header, WireError> {
+    if d.len() < HEADER + TAG || d.len() > MAX_DATAGRAM {
+        return Err(WireError::Length(d.len()));
+    }
+    let u16_at = |o: usize| u16::from_le_bytes([d[o], d[o + 1]]);
+    let u64_at = |o: usize| {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(&d[o..o + 8]);
+        u64::from_le_bytes(b)
+    };
+    let magic = u16_at(0);
+    if magic != MAGIC {
+        return Err(WireError::Magic(magic));
+    }
+    if d[2] != VERSION {
+        return Err(WireError::Version(d[2]));
+    }
+    let kind = Kind::from_u8(d[3]).ok_or(WireError::Kind(d[3]))?;
+    let fragment = u16_at(20);
+    let fragments = u16_at(22);
+    if fragments == 0 || fragment >= fragments {
+        return Err(WireError::Fragment(fragment, fragments));
+    }
+    Ok(Header {
+        kind,
+        stream: u16_at(4),
+        flags: u16_at(6),
+        sequence: u64_at(8),
+        frame_id: u32::from_le_bytes([d[16], d[17], d[18], d[19]]),
+        fragment,
+        fragments,
+        sim_time: f64::from_bits(u64_at(24)),
+        state_id: u64_at(32),
+    })
+}
+
+/// The uplink's control message.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Control {
+    /// Joint targets (the predicted Omni angles), radians.
+    pub joints: [f64; 3],
+    /// Buttons.
+    pub buttons: u32,
+    /// The operator's time stamp, seconds (echoed in feedback to measure the round trip).
+    pub operator_t: f64,
+}
+
+impl Control {
+    /// Encoded length, bytes.
+    pub const LEN: usize = 3 * 8 + 4 + 8;
+
+    /// Encode.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut b = Vec::with_capacity(Self::LEN);
+        for j in self.joints {
+            b.extend_from_slice(&j.to_le_bytes());
+        }
+        b.extend_from_slice(&self.buttons.to_le_bytes());
+        b.extend_from_slice(&self.operator_t.to_le_bytes());
+        b
+    }
+
+    /// Decode, rejecting a wrong length or non-finite values.
+    pub fn decode(b: &[u8]) -> Result<Self, WireError> {
+        if b.len() != Self::LEN {
+            return Err(WireError::Payload(Kind::Control, "length is not 36 bytes"));
+        }
+        let f = |o: usize| {
+            let mut x = [0u8; 8];
+            x.copy_from_slice(&b[o..o + 8]);
+            f64::from_le_bytes(x)
+        };
+        let c = Control {
+            joints: [f(0), f(8), f(16)],
+            buttons: u32::from_le_bytes([b[24], b[25], b[26], b[27]]),
+            operator_t: f(28),
+        };
+        if c.joints
+            .iter()
+            .chain([&c.operator_t])
+            .any(|v| !v.is_finite())
+        {
+            return Err(WireError::Payload(
+                Kind::Control,
+                "non-finite joint target or time stamp",
+            ));
+        }
+        Ok(c)
+    }
+}
+
+/// Split an HEVC access unit (Annex B byte stream) into datagram payloads of at most
+/// `MAX_PAYLOAD` bytes, cutting only at NAL-unit boundaries (start codes) where the units fit; a
+/// NAL unit longer than a payload is carried in consecutive fragments flagged
+/// [`FLAG_CONTINUES`]. Returns (flags, payload) per fragment.
+pub fn fragment_nal_aligned(access_unit: &[u8]) -> Vec<(u16, Vec<u8>)> {
+    // NAL units with their start codes, as byte ranges.
+    let mut starts = Vec::new();
+    let mut i = 0;
+    while i + 3 <= access_unit.len() {
+        if access_unit[i] == 0 && access_unit[i + 1] == 0 && access_unit[i + 2] == 1 {
+            let s = if i > 0 && access_unit[i - 1] == 0 {
+                i - 1
+            } else {
+                i
+            };
+            starts.push(s);
+            i += 3;
+        } else {
+            i += 1;
+        }
+    }
+    if starts.first() != Some(&0) {
+        starts.insert(0, 0);
+    }
+    let mut units: Vec<&[u8]> = Vec::new();
+    for (k, &s) in starts.iter().enumerate() {
+        let e = starts.get(k + 1).copied().unwrap_or(access_unit.len());
+        if e > s {
+            units.push(&access_unit[s..e]);
+        }
+    }
+    let mut out: Vec<(u16, Vec<u8>)> = Vec::new();
+    let mut cur: Vec<u8> = Vec::new();
+    for u in units {
+        if u.len() > MAX_PAYLOAD {
+            if !cur.is_empty() {
+                out.push((0, std::mem::take(&mut cur)));
+            }
+            for (k, chunk) in u.chunks(MAX_PAYLOAD).enumerate() {
+                out.push((if k > 0 { FLAG_CONTINUES } else { 0 }, chunk.to_vec()));
+            }
+        } else {
+            if cur.len() + u.len() > MAX_PAYLOAD {
+                out.push((0, std::mem::take(&mut cur)));
+            }
+            cur.extend_from_slice(u);
+        }
+    }
+    if !cur.is_empty() || out.is_empty() {
+        out.push((0, cur));
+    }
+    out
+}
+
+/// A frame being reassembled: its fragment count and the fragments received so far.
+type Partial = (u16, Vec<Option<Vec<u8>>>);
+
+/// Reassembles video frames from fragments; fragments of frames older than the newest complete
+/// frame are dropped (late) and counted.
+#[derive(Debug, Default)]
+pub struct Reassembler {
+    pending: std::collections::BTreeMap<u32, Partial>,
+    newest_complete: Option<u32>,
+    /// Fragments dropped because their frame was already superseded.
+    pub late: u64,
+}
+
+impl Reassembler {
+    /// A reassembler with nothing pending.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Add a video fragment; returns the whole frame (its bytes and header) when complete.
+    pub fn push(&mut self, h: &Header, payload: Vec<u8>) -> Option<(Header, Vec<u8>)> {
+        if h.kind != Kind::Video {
+            return None;
+        }
+        if self.newest_complete.is_some_and(|n| h.frame_id <= n) {
+            self.late += 1;
+            return None;
+        }
+        let entry = self
+            .pending
+            .entry(h.frame_id)
+            .or_insert_with(|| (h.fragments, vec![None; h.fragments as usize]));
+        if entry.0 != h.fragments || h.fragment as usize >= entry.1.len() {
+            return None;
+        }
+        entry.1[h.fragment as usize] = Some(payload);
+        if entry.1.iter().all(Option::is_some) {
+            let (_, parts) = self.pending.remove(&h.frame_id)?;
+            let frame: Vec<u8> = parts.into_iter().flatten().flatten().collect();
+            self.newest_complete = Some(h.frame_id);
+            // Older incomplete frames can no longer be shown.
+            let stale: Vec<u32> = self.pending.range(..h.frame_id).map(|(k, _)| *k).collect();
+            for k in stale {
+                self.pending.remove(&k);
+            }
+            return Some((*h, frame));
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    const KEY: [u8; 32] = [7; 32];
+
+    #[test]
+    fn control_round_trip_tamper_and_replay() {
+        let mut tx = Sender::new(&KEY, 0);
+        let mut rx = Receiver::new(&KEY, 0);
+        let c = Control {
+            joints: [0.1, -0.2, 0.3],
+            buttons: 1,
+            operator_t: 12.5,
+        };
+        let mut d = Vec::new();
+        let mut h = Header::new(Kind::Control);
+        h.sim_time = 1.25;
+        tx.seal(h, &c.encode(), &mut d).unwrap();
+        assert!(d.len() <= MAX_DATAGRAM);
+        let (hh, p) = rx.open(&d).unwrap();
+        assert_eq!(
+            (hh.kind, hh.sequence, hh.sim_time),
+            (Kind::Control, 1, 1.25)
+        );
+        assert_eq!(Control::decode(&p).unwrap(), c);
+        // The same datagram again: a replay.
+        assert_eq!(rx.open(&d).unwrap_err(), WireError::Replay(1));
+        // Any altered byte fails authentication (or an earlier check), never parses.
+        for i in 0..d.len() {
+            let mut bad = d.clone();
+            bad[i] ^= 0x40;
+            assert!(rx.open(&bad).is_err(), "byte {i}");
+        }
+        // The wrong key, or the other direction's nonces: authentication fails.
+        let mut other = Receiver::new(&[8; 32], 0);
+        let mut d2 = Vec::new();
+        tx.seal(h, &c.encode(), &mut d2).unwrap();
+        assert_eq!(other.open(&d2).unwrap_err(), WireError::Auth);
+        let mut wrong_dir = Receiver::new(&KEY, 1);
+        assert_eq!(wrong_dir.open(&d2).unwrap_err(), WireError::Auth);
+        assert!(rx.rejected().by_reason["replay"] == 1 && rx.rejected().total() >= 2);
+    }
+
+    #[test]
+    fn replay_window_accepts_reordering_within_64() {
+        let mut w = Window::default();
+        assert!(w.accept(10) && w.accept(5) && !w.accept(5) && w.accept(100));
+        assert!(!w.accept(36) && w.accept(37) && !w.accept(37));
+    }
+
+    #[test]
+    fn fragments_are_nal_aligned_and_reassemble() {
+        // Three NAL units: small, one larger than a datagram, small.
+        let mut au = vec![0, 0, 0, 1, 0x40, 1, 2, 3];
+        au.extend_from_slice(&[0, 0, 1, 0x26]);
+        au.extend((0..3000).map(|i| (i % 251) as u8 | 1));
+        au.extend_from_slice(&[0, 0, 0, 1, 0x02, 9, 9]);
+        let frags = fragment_nal_aligned(&au);
+        assert!(frags.iter().all(|(_, p)| p.len() <= MAX_PAYLOAD));
+        assert!(frags.iter().any(|(f, _)| f & FLAG_CONTINUES != 0));
+        // Fragments without the continuation flag start at a start code.
+        for (f, p) in &frags {
+            if f & FLAG_CONTINUES == 0 {
+                assert!(p.starts_with(&[0, 0, 1]) || p.starts_with(&[0, 0, 0, 1]));
+            }
+        }
+        let n = frags.len() as u16;
+        let mut r = Reassembler::new();
+        let mut out = None;
+        // Out of order.
+        for (k, (f, p)) in frags.iter().enumerate().rev() {
+            let mut h = Header::new(Kind::Video);
+            h.frame_id = 7;
+            h.fragment = k as u16;
+            h.fragments = n;
+            h.flags = *f;
+            out = r.push(&h, p.clone()).or(out);
+        }
+        assert_eq!(out.unwrap().1, au);
+        // A late fragment of an older frame is dropped and counted.
+        let mut h = Header::new(Kind::Video);
+        h.frame_id = 6;
+        assert!(r.push(&h, vec![1]).is_none());
+        assert_eq!(r.late, 1);
+    }
+
+    #[test]
+    fn bad_headers_name_their_field() {
+        let mut tx = Sender::new(&KEY, 0);
+        let mut d = Vec::new();
+        tx.seal(Header::new(Kind::Feedback), &[1, 2, 3], &mut d)
+            .unwrap();
+        assert_eq!(parse_header(&d[..10]).unwrap_err(), WireError::Length(10));
+        let mut b = d.clone();
+        b[0] = 0;
+        assert!(parse_header(&b)
+            .unwrap_err()
+            .to_string()
+            .starts_with("field `magic`"));
+        let mut b = d.clone();
+        b[2] = 9;
+        assert_eq!(
+            parse_header(&b).unwrap_err().to_string(),
+            "field `version`: 9 is not supported (expected 1)"
+        );
+        let mut b = d.clone();
+        b[3] = 77;
+        assert_eq!(
+            parse_header(&b).unwrap_err().to_string(),
+            "field `kind`: 77 is not a datagram kind"
+        );
+        let mut b = d.clone();
+        b[20] = 5;
+        assert_eq!(parse_header(&b).unwrap_err(), WireError::Fragment(5, 1));
+        assert_eq!(
+            tx.seal(Header::new(Kind::Video), &vec![0; MAX_PAYLOAD + 1], &mut d)
+                .unwrap_err(),
+            WireError::PayloadTooLong(MAX_PAYLOAD + 1)
+        );
+    }
+
+    proptest! {
+        #[test]
+        fn opening_arbitrary_bytes_never_panics(bytes in prop::collection::vec(any::<u8>(), 0..1400)) {
+            let mut rx = Receiver::new(&KEY, 0);
+            let _ = rx.open(&bytes);
+            let _ = Control::decode(&bytes);
+            let _ = fragment_nal_aligned(&bytes);
+        }
+
+        #[test]
+        fn altered_datagrams_are_never_accepted(payload in prop::collection::vec(any::<u8>(), 0..200), flips in prop::collection::vec((0usize..300, 1u8..=255), 1..4)) {
+            let mut tx = Sender::new(&KEY, 1);
+            let mut d = Vec::new();
+            tx.seal(Header::new(Kind::Feedback), &payload, &mut d).unwrap();
+            for (i, x) in flips {
+                let n = d.len();
+                d[i % n] ^= x;
+            }
+            let mut rx = Receiver::new(&KEY, 1);
+            prop_assert!(rx.open(&d).is_err());
+        }
+
+        #[test]
+        fn any_access_unit_fragments_and_reassembles(au in prop::collection::vec(any::<u8>(), 0..6000)) {
+            let frags = fragment_nal_aligned(&au);
+            let mut r = Reassembler::new();
+            let n = frags.len() as u16;
+            let mut out = None;
+            for (k, (f, p)) in frags.into_iter().enumerate() {
+                prop_assert!(p.len() <= MAX_PAYLOAD);
+                let mut h = Header::new(Kind::Video);
+                h.frame_id = 1;
+                h.fragment = k as u16;
+                h.fragments = n;
+                h.flags = f;
+                out = r.push(&h, p).or(out);
+            }
+            prop_assert_eq!(out.map(|o| o.1), Some(au));
+        }
+    }
+}
