@@ -210,6 +210,25 @@ fn trials(a: TrialsArgs) -> Result<()> {
             ));
         }
         std::fs::write(out.join("trials.csv"), csv).context("writing trials.csv")?;
+        let series: Vec<(String, f64, f64, f64)> = rows
+            .iter()
+            .map(|r| {
+                (
+                    r.filter.clone(),
+                    r.latency_ms,
+                    r.completion_ms_mean,
+                    r.completion_ms_sd,
+                )
+            })
+            .collect();
+        plot::plot_completion(
+            &series,
+            &format!(
+                "pick-and-place completion time vs latency ({} trials each, state mode)",
+                a.repeats
+            ),
+            &out.join("completion_vs_latency.png"),
+        )?;
         println!("\nwrote {}", out.display());
     }
     Ok(())

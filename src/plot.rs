@@ -158,3 +158,81 @@ pub fn plot_series(
     root.present().map_err(|e| draw_err(&e))?;
     Ok(())
 }
+
+/// Plot mean completion time against latency, one line per predictor, with ±1 standard deviation
+/// bars (thesis Table 2 as a figure). `rows` are (predictor, latency ms, mean ms, sd ms); rows
+/// with no finished trial (NaN mean) are left out.
+pub fn plot_completion(
+    rows: &[(String, f64, f64, f64)],
+    title: &str,
+    path: &Path,
+) -> Result<(), PlotError> {
+    ensure_font()?;
+    let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let finite: Vec<&(String, f64, f64, f64)> = rows.iter().filter(|r| r.2.is_finite()).collect();
+    let x_max = finite.iter().map(|r| r.1).fold(0.0f64, f64::max).max(1.0) * 1.05;
+    let y_max = finite
+        .iter()
+        .map(|r| (r.2 + r.3) / 1000.0)
+        .fold(0.0f64, f64::max)
+        .max(1.0)
+        * 1.1;
+    let root = BitMapBackend::new(path, (1000, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(-0.02 * x_max..x_max, 0.0..y_max)
+        .map_err(|e| draw_err(&e))?;
+    chart
+        .configure_mesh()
+        .x_desc("latency (ms)")
+        .y_desc("completion time (s)")
+        .label_style(("sans-serif", 15))
+        .draw()
+        .map_err(|e| draw_err(&e))?;
+    let mut names: Vec<&str> = Vec::new();
+    for r in &finite {
+        if !names.contains(&r.0.as_str()) {
+            names.push(&r.0);
+        }
+    }
+    for (c, name) in names.iter().enumerate() {
+        let colour = COLOURS[c % COLOURS.len()];
+        let pts: Vec<(f64, f64, f64)> = finite
+            .iter()
+            .filter(|r| r.0 == *name)
+            .map(|r| (r.1, r.2 / 1000.0, r.3 / 1000.0))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().map(|p| (p.0, p.1)),
+                colour.stroke_width(2),
+            ))
+            .map_err(|e| draw_err(&e))?
+            .label(*name)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+        chart
+            .draw_series(pts.iter().map(|p| {
+                ErrorBar::new_vertical(p.0, p.1 - p.2, p.1, p.1 + p.2, colour.filled(), 8)
+            }))
+            .map_err(|e| draw_err(&e))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(|e| draw_err(&e))?;
+    root.present().map_err(|e| draw_err(&e))?;
+    Ok(())
+}
