@@ -426,6 +426,66 @@ impl Control {
     }
 }
 
+/// The downlink's feedback message: what the operator's hand should feel, and the echo that
+/// measures the round trip.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Feedback {
+    /// Whether each finger touches the object.
+    pub touching: [bool; 2],
+    /// Each finger's normal force on the object, newtons.
+    pub force_n: [f64; 2],
+    /// Whether the object is grasped.
+    pub grasped: bool,
+    /// The newest control message's operator time stamp the remote site has applied, seconds.
+    pub echo_operator_t: f64,
+}
+
+impl Feedback {
+    /// Encoded length, bytes.
+    pub const LEN: usize = 1 + 2 * 8 + 8;
+
+    /// Encode: a flag byte (bit 0, 1 finger contacts, bit 2 grasped), the forces, the echo.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut b = Vec::with_capacity(Self::LEN);
+        b.push(self.touching[0] as u8 | (self.touching[1] as u8) << 1 | (self.grasped as u8) << 2);
+        for f in self.force_n {
+            b.extend_from_slice(&f.to_le_bytes());
+        }
+        b.extend_from_slice(&self.echo_operator_t.to_le_bytes());
+        b
+    }
+
+    /// Decode, rejecting a wrong length, unknown flag bits, negative or non-finite values.
+    pub fn decode(b: &[u8]) -> Result<Self, WireError> {
+        if b.len() != Self::LEN {
+            return Err(WireError::Payload(Kind::Feedback, "length is not 25 bytes"));
+        }
+        if b[0] & !0b111 != 0 {
+            return Err(WireError::Payload(Kind::Feedback, "unknown flag bits"));
+        }
+        let f = |o: usize| {
+            let mut x = [0u8; 8];
+            x.copy_from_slice(&b[o..o + 8]);
+            f64::from_le_bytes(x)
+        };
+        let fb = Feedback {
+            touching: [b[0] & 1 != 0, b[0] & 2 != 0],
+            grasped: b[0] & 4 != 0,
+            force_n: [f(1), f(9)],
+            echo_operator_t: f(17),
+        };
+        if fb.force_n.iter().any(|v| !(v.is_finite() && *v >= 0.0))
+            || !fb.echo_operator_t.is_finite()
+        {
+            return Err(WireError::Payload(
+                Kind::Feedback,
+                "negative or non-finite force, or non-finite echo",
+            ));
+        }
+        Ok(fb)
+    }
+}
+
 /// Split an HEVC access unit (Annex B byte stream) into datagram payloads of at most
 /// `MAX_PAYLOAD` bytes, cutting only at NAL-unit boundaries (start codes) where the units fit; a
 /// NAL unit longer than a payload is carried in consecutive fragments flagged
@@ -577,6 +637,35 @@ mod tests {
     }
 
     #[test]
+    fn feedback_round_trip_and_bad_payloads() {
+        let fb = Feedback {
+            touching: [true, false],
+            force_n: [3.5, 0.0],
+            grasped: false,
+            echo_operator_t: 2.25,
+        };
+        assert_eq!(Feedback::decode(&fb.encode()).unwrap(), fb);
+        let mut bad = fb.encode();
+        bad[0] |= 0x80;
+        assert!(Feedback::decode(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("unknown flag bits"));
+        let neg = Feedback {
+            force_n: [-1.0, 0.0],
+            ..fb
+        };
+        assert!(Feedback::decode(&neg.encode()).is_err());
+        assert!(Feedback::decode(&[0u8; 3]).is_err());
+        let c = Control {
+            joints: [f64::NAN, 0.0, 0.0],
+            buttons: 0,
+            operator_t: 0.0,
+        };
+        assert!(Control::decode(&c.encode()).is_err());
+    }
+
+    #[test]
     fn replay_window_accepts_reordering_within_64() {
         let mut w = Window::default();
         assert!(w.accept(10) && w.accept(5) && !w.accept(5) && w.accept(100));
@@ -660,6 +749,7 @@ mod tests {
             let mut rx = Receiver::new(&KEY, 0);
             let _ = rx.open(&bytes);
             let _ = Control::decode(&bytes);
+            let _ = Feedback::decode(&bytes);
             let _ = fragment_nal_aligned(&bytes);
         }
 
