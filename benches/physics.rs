@@ -23,14 +23,7 @@ fn physics(c: &mut Criterion) {
         return;
     };
     let home = scene.arm.home_rad;
-    let drive = |t: &mut Twin, end: f64| {
-        while t.time() < end {
-            let (q, closed) = plan.at(t.time(), &home);
-            t.set_arm_targets(&q);
-            t.set_gripper_closed(closed);
-            t.step();
-        }
-    };
+    let drive = |t: &mut Twin, end: f64| plan.drive(t, &home, end);
     // Each sample starts grasped and lifted (6.2 s into the script, not timed) and carries the
     // cube towards the target for 1 s (6.2–7.2 s).
     let grasped = || {

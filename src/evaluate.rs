@@ -117,41 +117,12 @@ pub fn evaluate(
         let first_score = scores.len();
         for n in names {
             let mut p = filters::build(n, config)?;
-            let mut out: Vec<Angles> = Vec::with_capacity(s.t.len());
-            let mut faults = 0;
             let start = Instant::now();
-            for seg in &trace.segments {
-                // A new segment is the same operator after an interruption.
-                p.restart();
-                let m = seg.samples.len();
-                for (k, smp) in seg.samples.iter().enumerate() {
-                    let smp = smp.sample();
-                    if let Err(e) = p.observe(&smp) {
-                        match e {
-                            FilterError::NotPositiveDefinite { .. } => {
-                                faults += 1;
-                                p.reset();
-                                p.observe(&smp)?;
-                            }
-                            other => return Err(other),
-                        }
-                    }
-                    if k + l < m {
-                        out.push(p.predict(h));
-                    }
-                }
-            }
+            let (out, faults) = replay(p.as_mut(), trace, l, h)?;
             let elapsed = start.elapsed().as_secs_f64();
             let total_frames = trace.len().max(1);
-            let mut sse = 0.0;
-            let mut abs = Vec::with_capacity(out.len() * 3);
-            for (pr, tr) in out.iter().zip(&s.truth) {
-                for i in 0..3 {
-                    let e = (pr[i] - tr[i]).to_degrees();
-                    sse += e * e;
-                    abs.push(e.abs());
-                }
-            }
+            let mut abs = abs_errors_deg(&out, &s.truth);
+            let sse: f64 = abs.iter().map(|e| e * e).sum();
             let frames = out.len();
             scores.push(Score {
                 trace: name.to_string(),
@@ -171,7 +142,7 @@ pub fn evaluate(
                 } else {
                     0.0
                 },
-                p95_deg: percentile(&mut abs.clone(), 0.95),
+                p95_deg: percentile(&mut abs, 0.95),
                 vs_hold: None,
                 faults,
                 compute_ms: elapsed * 1e3,
@@ -180,7 +151,7 @@ pub fn evaluate(
             errors.push(abs);
             s.predicted.push((p.name().to_string(), out));
         }
-        relative_to_hold(&mut scores[first_score..], config, trace, h, l)?;
+        relative_to_hold(&mut scores[first_score..], config, trace, &s.truth, h, l)?;
         series.push(s);
     }
     Ok(Evaluation {
@@ -191,12 +162,58 @@ pub fn evaluate(
     })
 }
 
+/// Replay `trace` through `p`, asking for the angles `h` seconds (`l` frames) ahead after every
+/// sample whose target lies within its segment; a new segment restarts the predictor. A sample
+/// the predictor cannot take (a covariance lost definiteness) restarts it there and is counted.
+/// Returns the predictions, in the order of [`Series::truth`], and the fault count.
+fn replay(
+    p: &mut dyn filters::Predictor,
+    trace: &Trace,
+    l: usize,
+    h: f64,
+) -> Result<(Vec<Angles>, usize), FilterError> {
+    let mut out = Vec::with_capacity(trace.len());
+    let mut faults = 0;
+    for seg in &trace.segments {
+        // A new segment is the same operator after an interruption.
+        p.restart();
+        let m = seg.samples.len();
+        for (k, smp) in seg.samples.iter().enumerate() {
+            let smp = smp.sample();
+            if let Err(e) = p.observe(&smp) {
+                match e {
+                    FilterError::NotPositiveDefinite { .. } => {
+                        faults += 1;
+                        p.reset();
+                        p.observe(&smp)?;
+                    }
+                    other => return Err(other),
+                }
+            }
+            if k + l < m {
+                out.push(p.predict(h));
+            }
+        }
+    }
+    Ok((out, faults))
+}
+
+/// |predicted − true| per angle and frame, degrees.
+fn abs_errors_deg(predicted: &[Angles], truth: &[Angles]) -> Vec<f64> {
+    predicted
+        .iter()
+        .zip(truth)
+        .flat_map(|(pr, tr)| (0..3).map(move |i| (pr[i] - tr[i]).to_degrees().abs()))
+        .collect()
+}
+
 /// Fill `vs_hold` for a block of scores at one latency, computing hold-last's SSE where it was
 /// not among them.
 fn relative_to_hold(
     block: &mut [Score],
     config: &PredictorConfig,
     trace: &Trace,
+    truth: &[Angles],
     h: f64,
     l: usize,
 ) -> Result<(), FilterError> {
@@ -204,22 +221,8 @@ fn relative_to_hold(
         Some(s) => s.sse_deg2,
         None => {
             let mut p = filters::build("hold", config)?;
-            let mut sse = 0.0;
-            for seg in &trace.segments {
-                p.reset();
-                let m = seg.samples.len();
-                for (k, smp) in seg.samples.iter().enumerate() {
-                    p.observe(&smp.sample())?;
-                    if k + l < m {
-                        let pr = p.predict(h);
-                        let tr = seg.samples[k + l].q;
-                        for i in 0..3 {
-                            sse += (pr[i] - tr[i]).to_degrees().powi(2);
-                        }
-                    }
-                }
-            }
-            sse
+            let (out, _) = replay(p.as_mut(), trace, l, h)?;
+            abs_errors_deg(&out, truth).iter().map(|e| e * e).sum()
         }
     };
     for s in block {

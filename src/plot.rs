@@ -53,6 +53,14 @@ fn ensure_font() -> Result<(), PlotError> {
     }
 }
 
+/// Map a plotting backend error to a [`PlotError`] naming the file.
+fn drawing<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
+    move |e| PlotError::Draw {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
 const COLOURS: [RGBColor; 7] = [
     RGBColor(214, 39, 40),
     RGBColor(31, 119, 180),
@@ -75,19 +83,15 @@ pub fn plot_series(
     path: &Path,
 ) -> Result<(), PlotError> {
     ensure_font()?;
-    let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    };
     let idx: Vec<usize> = (0..s.t.len())
         .filter(|&k| s.segment[k] == segment)
         .take(max_frames)
         .collect();
     let root = BitMapBackend::new(path, (1200, 1000)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| draw_err(&e))?;
+    root.fill(&WHITE).map_err(drawing(path))?;
     let root = root
         .titled(title, ("sans-serif", 24))
-        .map_err(|e| draw_err(&e))?;
+        .map_err(drawing(path))?;
     let panels = root.split_evenly((3, 1));
     let (t0, t1) = match (idx.first(), idx.last()) {
         (Some(&a), Some(&b)) if s.t[b] > s.t[a] => (s.t[a], s.t[b]),
@@ -113,20 +117,20 @@ pub fn plot_series(
             .x_label_area_size(35)
             .y_label_area_size(60)
             .build_cartesian_2d(t0..t1, lo..hi)
-            .map_err(|e| draw_err(&e))?;
+            .map_err(drawing(path))?;
         chart
             .configure_mesh()
             .x_desc("time (s)")
             .y_desc(format!("θ{} (deg)", j + 1))
             .label_style(("sans-serif", 14))
             .draw()
-            .map_err(|e| draw_err(&e))?;
+            .map_err(drawing(path))?;
         chart
             .draw_series(LineSeries::new(
                 idx.iter().map(|&k| (s.t[k], s.truth[k][j].to_degrees())),
                 BLACK.stroke_width(2),
             ))
-            .map_err(|e| draw_err(&e))?
+            .map_err(drawing(path))?
             .label("true")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
         let shown = s
@@ -141,7 +145,7 @@ pub fn plot_series(
                         .map(|&k| (s.t[k], p[k][j].to_degrees().clamp(lo, hi))),
                     colour.stroke_width(1),
                 ))
-                .map_err(|e| draw_err(&e))?
+                .map_err(drawing(path))?
                 .label(name.as_str())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
@@ -153,9 +157,9 @@ pub fn plot_series(
             .border_style(BLACK)
             .label_font(("sans-serif", 14))
             .draw()
-            .map_err(|e| draw_err(&e))?;
+            .map_err(drawing(path))?;
     }
-    root.present().map_err(|e| draw_err(&e))?;
+    root.present().map_err(drawing(path))?;
     Ok(())
 }
 
@@ -168,10 +172,6 @@ pub fn plot_completion(
     path: &Path,
 ) -> Result<(), PlotError> {
     ensure_font()?;
-    let draw_err = |e: &dyn std::fmt::Display| PlotError::Draw {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    };
     let finite: Vec<&(String, f64, f64, f64)> = rows.iter().filter(|r| r.2.is_finite()).collect();
     let x_max = finite.iter().map(|r| r.1).fold(0.0f64, f64::max).max(1.0) * 1.05;
     let y_max = finite
@@ -181,21 +181,21 @@ pub fn plot_completion(
         .max(1.0)
         * 1.1;
     let root = BitMapBackend::new(path, (1000, 700)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| draw_err(&e))?;
+    root.fill(&WHITE).map_err(drawing(path))?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(60)
         .build_cartesian_2d(-0.02 * x_max..x_max, 0.0..y_max)
-        .map_err(|e| draw_err(&e))?;
+        .map_err(drawing(path))?;
     chart
         .configure_mesh()
         .x_desc("latency (ms)")
         .y_desc("completion time (s)")
         .label_style(("sans-serif", 15))
         .draw()
-        .map_err(|e| draw_err(&e))?;
+        .map_err(drawing(path))?;
     let mut names: Vec<&str> = Vec::new();
     for r in &finite {
         if !names.contains(&r.0.as_str()) {
@@ -214,7 +214,7 @@ pub fn plot_completion(
                 pts.iter().map(|p| (p.0, p.1)),
                 colour.stroke_width(2),
             ))
-            .map_err(|e| draw_err(&e))?
+            .map_err(drawing(path))?
             .label(*name)
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
@@ -223,7 +223,7 @@ pub fn plot_completion(
             .draw_series(pts.iter().map(|p| {
                 ErrorBar::new_vertical(p.0, p.1 - p.2, p.1, p.1 + p.2, colour.filled(), 8)
             }))
-            .map_err(|e| draw_err(&e))?;
+            .map_err(drawing(path))?;
     }
     chart
         .configure_series_labels()
@@ -232,7 +232,7 @@ pub fn plot_completion(
         .border_style(BLACK)
         .label_font(("sans-serif", 15))
         .draw()
-        .map_err(|e| draw_err(&e))?;
-    root.present().map_err(|e| draw_err(&e))?;
+        .map_err(drawing(path))?;
+    root.present().map_err(drawing(path))?;
     Ok(())
 }

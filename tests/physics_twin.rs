@@ -67,14 +67,7 @@ fn grasp_lift_and_hold_by_friction_alone() {
     let home = s.arm.home_rad;
     let wrist = t.model().link("wrist_link").unwrap();
     let z0 = t.object_pose().translation.z;
-    let drive_until = |t: &mut Twin, end: f64| {
-        while t.time() < end {
-            let (q, closed) = plan.at(t.time(), &home);
-            t.set_arm_targets(&q);
-            t.set_gripper_closed(closed);
-            t.step();
-        }
-    };
+    let drive_until = |t: &mut Twin, end: f64| plan.drive(t, &home, end);
     // Closed at 3.2 s, lifted by 4.2 s: hold 2 s.
     drive_until(&mut t, 4.3);
     assert!(
@@ -221,12 +214,7 @@ fn a_cube_carried_by_a_moving_arm_for_10_s_does_not_creep_out() {
     let mut t = twin(&s);
     let plan = pick_place();
     let home = s.arm.home_rad;
-    while t.time() < 4.3 {
-        let (q, closed) = plan.at(t.time(), &home);
-        t.set_arm_targets(&q);
-        t.set_gripper_closed(closed);
-        t.step();
-    }
+    plan.drive(&mut t, &home, 4.3);
     let wrist = t.model().link("wrist_link").unwrap();
     let rel = |t: &Twin| {
         (t.link_pose(wrist).inverse() * t.object_pose())

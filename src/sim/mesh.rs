@@ -106,29 +106,21 @@ fn stl(path: &Path, b: &[u8]) -> Result<Vec<[f64; 3]>, MeshError> {
             "not an STL file (ASCII STL starts with `solid`)",
         ));
     }
-    let mut v = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let mut w = line.split_whitespace();
-        if w.next() == Some("vertex") {
-            let mut p = [0.0; 3];
-            for c in &mut p {
-                *c = w
-                    .next()
-                    .and_then(|s| s.parse().ok())
-                    .ok_or_else(|| format_err(path, format!("line {}: malformed vertex", i + 1)))?;
-            }
-            v.push(p);
-        }
-    }
-    Ok(v)
+    vertex_lines(path, text, "vertex")
 }
 
 fn obj(path: &Path, b: &[u8]) -> Result<Vec<[f64; 3]>, MeshError> {
     let text = std::str::from_utf8(b).map_err(|_| format_err(path, "an OBJ file must be text"))?;
+    vertex_lines(path, text, "v")
+}
+
+/// The three coordinates following `keyword` on every line that starts with it (ASCII STL's
+/// `vertex`, OBJ's `v`).
+fn vertex_lines(path: &Path, text: &str, keyword: &str) -> Result<Vec<[f64; 3]>, MeshError> {
     let mut v = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let mut w = line.split_whitespace();
-        if w.next() == Some("v") {
+        if w.next() == Some(keyword) {
             let mut p = [0.0; 3];
             for c in &mut p {
                 *c = w

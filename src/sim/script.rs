@@ -123,6 +123,16 @@ impl Script {
         (prev_q, last)
     }
 
+    /// Step `twin` at 1 kHz, commanding the script's targets (from `home`), until sim time `until`.
+    pub fn drive(&self, twin: &mut Twin, home: &[f64; 3], until: f64) {
+        while twin.time() < until {
+            let (q, closed) = self.at(twin.time(), home);
+            twin.set_arm_targets(&q);
+            twin.set_gripper_closed(closed);
+            twin.step();
+        }
+    }
+
     /// The time of the last waypoint.
     pub fn duration(&self) -> f64 {
         self.waypoints.last().map(|w| w.t).unwrap_or(0.0)
@@ -146,14 +156,7 @@ pub struct Report {
 
 /// Run `script` on `twin` until `settle_s` after its last waypoint.
 pub fn run(twin: &mut Twin, scene: &Scene, script: &Script, settle_s: f64) -> Report {
-    let home = scene.arm.home_rad;
-    let end = script.duration() + settle_s;
-    while twin.time() < end {
-        let (q, closed) = script.at(twin.time(), &home);
-        twin.set_arm_targets(&q);
-        twin.set_gripper_closed(closed);
-        twin.step();
-    }
+    script.drive(twin, &scene.arm.home_rad, script.duration() + settle_s);
     let o = twin.object_pose().translation.vector;
     let tgt = &scene.target;
     let resting_z = scene.table.top_z_m + scene.object.size_m[2] / 2.0;
