@@ -12,6 +12,7 @@ pub mod evaluate;
 pub mod filters;
 pub mod haptics;
 pub mod plot;
+pub mod rng;
 pub mod sim;
 pub mod trace;
 pub mod trial;

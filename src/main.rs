@@ -65,9 +65,16 @@ struct TrialsArgs {
 
 #[derive(Args)]
 struct HapticsArgs {
-    /// `omni` (OpenHaptics: libHD from --libhd or TELETWIN_LIBHD) or `replay:FILE` (a trace).
+    /// `omni` (OpenHaptics: libHD from --libhd or TELETWIN_LIBHD), `scripted` (the scripted
+    /// operator doing the scene's task in front of an ideal display) or `replay:FILE` (a trace).
     #[arg(long, default_value = "omni")]
     device: String,
+    /// The scene whose task the scripted operator does.
+    #[arg(long, default_value = "scenes/pick_place.toml")]
+    scene: PathBuf,
+    /// The scripted operator's seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
     /// Path of OpenHaptics' libHD.so (default: $TELETWIN_LIBHD).
     #[arg(long)]
     libhd: Option<PathBuf>,
@@ -194,17 +201,19 @@ fn trials(a: TrialsArgs) -> Result<()> {
         serde_json::to_writer_pretty(BufWriter::new(f), &rows).context("writing summary.json")?;
         std::fs::write(out.join("summary.md"), trial::markdown_table(&rows))
             .context("writing summary.md")?;
-        let mut csv = String::from("filter,latency_ms,seed,completion_ms,success,submovements,frames,sse_deg2,compute_ms\n");
+        let mut csv = String::from("filter,latency_ms,seed,completion_ms,success,submovements,frames,frames_lost,rtt_ms,sse_deg2,compute_ms\n");
         for run in &all {
             let (f, l, seed, r) = (&run.filter, run.latency_ms, run.seed, &run.result);
             csv.push_str(&format!(
-                "{f},{l},{seed},{},{},{},{},{},{}\n",
+                "{f},{l},{seed},{},{},{},{},{},{:.1},{},{}\n",
                 r.completion_s
                     .map(|t| format!("{:.0}", t * 1e3))
                     .unwrap_or_default(),
                 r.success,
                 r.submovements,
                 r.frames,
+                r.frames_lost,
+                r.rtt_ms,
                 r.sse_deg2,
                 r.compute_ms
             ));
@@ -245,11 +254,28 @@ fn haptics(a: HapticsArgs) -> Result<()> {
     let device: Box<dyn HapticDevice> = if a.device == "omni" {
         let path = OpenHaptics::library_path(a.libhd.as_deref())?;
         Box::new(ForceClamp::new(OpenHaptics::open(&path)?))
+    } else if a.device == "scripted" {
+        use teletwin::haptics::operator::{OperatorConfig, Rehearsal, ScriptedOperator};
+        let scene = teletwin::sim::Scene::from_file(&a.scene)?;
+        let model = teletwin::sim::Model::from_file(&scene.urdf_path())?;
+        let goals = teletwin::trial::task_goals(&scene, &model)?;
+        let config = OperatorConfig {
+            seed: a.seed,
+            ..Default::default()
+        };
+        let start = scene.mapping.hand_for(&scene.arm.home_rad);
+        let op = ScriptedOperator::new(&config, &scene.mapping, goals, start);
+        println!(
+            "scripted operator (seed {}): the task of {} in front of an ideal display",
+            a.seed,
+            a.scene.display()
+        );
+        Box::new(Rehearsal::new(op, 24.0))
     } else if let Some(file) = a.device.strip_prefix("replay:") {
         Box::new(Replay::from_file(Path::new(file))?)
     } else {
         bail!(
-            "unknown --device `{}`: use `omni` or `replay:FILE`",
+            "unknown --device `{}`: use `omni`, `scripted` or `replay:FILE`",
             a.device
         );
     };

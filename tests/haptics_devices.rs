@@ -187,3 +187,46 @@ fn servo_loop_runs_the_openhaptics_backend() {
     assert_eq!(unsafe { (c.running)() }, 0);
     assert_eq!(unsafe { (c.force_enabled)() }, 0);
 }
+
+#[test]
+fn the_scripted_operator_runs_as_a_device_and_its_trace_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("scripted.csv");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["haptics", "--device", "scripted", "--duration", "3.5"])
+        .arg("--record")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("servo loop:") && text.contains("0 faults"),
+        "{text}"
+    );
+    // The recording holds the whole task: the grasp button pressed and released, the hand
+    // moving, and it replays as a device.
+    let trace = teletwin::trace::load(&csv, teletwin::trace::TraceFormat::Csv, &Default::default())
+        .unwrap();
+    let samples: Vec<_> = trace.segments.iter().flat_map(|s| &s.samples).collect();
+    let presses = samples
+        .windows(2)
+        .filter(|w| w[0].buttons != w[1].buttons)
+        .count();
+    assert_eq!(presses, 2, "grasp and release");
+    let q1: Vec<f64> = samples.iter().map(|s| s.q[0]).collect();
+    let span =
+        q1.iter().cloned().fold(f64::MIN, f64::max) - q1.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(
+        span > 0.5,
+        "the base joint turned towards the target: {span}"
+    );
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .args(["haptics", "--duration", "0.5"])
+        .arg("--device")
+        .arg(format!("replay:{}", csv.display()))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}

@@ -30,8 +30,8 @@ fn completes_the_task_without_latency() {
             .unwrap_or_else(|| panic!("seed {seed} did not finish: {:?}", r.events));
         println!("seed {seed}: {t:.2} s, {} sub-movements", r.submovements);
         assert!(r.success, "seed {seed}: object not in the target");
-        // The thesis's operator took about 2.85 s; ours waits to see each pose reached.
-        assert!((2.5..8.0).contains(&t), "seed {seed}: {t} s");
+        // The thesis's operator took about 2.85 s; ours 3.1 s on average over 10 seeds.
+        assert!((2.3..4.0).contains(&t), "seed {seed}: {t} s");
     }
 }
 
@@ -102,4 +102,49 @@ fn prediction_wins_back_time() {
         );
         assert_eq!(ok, 5);
     }
+}
+
+#[test]
+fn trials_survive_a_lossy_jittery_network() {
+    let scene =
+        Scene::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/pick_place.toml"))
+            .unwrap();
+    let model = Model::from_file(&scene.urdf_path()).unwrap();
+    let mut cfg = TrialConfig {
+        latency_ms: 200.0,
+        ..Default::default()
+    };
+    cfg.network.loss = 0.1;
+    cfg.network.jitter_ms = 10.0;
+    cfg.network.duplicate = 0.02;
+    let r = run_trial(&scene, &model, &cfg).unwrap();
+    println!(
+        "{:?} s, {} frames shown, {} lost or out of order, rtt {:.0} ms",
+        r.completion_s, r.frames, r.frames_lost, r.rtt_ms
+    );
+    assert!(r.completion_s.is_some() && r.success);
+    assert!(r.frames_lost > 0, "10 % loss must lose frames");
+    // Duplicates are replays: the wire format rejects them.
+    assert!(r.rejected > 0);
+    // The round trip measured from the echoes: the 200 ms plus the control period's wait.
+    assert!((200.0..260.0).contains(&r.rtt_ms), "{}", r.rtt_ms);
+}
+
+#[test]
+fn the_vibration_arrives_over_the_downlink_delayed_like_the_video() {
+    let r = trial(400.0, "hold", 1);
+    let at = |what: &str| {
+        r.events
+            .iter()
+            .find(|(_, e)| e.contains(what))
+            .map(|(t, _)| *t)
+            .unwrap_or_else(|| panic!("no `{what}` in {:?}", r.events))
+    };
+    let touch = at("contact start");
+    let felt = at("vibration starts");
+    // The downlink's half of 400 ms, plus up to one 10 ms feedback period (the contact is
+    // stamped at the end of its 1 ms step).
+    let delay = felt - touch;
+    assert!((0.195..0.212).contains(&delay), "{delay}");
+    assert!(at("vibration stops") > at("contact stop"));
 }

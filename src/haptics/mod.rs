@@ -13,6 +13,7 @@
 //! Time is given to devices (`now`, seconds on the loop's clock); the OpenHaptics device also has
 //! its own clock (its servo frames), reported as the state's `device_t`.
 
+pub mod guard;
 pub mod openhaptics;
 pub mod operator;
 pub mod replay;

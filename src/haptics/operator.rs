@@ -1,8 +1,10 @@
 //! A scripted human operator: a model of a person doing the thesis's task (4.1) with the Omni,
 //! who acts only on what the display shows.
 //!
-//! The task is a list of goals in the arm's joint space (reach a pose, close or open the
-//! gripper). The operator moves its hand — the Omni's three joint angles, which the scene's
+//! The task is a list of goals in the arm's joint space: pass a via point (a planned waypoint,
+//! not looked at), reach a pose and see the arm there (finely where the fingers must line up
+//! with the object, coarsely over the place target and back home), close or open the gripper.
+//! The operator moves its hand — the Omni's three joint angles, which the scene's
 //! mapping turns into arm targets — in **minimum-jerk sub-movements** (Flash & Hogan, J.
 //! Neurosci. 1985): x(τ) = x0 + (x1 − x0)(10τ³ − 15τ⁴ + 6τ⁵). Facts it is built on:
 //! - the **primary sub-movement** covers most of the distance and falls slightly short, with an
@@ -28,6 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{Capabilities, DeviceState, HapticDevice, HapticError};
 use crate::filters::omni;
+use crate::rng::SplitMix;
 use crate::sim::scene::Mapping;
 
 /// Parameters of the operator model.
@@ -46,9 +49,13 @@ pub struct OperatorConfig {
     pub undershoot: f64,
     /// Endpoint scatter, relative to the amplitude, standard deviation (default: 0.04).
     pub scatter: f64,
-    /// Largest arm-joint error the operator accepts as "on target", radians (default: 0.015,
-    /// about 4 mm at the gripper).
+    /// Largest arm-joint error the operator accepts as "on target" where the task needs
+    /// precision (lining the fingers up with the object), radians (default: 0.015, about 4 mm at
+    /// the gripper).
     pub tolerance_rad: f64,
+    /// The same where it does not (over the place target, back home), radians (default: 0.05,
+    /// about 1.3 cm at the gripper; the target region leaves the object ±2 cm).
+    pub coarse_tolerance_rad: f64,
     /// Displayed arm joint speed below which the arm "has come to rest", rad/s (default: 0.1).
     pub rest_rad_s: f64,
     /// How long the displayed arm must look still to be judged at rest, seconds (default: 0.15;
@@ -62,6 +69,14 @@ pub struct OperatorConfig {
     /// Largest offset of the hand from the target's hand position that corrections may build up,
     /// radians (default: 0.1).
     pub max_offset_rad: f64,
+    /// Whether the operator takes the vibration felt at the fingers' first touch as the sign
+    /// that the gripper has closed on the object (default: true; thesis 3.2).
+    pub feels_vibration: bool,
+    /// Reaction time to a touch, seconds (default: 0.15; simple reaction to touch is some 40–50
+    /// ms quicker than to light, Welford, "Reaction Times", 1980).
+    pub tactile_reaction_s: f64,
+    /// Smallest force amplitude the hand notices, newtons (default: 0.05).
+    pub feel_threshold_n: f64,
     /// Velocity profile of the sub-movements (default: minimum jerk).
     pub profile: Profile,
     /// Ramp fraction of the constant-speed profile (default: 0.15).
@@ -80,11 +95,15 @@ impl Default for OperatorConfig {
             undershoot: 0.05,
             scatter: 0.04,
             tolerance_rad: 0.015,
+            coarse_tolerance_rad: 0.05,
             rest_rad_s: 0.1,
             rest_dwell_s: 0.15,
             give_up_s: 2.0,
             max_corrections: 4,
             max_offset_rad: 0.1,
+            feels_vibration: true,
+            tactile_reaction_s: 0.15,
+            feel_threshold_n: 0.05,
             profile: Profile::MinimumJerk,
             ramp: 0.15,
             seed: 1,
@@ -119,11 +138,23 @@ pub fn constant_speed(tau: f64, ramp: f64) -> f64 {
     }
 }
 
+/// How close to a [`Goal::Reach`] pose the operator wants to see the arm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Accuracy {
+    /// Within [`OperatorConfig::tolerance_rad`].
+    Fine,
+    /// Within [`OperatorConfig::coarse_tolerance_rad`].
+    Coarse,
+}
+
 /// A step of the task.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Goal {
-    /// Bring the arm to these joint angles (base yaw, shoulder, elbow), radians.
-    Reach([f64; 3]),
+    /// Pass through these joint angles (base yaw, shoulder, elbow), radians, on the way to the
+    /// next goal: a planned via point, moved to and left without looking at the display.
+    Via([f64; 3]),
+    /// Bring the arm to these joint angles and see it there, correcting until it is.
+    Reach([f64; 3], Accuracy),
     /// Press (true) or release (false) the grasp button, and wait to see the gripper respond.
     Grip(bool),
 }
@@ -147,35 +178,14 @@ struct Move {
     duration: f64,
 }
 
-/// What the operator expects to see after a sub-movement: the displayed arm leaving where it was
-/// when the movement began, by at least half the movement.
+/// What the operator expects to see after a sub-movement: the displayed arm coming to within
+/// half the movement (plus the fine tolerance) of where the movement sends it. Judged by the end
+/// point, not by distance from the start, so that it holds when the start was never shown (a
+/// movement chained on to a via point before the display caught up).
 #[derive(Debug, Clone, Copy)]
 struct Expect {
-    from_arm: [f64; 3],
+    end_arm: [f64; 3],
     amplitude: f64,
-}
-
-/// A small deterministic generator (splitmix64).
-#[derive(Debug, Clone)]
-struct Rng(u64);
-
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    /// A standard normal deviate (Box–Muller).
-    fn normal(&mut self) -> f64 {
-        let u1 = self.uniform().max(1e-300);
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
 }
 
 /// The scripted operator (see the module docs). It is a [`HapticDevice`]: `read` gives its hand's
@@ -197,14 +207,26 @@ pub struct ScriptedOperator {
     waiting_since: Option<f64>,
     /// The response the last sub-movement should show, until it has been seen.
     expect: Option<Expect>,
+    /// Whether a frame shown since the hand stopped had the arm off target (the operator has had
+    /// to wait for it to arrive).
+    waited: bool,
     speed: f64,
-    rng: Rng,
+    rng: SplitMix,
     shown: Option<Shown>,
     /// Since when (display time) the displayed arm has looked still.
     still_since: Option<f64>,
     done_at: Option<f64>,
     submovements: usize,
+    /// Loop time of the last read.
+    now: f64,
+    /// When a felt vibration began, and when it was last felt.
+    felt_onset: Option<f64>,
+    last_felt: Option<f64>,
 }
+
+/// A felt force pauses for at most this long between samples (zero crossings of the sinusoid)
+/// and still counts as one vibration, seconds.
+const FEEL_GAP_S: f64 = 0.02;
 
 impl ScriptedOperator {
     /// An operator doing `goals`, its hand starting at `start_hand` (HDAPI angles), its hand →
@@ -215,7 +237,7 @@ impl ScriptedOperator {
         goals: Vec<Goal>,
         start_hand: [f64; 3],
     ) -> Self {
-        let mut rng = Rng(config.seed ^ 0x5DEE_CE66_D1CE_4E5B);
+        let mut rng = SplitMix::new(config.seed ^ 0x5DEE_CE66_D1CE_4E5B);
         let speed = config.speed_rad_s * (1.0 + config.speed_spread * rng.normal()).max(0.3);
         ScriptedOperator {
             config: *config,
@@ -229,12 +251,16 @@ impl ScriptedOperator {
             busy_until: 0.0,
             waiting_since: None,
             expect: None,
+            waited: false,
             speed,
             rng,
             shown: None,
             still_since: None,
             done_at: None,
             submovements: 0,
+            now: 0.0,
+            felt_onset: None,
+            last_felt: None,
         }
     }
 
@@ -246,8 +272,8 @@ impl ScriptedOperator {
     /// Give the operator the frame now on the display.
     pub fn show(&mut self, shown: Shown) {
         if let Some(e) = self.expect {
-            let moved = (0..3).fold(0.0f64, |m, i| m.max((shown.arm_q[i] - e.from_arm[i]).abs()));
-            if moved >= 0.5 * e.amplitude {
+            let off = (0..3).fold(0.0f64, |m, i| m.max((shown.arm_q[i] - e.end_arm[i]).abs()));
+            if off <= 0.5 * e.amplitude + self.config.tolerance_rad {
                 self.expect = None;
             }
         }
@@ -318,12 +344,8 @@ impl ScriptedOperator {
         let amplitude = (0..3).fold(0.0f64, |a, i| {
             a.max(((end[i] - from[i]) * m.sign[i] * m.scale[i]).abs())
         });
-        let from_arm = self
-            .shown
-            .map(|s| s.arm_q)
-            .unwrap_or_else(|| self.mapping.targets(&from));
         self.expect = Some(Expect {
-            from_arm,
+            end_arm: self.mapping.targets(&end),
             amplitude,
         });
         self.submovements += 1;
@@ -355,7 +377,22 @@ impl ScriptedOperator {
             return;
         };
         match goal {
-            Goal::Reach(target) => {
+            Goal::Via(target) => {
+                if self.attempts == 0 {
+                    let to = self.hand_for(&target);
+                    self.start_move(now, to, false);
+                    // Nothing to look for: the next movement follows on at once.
+                    self.expect = None;
+                } else {
+                    self.next_goal(now, 0.0);
+                    self.advance(now);
+                }
+            }
+            Goal::Reach(target, accuracy) => {
+                let tolerance = match accuracy {
+                    Accuracy::Fine => self.config.tolerance_rad,
+                    Accuracy::Coarse => self.config.coarse_tolerance_rad,
+                };
                 if self.attempts == 0 {
                     // The primary sub-movement needs no look: the operator knows where to go.
                     let to = self.hand_for(&target);
@@ -368,9 +405,19 @@ impl ScriptedOperator {
                 let worst = err.iter().fold(0.0f64, |m, e| m.max(e.abs()));
                 // Seeing the arm arrive — on a frame shown after the hand stopped — is enough to
                 // go on: the operator does not wait for it to settle when it is where it should be.
-                if shown.t >= since && worst <= self.config.tolerance_rad {
-                    self.next_goal(now);
+                if shown.t >= since && worst <= tolerance {
+                    // Arriving on the first look goes on at once (people chain planned movements);
+                    // an arrival waited for is a change on the display to react to.
+                    let react = if self.waited {
+                        self.config.reaction_s
+                    } else {
+                        0.0
+                    };
+                    self.next_goal(now, react);
                     return;
+                }
+                if shown.t >= since {
+                    self.waited = true;
                 }
                 // Otherwise move and wait: act only once the display has shown the arm respond to
                 // the movement and come to rest (or, if the response never shows, after
@@ -382,7 +429,7 @@ impl ScriptedOperator {
                 {
                     if self.attempts > self.config.max_corrections {
                         // Good enough: people accept a pose they cannot improve.
-                        self.next_goal(now);
+                        self.next_goal(now, self.config.reaction_s);
                         return;
                     }
                     let m = &self.mapping;
@@ -406,27 +453,39 @@ impl ScriptedOperator {
                     self.waiting_since = Some(now);
                     return;
                 }
-                let Some(shown) = self.shown else { return };
                 let since = self.waiting_since.unwrap_or(now);
+                // Closing on the object is felt before it is seen when the feedback runs faster
+                // than the video: a vibration that began after the press and still goes on.
+                if close && self.config.feels_vibration {
+                    if let (Some(onset), Some(last)) = (self.felt_onset, self.last_felt) {
+                        if onset >= since && now - last <= FEEL_GAP_S {
+                            self.next_goal(onset, self.config.tactile_reaction_s);
+                            return;
+                        }
+                    }
+                }
+                let Some(shown) = self.shown else { return };
                 // Carry on once the display shows the gripper's effect, or, if it never does (the
                 // object was knocked away), after `give_up_s`: the trial then fails honestly
                 // instead of waiting for ever.
                 if (shown.t >= since && shown.grasped == close)
                     || now - since > self.config.give_up_s
                 {
-                    self.next_goal(now);
+                    // Seeing the gripper respond is a change to react to.
+                    self.next_goal(now, self.config.reaction_s);
                 }
             }
         }
     }
 
-    fn next_goal(&mut self, now: f64) {
+    /// Go on to the next goal, `reaction_s` after `now` (the moment of the change that allowed
+    /// it; zero when nothing had to be waited for).
+    fn next_goal(&mut self, now: f64, reaction_s: f64) {
         self.goal += 1;
         self.attempts = 0;
         self.waiting_since = None;
-        // A goal reached as expected continues the planned sequence at once (people chain planned
-        // movements); only a correction waits out the reaction time.
-        self.busy_until = now;
+        self.waited = false;
+        self.busy_until = now + reaction_s;
         if self.goal >= self.goals.len() {
             self.done_at = Some(now);
         }
@@ -443,11 +502,12 @@ impl HapticDevice for ScriptedOperator {
             max_force_n: 3.3,
             max_continuous_force_n: 0.88,
             workspace_m: [-0.08, -0.06, -0.035, 0.08, 0.06, 0.035],
-            force_output: false,
+            force_output: true,
         }
     }
 
     fn read(&mut self, now: f64) -> Result<DeviceState, HapticError> {
+        self.now = now;
         self.advance(now);
         Ok(DeviceState {
             t: now,
@@ -459,14 +519,235 @@ impl HapticDevice for ScriptedOperator {
         })
     }
 
-    fn command_force(&mut self, _force_n: [f64; 3]) -> Result<(), HapticError> {
+    /// The force the device renders on the hand: the operator feels it (see
+    /// [`OperatorConfig::feels_vibration`]).
+    fn command_force(&mut self, force_n: [f64; 3]) -> Result<(), HapticError> {
+        let m = force_n.iter().map(|f| f * f).sum::<f64>().sqrt();
+        if m >= self.config.feel_threshold_n {
+            let now = self.now;
+            if self.last_felt.is_none_or(|l| now - l > FEEL_GAP_S) {
+                self.felt_onset = Some(now);
+            }
+            self.last_felt = Some(now);
+        }
         Ok(())
+    }
+}
+
+/// The scripted operator in front of an ideal display: at `fps` it is shown its own hand's
+/// mapping as the arm's pose, as though the arm followed at once and exactly. It lets the
+/// operator run as a device on its own (`teletwin haptics --device scripted`), without a twin.
+#[derive(Debug, Clone)]
+pub struct Rehearsal {
+    op: ScriptedOperator,
+    period: f64,
+    next: f64,
+}
+
+impl Rehearsal {
+    /// `op` shown its own hand at `fps` frames per second.
+    pub fn new(op: ScriptedOperator, fps: f64) -> Self {
+        Rehearsal {
+            op,
+            period: 1.0 / fps.max(1.0),
+            next: 0.0,
+        }
+    }
+
+    /// The operator.
+    pub fn operator(&self) -> &ScriptedOperator {
+        &self.op
+    }
+}
+
+impl HapticDevice for Rehearsal {
+    fn name(&self) -> &str {
+        "scripted"
+    }
+
+    fn capabilities(&self) -> Capabilities {
+        self.op.capabilities()
+    }
+
+    fn read(&mut self, now: f64) -> Result<DeviceState, HapticError> {
+        let s = self.op.read(now)?;
+        if now + 1e-9 >= self.next {
+            self.next += self.period;
+            let arm_q = self.op.mapping.targets(&s.joints);
+            self.op.show(Shown {
+                t: now,
+                arm_q,
+                grasped: s.buttons & 1 == 1,
+            });
+        }
+        Ok(s)
+    }
+
+    fn command_force(&mut self, force_n: [f64; 3]) -> Result<(), HapticError> {
+        self.op.command_force(force_n)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn identity_mapping() -> Mapping {
+        Mapping {
+            offset_rad: [0.0; 3],
+            sign: [1.0; 3],
+            scale: [1.0; 3],
+            min_rad: [-3.0; 3],
+            max_rad: [3.0; 3],
+        }
+    }
+
+    /// Run the operator against a kinematic arm that follows the hand exactly, shown at 24 fps
+    /// after `delay_s`; returns the operator when done (or after 20 s).
+    fn run_kinematic(config: &OperatorConfig, goals: Vec<Goal>, delay_s: f64) -> ScriptedOperator {
+        let mapping = identity_mapping();
+        let mut op = ScriptedOperator::new(config, &mapping, goals, [0.0; 3]);
+        let mut frames: std::collections::VecDeque<(f64, [f64; 3])> = Default::default();
+        let mut next_frame = 0.0;
+        for k in 0..20_000 {
+            let t = k as f64 * 1e-3;
+            let hand = op.read(t).unwrap();
+            if t + 1e-9 >= next_frame {
+                next_frame += 1.0 / 24.0;
+                frames.push_back((t + delay_s, mapping.targets(&hand.joints)));
+            }
+            while frames.front().is_some_and(|f| f.0 <= t + 1e-9) {
+                let (at, arm_q) = frames.pop_front().unwrap();
+                op.show(Shown {
+                    t: at,
+                    arm_q,
+                    grasped: hand.buttons == 1,
+                });
+            }
+            if op.done_at().is_some() {
+                break;
+            }
+        }
+        op
+    }
+
+    fn exact() -> OperatorConfig {
+        OperatorConfig {
+            undershoot: 0.0,
+            scatter: 0.0,
+            speed_spread: 0.0,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_rehearsal_finishes_the_goals_on_its_own() {
+        let op = ScriptedOperator::new(
+            &exact(),
+            &identity_mapping(),
+            vec![
+                Goal::Reach([0.4, 0.2, 0.0], Accuracy::Fine),
+                Goal::Grip(true),
+                Goal::Reach([0.0; 3], Accuracy::Coarse),
+            ],
+            [0.0; 3],
+        );
+        let mut r = Rehearsal::new(op, 24.0);
+        let mut last = DeviceState::default();
+        for k in 0..3000 {
+            last = r.read(k as f64 * 1e-3).unwrap();
+        }
+        let done = r.operator().done_at().unwrap();
+        assert!(done < 2.0, "{done}");
+        assert_eq!(last.buttons, 1);
+        assert!(last.joints.iter().all(|q| q.abs() < 0.05), "{last:?}");
+    }
+
+    /// When the hand starts lifting after pressing the grasp button at 0.1 s, with the display
+    /// showing the grasp at 0.2 s and the fingers' touch felt from 0.14 s on (if `feel`).
+    fn lift_time(feels_vibration: bool) -> f64 {
+        let config = OperatorConfig {
+            feels_vibration,
+            ..exact()
+        };
+        let goals = vec![
+            Goal::Grip(true),
+            Goal::Reach([0.0, 0.3, 0.0], Accuracy::Fine),
+        ];
+        let mut op = ScriptedOperator::new(&config, &identity_mapping(), goals, [0.0; 3]);
+        let mut pressed = None;
+        for k in 0..1000 {
+            let t = k as f64 * 1e-3 + 0.1;
+            let s = op.read(t).unwrap();
+            if s.buttons == 1 && pressed.is_none() {
+                pressed = Some(t);
+            }
+            if s.joints[1] > 1e-6 {
+                return t;
+            }
+            let on = pressed.is_some_and(|p| t >= p + 0.04);
+            let f = if on { 0.3 * (t * 1570.0).sin() } else { 0.0 };
+            op.command_force([0.0, f, 0.0]).unwrap();
+            op.show(Shown {
+                t,
+                arm_q: [0.0; 3],
+                grasped: pressed.is_some_and(|p| t >= p + 0.1),
+            });
+        }
+        f64::INFINITY
+    }
+
+    #[test]
+    fn feeling_the_touch_lifts_sooner_than_seeing_the_grasp() {
+        let (felt, seen) = (lift_time(true), lift_time(false));
+        // Felt at 0.14 s plus the tactile reaction; seen at 0.2 s plus the visual one.
+        assert!((felt - 0.29).abs() < 0.01, "{felt}");
+        assert!((seen - 0.42).abs() < 0.01, "{seen}");
+    }
+
+    #[test]
+    fn via_points_are_passed_without_looking() {
+        let goals = vec![
+            Goal::Via([0.3, 0.0, 0.0]),
+            Goal::Reach([0.3, 0.3, 0.0], Accuracy::Fine),
+        ];
+        let op = run_kinematic(&exact(), goals, 0.0);
+        assert_eq!(op.submovements(), 2);
+        // Two 0.1 s movements at 3 rad/s, raised to the 0.15 s minimum, plus at most a frame or
+        // so to see the arrival: no reaction time spent at the via point.
+        let done = op.done_at().unwrap();
+        assert!((0.3..0.4).contains(&done), "{done}");
+    }
+
+    #[test]
+    fn under_delay_the_operator_waits_to_see_a_chained_movement_arrive() {
+        // A movement chained on to a via point starts before any frame has been shown: the
+        // operator must wait for the display to show the arm arrive, not correct towards what
+        // an old frame shows (it once did, winding the hand into the table).
+        let goals = vec![
+            Goal::Via([0.6, 0.0, 0.0]),
+            Goal::Reach([0.6, 0.3, 0.0], Accuracy::Fine),
+        ];
+        let op = run_kinematic(&exact(), goals, 0.4);
+        assert_eq!(op.submovements(), 2, "no correction was needed");
+        let done = op.done_at().unwrap();
+        // 0.2 + 0.15 s of movement and 0.4 s until it shows (less the tolerance).
+        assert!((0.7..1.1).contains(&done), "{done}");
+    }
+
+    #[test]
+    fn a_miss_is_corrected_after_seeing_it() {
+        let config = OperatorConfig {
+            undershoot: 0.3,
+            ..exact()
+        };
+        let goals = vec![Goal::Reach([0.5, 0.0, 0.0], Accuracy::Fine)];
+        let op = run_kinematic(&config, goals, 0.2);
+        assert!(op.submovements() >= 2);
+        assert!(op.done_at().is_some());
+        let q = op.hand;
+        assert!((q[0] - 0.5).abs() <= config.tolerance_rad, "{q:?}");
+    }
 
     #[test]
     fn constant_speed_profile_is_a_trapezoid() {

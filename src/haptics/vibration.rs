@@ -114,6 +114,11 @@ impl Vibration {
         };
     }
 
+    /// Whether a contact is being rendered.
+    pub fn active(&self) -> bool {
+        self.onset.is_some()
+    }
+
     /// The force to render at time `t`, newtons.
     pub fn force(&self, t: f64) -> [f64; 3] {
         let Some(t_on) = self.onset else {

@@ -683,6 +683,16 @@ impl Twin {
         self.force
     }
 
+    /// Whether each finger touches the object.
+    pub fn touching(&self) -> [bool; 2] {
+        self.touching
+    }
+
+    /// Steps taken since the start (the id of the current state).
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
     /// Whether both fingers touch the object, each with at least `grasp_force_n`.
     pub fn grasped(&self) -> bool {
         self.touching.iter().all(|t| *t) && self.force.iter().all(|f| *f >= self.grasp_force_n)

@@ -17,16 +17,20 @@
 //! [`sweep`] runs many trials in parallel and tabulates them as thesis Table 2
 //! (`teletwin trials`).
 
-use std::collections::VecDeque;
-
 use nalgebra::Point3;
 
 use crate::filters::{self, Horizon, PredictorConfig, Sample};
-use crate::haptics::operator::{Goal, OperatorConfig, ScriptedOperator, Shown};
-use crate::haptics::HapticDevice;
+use crate::haptics::guard::{GuardConfig, InputGuard};
+use crate::haptics::operator::{Accuracy, Goal, OperatorConfig, ScriptedOperator, Shown};
+use crate::haptics::vibration::{Vibration, VibrationConfig};
+use crate::haptics::{clamp_force, HapticDevice};
 use crate::sim::ik::PointIk;
 use crate::sim::physics::{PhysicsError, Twin, DT};
 use crate::sim::{Model, Scene};
+use crate::video::link::{emulated_pair, LinkError, NetemConfig, Transport};
+use crate::video::wire::{
+    Control, Feedback, Header, Kind, Receiver, Sender, StateFrame, WireError, MAX_DATAGRAM,
+};
 
 /// Errors of trials.
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +45,12 @@ pub enum TrialError {
     /// The task cannot be planned in this scene.
     #[error("planning the task: {0}")]
     Plan(String),
+    /// The emulated link could not be built or used.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// A datagram could not be sealed.
+    #[error("sealing a datagram: {0}")]
+    Wire(#[from] WireError),
 }
 
 /// One trial's settings.
@@ -58,6 +68,13 @@ pub struct TrialConfig {
     pub predictors: PredictorConfig,
     /// The operator model.
     pub operator: OperatorConfig,
+    /// The rest of the network between the sites (jitter, loss, reordering, duplication, a
+    /// bandwidth cap), both directions; its delay is replaced by the latency's share.
+    pub network: NetemConfig,
+    /// Rate of the downlink's feedback datagrams, Hz (default 100).
+    pub feedback_hz: f64,
+    /// The vibration the operator's device renders on contact.
+    pub vibration: VibrationConfig,
     /// Give up after this much sim time, seconds.
     pub timeout_s: f64,
 }
@@ -71,6 +88,9 @@ impl Default for TrialConfig {
             filter: "hold".into(),
             predictors: PredictorConfig::default(),
             operator: OperatorConfig::default(),
+            network: NetemConfig::default(),
+            feedback_hz: 100.0,
+            vibration: VibrationConfig::default(),
             timeout_s: 60.0,
         }
     }
@@ -87,6 +107,13 @@ pub struct TrialResult {
     pub submovements: usize,
     /// Frames displayed.
     pub frames: usize,
+    /// Frames sent but never displayed (lost, or overtaken and dropped as out of order).
+    pub frames_lost: usize,
+    /// Mean round trip measured from the feedback's echoed time stamps, milliseconds (it
+    /// includes up to a control period of waiting at the remote site).
+    pub rtt_ms: f64,
+    /// Datagrams rejected by the wire format's checks.
+    pub rejected: u64,
     /// Wall time spent in the predictor's observe and predict calls, milliseconds (thesis
     /// Table 4; a measurement of the computer, not part of the simulated loop).
     pub compute_ms: f64,
@@ -97,8 +124,10 @@ pub struct TrialResult {
     pub sse_deg2: f64,
 }
 
-/// The task's goals in the arm's joint space for a scene: above the object, down to it, grasp,
-/// lift 10 cm, over the target, down, release, up, home (position IK of the grip point).
+/// The task's goals in the arm's joint space for a scene (position IK of the grip point): via
+/// a point above the object down to it (fine), grasp, via a point 10 cm up and one over the
+/// target down to the target (coarse), release, via the point above it home (coarse). The
+/// thesis's task (4.1): to the object, grab it, put it at a fixed place, back to the start.
 pub fn task_goals(scene: &Scene, model: &Model) -> Result<Vec<Goal>, TrialError> {
     let arm = &scene.arm;
     let joints = [
@@ -154,16 +183,27 @@ pub fn task_goals(scene: &Scene, model: &Model) -> Result<Vec<Goal>, TrialError>
         poses.push([q[j0], q[j1], q[j2]]);
     }
     Ok(vec![
-        Goal::Reach(poses[0]),
-        Goal::Reach(poses[1]),
+        Goal::Via(poses[0]),
+        Goal::Reach(poses[1], Accuracy::Fine),
         Goal::Grip(true),
-        Goal::Reach(poses[2]),
-        Goal::Reach(poses[3]),
-        Goal::Reach(poses[4]),
+        Goal::Via(poses[2]),
+        Goal::Via(poses[3]),
+        Goal::Reach(poses[4], Accuracy::Coarse),
         Goal::Grip(false),
-        Goal::Reach(poses[3]),
-        Goal::Reach(arm.home_rad),
+        Goal::Via(poses[3]),
+        Goal::Reach(arm.home_rad, Accuracy::Coarse),
     ])
+}
+
+/// The session key of a trial's datagrams (state mode needs authentication no less than a live
+/// session: the same code path runs).
+fn trial_key(seed: u64) -> [u8; 32] {
+    let mut k = [0u8; 32];
+    let mut r = crate::rng::SplitMix::new(seed ^ 0x7472_6961_6C6B_6579);
+    for c in k.chunks_mut(8) {
+        c.copy_from_slice(&r.next_u64().to_le_bytes());
+    }
+    k
 }
 
 /// Run one trial (see the module docs).
@@ -177,15 +217,37 @@ pub fn run_trial(
     let mut predictor = filters::build(&cfg.filter, &cfg.predictors)?;
     let start_hand = scene.mapping.hand_for(&scene.arm.home_rad);
     let mut op = ScriptedOperator::new(&cfg.operator, &scene.mapping, goals, start_hand);
-    let latency = cfg.latency_ms.max(0.0) / 1000.0;
-    let up_delay = latency * cfg.uplink_share.clamp(0.0, 1.0);
-    let down_delay = latency - up_delay;
+    let caps = op.capabilities();
+    let mut vibration = Vibration::new(&cfg.vibration).map_err(TrialError::Plan)?;
+    let mut guard = InputGuard::new(GuardConfig::default());
+    let latency = cfg.latency_ms.max(0.0);
+    let share = cfg.uplink_share.clamp(0.0, 1.0);
+    let seed = cfg.operator.seed;
+    let up_cfg = NetemConfig {
+        delay_ms: latency * share,
+        seed: seed.wrapping_mul(2),
+        ..cfg.network
+    };
+    let down_cfg = NetemConfig {
+        delay_ms: latency * (1.0 - share),
+        seed: seed.wrapping_mul(2).wrapping_add(1),
+        ..cfg.network
+    };
+    let (mut op_end, mut remote_end) = emulated_pair(&up_cfg, &down_cfg)?;
+    let key = trial_key(seed);
+    let (mut up_tx, mut up_rx) = (Sender::new(&key, 0), Receiver::new(&key, 0));
+    let (mut down_tx, mut down_rx) = (Sender::new(&key, 1), Receiver::new(&key, 1));
+    let mut datagram = Vec::with_capacity(MAX_DATAGRAM);
+    let mut rx_buf = Vec::with_capacity(MAX_DATAGRAM);
     let horizon = Horizon::from_latency_ms(cfg.latency_ms, cfg.fps).seconds();
     let frame = 1.0 / cfg.fps;
-    let mut uplink: VecDeque<(f64, [f64; 3], u32)> = VecDeque::new();
-    let mut downlink: VecDeque<(f64, Shown)> = VecDeque::new();
-    let (mut next_up, mut next_frame) = (0.0, 0.0);
+    let feedback_period = 1.0 / cfg.feedback_hz.max(1.0);
+    let (mut next_up, mut next_frame, mut next_feedback) = (0.0, 0.0, 0.0);
     let mut frames = 0;
+    let mut frames_sent: usize = 0;
+    let mut last_state_id = None;
+    let mut applied_operator_t = 0.0;
+    let mut rtt = (0.0, 0usize);
     let mut sse = 0.0;
     let mut k: u64 = 0;
     let mut done = None;
@@ -193,6 +255,7 @@ pub fn run_trial(
     let mut goal_seen = usize::MAX;
     let mut grasp_seen = 0;
     let mut contacts_seen = 0;
+    let mut guard_seen = 0;
     let mut buttons_seen = 0;
     let mut compute = std::time::Duration::ZERO;
     while done.is_none() {
@@ -200,49 +263,135 @@ pub fn run_trial(
         if t > cfg.timeout_s {
             break;
         }
-        let hand = op.read(t).map_err(|e| TrialError::Plan(e.to_string()))?;
-        if hand.buttons != buttons_seen {
-            buttons_seen = hand.buttons;
-            events.push((t, format!("operator: buttons {:#04b}", hand.buttons)));
+        // Operator site: read the hand (through the guard), predict, send control.
+        let read = op.read(t);
+        let hand = guard.accept(t, read).copied();
+        if let Some(ev) = guard.events().get(guard_seen) {
+            events.push((t, format!("operator input: {ev:?}")));
+            guard_seen = guard.events().len();
+        }
+        if let Some(h) = hand.filter(|h| h.buttons != buttons_seen) {
+            buttons_seen = h.buttons;
+            events.push((t, format!("operator: buttons {:#04b}", h.buttons)));
         }
         if t + 1e-9 >= next_up {
             next_up += frame;
-            let started = std::time::Instant::now();
-            predictor.observe(&Sample::new(t, hand.joints))?;
-            let q = predictor.predict(horizon);
-            compute += started.elapsed();
-            uplink.push_back((t + up_delay, q, hand.buttons));
+            // While the guard holds, nothing new is sent: the arm keeps its last target.
+            if let Some(h) = hand.filter(|_| !guard.holding()) {
+                let started = std::time::Instant::now();
+                predictor.observe(&Sample::new(t, h.joints))?;
+                let q = predictor.predict(horizon);
+                compute += started.elapsed();
+                let c = Control {
+                    joints: q,
+                    buttons: h.buttons,
+                    operator_t: t,
+                };
+                let mut hd = Header::new(Kind::Control);
+                hd.sim_time = t;
+                up_tx.seal(hd, &c.encode(), &mut datagram)?;
+                op_end.send(t, &datagram)?;
+            }
         }
-        while uplink.front().is_some_and(|m| m.0 <= t + 1e-9) {
-            if let Some((_, q, buttons)) = uplink.pop_front() {
-                twin.set_arm_targets(&scene.mapping.targets(&q));
-                twin.set_gripper_closed(buttons & 1 == 1);
+        // Remote site: apply control, step, send state frames and feedback.
+        while remote_end.recv(t, &mut rx_buf)? {
+            // A datagram that fails its checks is counted by the receiver and dropped.
+            let Ok((h, payload)) = up_rx.open(&rx_buf) else {
+                continue;
+            };
+            if h.kind != Kind::Control {
+                continue;
+            }
+            if let Ok(c) = Control::decode(&payload) {
+                twin.set_arm_targets(&scene.mapping.targets(&c.joints));
+                twin.set_gripper_closed(c.buttons & 1 == 1);
+                applied_operator_t = c.operator_t;
             }
         }
         twin.step();
         if t + 1e-9 >= next_frame {
             next_frame += frame;
             let s = twin.arm_state();
-            downlink.push_back((
-                t + down_delay,
-                Shown {
-                    t: 0.0,
-                    arm_q: [s[0].q, s[1].q, s[2].q],
-                    grasped: twin.grasped(),
-                },
-            ));
+            let o = twin.object_pose().translation.vector;
+            let st = StateFrame {
+                arm_q: [s[0].q, s[1].q, s[2].q],
+                gripper_q: twin.gripper_state().q,
+                grasped: twin.grasped(),
+                object_m: [o.x, o.y, o.z],
+            };
+            let mut hd = Header::new(Kind::State);
+            hd.sim_time = twin.time();
+            hd.state_id = twin.steps();
+            down_tx.seal(hd, &st.encode(), &mut datagram)?;
+            remote_end.send(t, &datagram)?;
+            frames_sent += 1;
         }
-        while downlink.front().is_some_and(|m| m.0 <= t + 1e-9) {
-            if let Some((arrival, mut shown)) = downlink.pop_front() {
-                shown.t = arrival;
-                let implied = op.hand_for(&shown.arm_q);
-                for i in 0..3 {
-                    sse += (implied[i] - hand.joints[i]).to_degrees().powi(2);
+        if t + 1e-9 >= next_feedback {
+            next_feedback += feedback_period;
+            let touching = twin.touching();
+            let fb = Feedback {
+                touching,
+                force_n: twin.finger_forces(),
+                grasped: twin.grasped(),
+                echo_operator_t: applied_operator_t,
+            };
+            down_tx.seal(Header::new(Kind::Feedback), &fb.encode(), &mut datagram)?;
+            remote_end.send(t, &datagram)?;
+        }
+        // Operator site: show frames in order, render the feedback.
+        while op_end.recv(t, &mut rx_buf)? {
+            let Ok((h, payload)) = down_rx.open(&rx_buf) else {
+                continue;
+            };
+            match h.kind {
+                Kind::State => {
+                    let Ok(st) = StateFrame::decode(&payload) else {
+                        continue;
+                    };
+                    // Frames are never shown out of order: an older one arriving late is dropped.
+                    if last_state_id.is_some_and(|id| h.state_id <= id) {
+                        continue;
+                    }
+                    last_state_id = Some(h.state_id);
+                    if let Some(hand) = hand {
+                        let implied = op.hand_for(&st.arm_q);
+                        for i in 0..3 {
+                            sse += (implied[i] - hand.joints[i]).to_degrees().powi(2);
+                        }
+                    }
+                    frames += 1;
+                    op.show(Shown {
+                        t,
+                        arm_q: st.arm_q,
+                        grasped: st.grasped,
+                    });
                 }
-                frames += 1;
-                op.show(shown);
+                Kind::Feedback => {
+                    let Ok(fb) = Feedback::decode(&payload) else {
+                        continue;
+                    };
+                    let touching = fb.touching[0] || fb.touching[1];
+                    if touching != vibration.active() {
+                        events.push((
+                            t,
+                            format!(
+                                "operator: vibration {}",
+                                if touching { "starts" } else { "stops" }
+                            ),
+                        ));
+                    }
+                    vibration.set_contact(t, touching, fb.force_n[0].max(fb.force_n[1]));
+                    if fb.echo_operator_t > 0.0 {
+                        rtt.0 += t - fb.echo_operator_t;
+                        rtt.1 += 1;
+                    }
+                }
+                _ => {}
             }
         }
+        // The device renders the vibration, clamped like every force.
+        op.command_force(clamp_force(vibration.force(t), caps.max_continuous_force_n))
+            .map_err(|e| TrialError::Plan(e.to_string()))?;
         if op.goal_index() != goal_seen {
             goal_seen = op.goal_index();
             let a = twin.arm_state();
@@ -293,11 +442,19 @@ pub fn run_trial(
     let tg = &scene.target;
     let success = (o.x - tg.centre_xy_m[0]).abs() <= tg.size_xy_m[0] / 2.0
         && (o.y - tg.centre_xy_m[1]).abs() <= tg.size_xy_m[1] / 2.0;
+    let rejected = up_rx.rejected().total() + down_rx.rejected().total();
     Ok(TrialResult {
         completion_s: done,
         success,
         submovements: op.submovements(),
         frames,
+        frames_lost: frames_sent.saturating_sub(frames),
+        rtt_ms: if rtt.1 > 0 {
+            1e3 * rtt.0 / rtt.1 as f64
+        } else {
+            f64::NAN
+        },
+        rejected,
         compute_ms: compute.as_secs_f64() * 1e3,
         events,
         sse_deg2: sse,
@@ -329,6 +486,10 @@ pub struct SweepRow {
     pub sse_deg2: f64,
     /// Mean frames displayed per trial.
     pub frames: f64,
+    /// Mean frames lost (or dropped as out of order) per trial.
+    pub frames_lost: f64,
+    /// Mean measured round trip, milliseconds.
+    pub rtt_ms: f64,
     /// Mean predictor compute time per trial, milliseconds.
     pub compute_ms: f64,
     /// Mean sub-movements per trial.
@@ -457,6 +618,8 @@ pub fn sweep(
                 deviation_ms: f64::NAN,
                 sse_deg2: trials.iter().map(|r| r.sse_deg2).sum::<f64>() / n,
                 frames: trials.iter().map(|r| r.frames as f64).sum::<f64>() / n,
+                frames_lost: trials.iter().map(|r| r.frames_lost as f64).sum::<f64>() / n,
+                rtt_ms: trials.iter().map(|r| r.rtt_ms).sum::<f64>() / n,
                 compute_ms: trials.iter().map(|r| r.compute_ms).sum::<f64>() / n,
                 submovements: trials.iter().map(|r| r.submovements as f64).sum::<f64>() / n,
             });
@@ -487,7 +650,7 @@ pub fn sweep(
 /// The sweep as thesis Table 2 (Markdown), with success rates and Tables 3–4's measures.
 pub fn markdown_table(rows: &[SweepRow]) -> String {
     let mut s = String::from(
-        "| latency | filter | completion (ms) | ± sd | deviation (ms) | success | sub-movements | SSE/trial (deg²) | compute/trial (ms) |\n|---:|---|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| latency | filter | completion (ms) | ± sd | deviation (ms) | success | sub-movements | SSE/trial (deg²) | compute/trial (ms) | RTT (ms) |\n|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     let ms = |v: f64| {
         if v.is_finite() {
@@ -498,7 +661,7 @@ pub fn markdown_table(rows: &[SweepRow]) -> String {
     };
     for r in rows {
         s.push_str(&format!(
-            "| {} ms | {} | {} | {} | {} | {}/{} | {:.1} | {:.0} | {:.3} |\n",
+            "| {} ms | {} | {} | {} | {} | {}/{} | {:.1} | {:.0} | {:.3} | {:.0} |\n",
             r.latency_ms,
             r.filter,
             ms(r.completion_ms_mean),
@@ -508,7 +671,8 @@ pub fn markdown_table(rows: &[SweepRow]) -> String {
             r.repeats,
             r.submovements,
             r.sse_deg2,
-            r.compute_ms
+            r.compute_ms,
+            r.rtt_ms
         ));
     }
     s

@@ -5,4 +5,5 @@
 //! NAL-aligned fragmentation and reassembly. The renderer, the camera source, HEVC, the
 //! transports and the network emulator build on it.
 
+pub mod link;
 pub mod wire;

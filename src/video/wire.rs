@@ -10,7 +10,7 @@
 //! |-------:|-----:|------------|----------------------------------------------------------------|
 //! | 0      | 2    | magic      | 0x5754 ("TW")                                                   |
 //! | 2      | 1    | version    | 1                                                               |
-//! | 3      | 1    | kind       | 1 video fragment, 2 control (uplink), 3 feedback (downlink), 4 keyframe request |
+//! | 3      | 1    | kind       | 1 video fragment, 2 control (uplink), 3 feedback (downlink), 4 keyframe request, 5 twin state (downlink) |
 //! | 4      | 2    | stream     | stream id (several cameras or operators)                        |
 //! | 6      | 2    | flags      | bit 0 keyframe, bit 1 the fragment continues a NAL unit         |
 //! | 8      | 8    | sequence   | per sender, kind and stream, strictly increasing                |
@@ -56,6 +56,10 @@ pub enum Kind {
     Feedback = 3,
     /// The receiver asks for a keyframe (uplink).
     KeyframeRequest = 4,
+    /// The twin's state at a frame (downlink): what the frame with the same state id shows, as
+    /// numbers (the whole display in state mode; telemetry and the scripted operator's view in
+    /// full mode).
+    State = 5,
 }
 
 impl Kind {
@@ -65,6 +69,7 @@ impl Kind {
             2 => Kind::Control,
             3 => Kind::Feedback,
             4 => Kind::KeyframeRequest,
+            5 => Kind::State,
             _ => return None,
         })
     }
@@ -486,6 +491,70 @@ impl Feedback {
     }
 }
 
+/// The downlink's state message: the twin as a frame shows it (the header's sim time and state
+/// id say when).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateFrame {
+    /// The arm's three joint angles, radians.
+    pub arm_q: [f64; 3],
+    /// The gripper's finger joint position, metres.
+    pub gripper_q: f64,
+    /// Whether the object is grasped.
+    pub grasped: bool,
+    /// The object's position, metres.
+    pub object_m: [f64; 3],
+}
+
+impl StateFrame {
+    /// Encoded length, bytes.
+    pub const LEN: usize = 1 + 7 * 8;
+
+    /// Encode: a flag byte (bit 0 grasped), the arm angles, the gripper, the object position.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut b = Vec::with_capacity(Self::LEN);
+        b.push(self.grasped as u8);
+        for v in self
+            .arm_q
+            .iter()
+            .chain([&self.gripper_q])
+            .chain(&self.object_m)
+        {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        b
+    }
+
+    /// Decode, rejecting a wrong length, unknown flag bits or non-finite values.
+    pub fn decode(b: &[u8]) -> Result<Self, WireError> {
+        if b.len() != Self::LEN {
+            return Err(WireError::Payload(Kind::State, "length is not 57 bytes"));
+        }
+        if b[0] & !1 != 0 {
+            return Err(WireError::Payload(Kind::State, "unknown flag bits"));
+        }
+        let f = |o: usize| {
+            let mut x = [0u8; 8];
+            x.copy_from_slice(&b[o..o + 8]);
+            f64::from_le_bytes(x)
+        };
+        let s = StateFrame {
+            grasped: b[0] & 1 != 0,
+            arm_q: [f(1), f(9), f(17)],
+            gripper_q: f(25),
+            object_m: [f(33), f(41), f(49)],
+        };
+        if s.arm_q
+            .iter()
+            .chain([&s.gripper_q])
+            .chain(&s.object_m)
+            .any(|v| !v.is_finite())
+        {
+            return Err(WireError::Payload(Kind::State, "non-finite value"));
+        }
+        Ok(s)
+    }
+}
+
 /// Split an HEVC access unit (Annex B byte stream) into datagram payloads of at most
 /// `MAX_PAYLOAD` bytes, cutting only at NAL-unit boundaries (start codes) where the units fit; a
 /// NAL unit longer than a payload is carried in consecutive fragments flagged
@@ -666,6 +735,26 @@ mod tests {
     }
 
     #[test]
+    fn state_round_trip_and_bad_payloads() {
+        let s = StateFrame {
+            arm_q: [0.1, -0.2, 1.5],
+            gripper_q: 0.017,
+            grasped: true,
+            object_m: [0.25, 0.0, 0.02],
+        };
+        assert_eq!(StateFrame::decode(&s.encode()).unwrap(), s);
+        let mut bad = s.encode();
+        bad[0] = 2;
+        assert!(StateFrame::decode(&bad).is_err());
+        let nan = StateFrame {
+            gripper_q: f64::NAN,
+            ..s
+        };
+        assert!(StateFrame::decode(&nan.encode()).is_err());
+        assert!(StateFrame::decode(&s.encode()[1..]).is_err());
+    }
+
+    #[test]
     fn replay_window_accepts_reordering_within_64() {
         let mut w = Window::default();
         assert!(w.accept(10) && w.accept(5) && !w.accept(5) && w.accept(100));
@@ -750,6 +839,7 @@ mod tests {
             let _ = rx.open(&bytes);
             let _ = Control::decode(&bytes);
             let _ = Feedback::decode(&bytes);
+            let _ = StateFrame::decode(&bytes);
             let _ = fragment_nal_aligned(&bytes);
         }
 

@@ -1,0 +1,660 @@
+//! Transports: how datagrams cross between the two sites.
+//!
+//! A [`Transport`] sends and receives whole datagrams (the bytes of [`super::wire`]); what it
+//! carries is the same whichever implementation is used:
+//! - [`UdpTransport`]: a real UDP socket (loopback or two hosts), non-blocking;
+//! - [`Emulated`]: one end of an emulated duplex link ([`emulated_pair`]), driven by the loop's
+//!   clock, each direction a [`Netem`] with one-way delay, jitter, random and bursty
+//!   (Gilbert–Elliott) loss, reordering, duplication and a bandwidth cap, from a seed.
+//!
+//! The emulator follows Linux netem's model (tc-netem(8)): each datagram is delayed by the delay
+//! plus a normally distributed jitter; lost with the random-loss probability or by the
+//! Gilbert–Elliott chain (Gilbert 1960, Elliott 1963: a good and a bad state with their own loss
+//! probabilities and the probabilities of moving between them, so losses come in bursts of mean
+//! length 1 / p(bad → good)); with the reorder probability held back by an extra gap so later
+//! datagrams overtake it; with the duplicate probability sent twice; and, under a bandwidth cap,
+//! serialised one after another at the link's rate, behind a queue of bounded size (tail drop).
+//! Time is the loop's (seconds): the same seed and the same sends give the same deliveries.
+
+use std::collections::BinaryHeap;
+use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
+use std::sync::{Arc, Mutex};
+
+use serde::{Deserialize, Serialize};
+
+use super::wire::MAX_DATAGRAM;
+
+/// Errors of transports.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LinkError {
+    /// A socket operation failed.
+    #[error("{what} {addr}: {source}")]
+    Io {
+        /// What was being done.
+        what: &'static str,
+        /// The address involved.
+        addr: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A datagram longer than the wire format allows was offered.
+    #[error("datagram of {0} bytes is over the {MAX_DATAGRAM}-byte limit")]
+    TooLong(usize),
+    /// A network emulator setting is out of its domain.
+    #[error("network emulator: {0}")]
+    Config(String),
+}
+
+/// Sends and receives datagrams at loop time `now` (seconds).
+pub trait Transport: Send {
+    /// Send one datagram.
+    fn send(&mut self, now: f64, datagram: &[u8]) -> Result<(), LinkError>;
+    /// Take the next datagram that has arrived by `now` into `buf`; false when there is none.
+    fn recv(&mut self, now: f64, buf: &mut Vec<u8>) -> Result<bool, LinkError>;
+}
+
+/// One direction of an emulated network.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetemConfig {
+    /// One-way delay, milliseconds.
+    pub delay_ms: f64,
+    /// Standard deviation of a normal jitter added to it, milliseconds (the delay never goes
+    /// below zero).
+    pub jitter_ms: f64,
+    /// Probability that a datagram is lost, independently of the others.
+    pub loss: f64,
+    /// Gilbert–Elliott: probability per datagram of going from the good state to the bad one.
+    pub ge_good_to_bad: f64,
+    /// Gilbert–Elliott: probability per datagram of going from the bad state back to good.
+    pub ge_bad_to_good: f64,
+    /// Gilbert–Elliott: loss probability in the bad state (in the good state `loss` applies).
+    pub ge_bad_loss: f64,
+    /// Probability that a datagram is held back by `reorder_gap_ms`.
+    pub reorder: f64,
+    /// The extra delay of a held-back datagram, milliseconds.
+    pub reorder_gap_ms: f64,
+    /// Probability that a datagram is delivered twice.
+    pub duplicate: f64,
+    /// Bandwidth cap, bits per second (0: none).
+    pub rate_bps: f64,
+    /// Most bytes waiting for the capped link before new datagrams are dropped.
+    pub queue_bytes: usize,
+    /// Seed of the link's random choices.
+    pub seed: u64,
+}
+
+impl Default for NetemConfig {
+    fn default() -> Self {
+        NetemConfig {
+            delay_ms: 0.0,
+            jitter_ms: 0.0,
+            loss: 0.0,
+            ge_good_to_bad: 0.0,
+            ge_bad_to_good: 1.0,
+            ge_bad_loss: 1.0,
+            reorder: 0.0,
+            reorder_gap_ms: 10.0,
+            duplicate: 0.0,
+            rate_bps: 0.0,
+            queue_bytes: 1 << 20,
+            seed: 1,
+        }
+    }
+}
+
+impl NetemConfig {
+    /// A plain delay line of `delay_ms`.
+    pub fn delay(delay_ms: f64) -> Self {
+        NetemConfig {
+            delay_ms,
+            ..Default::default()
+        }
+    }
+
+    /// Check the domain of every value.
+    pub fn validate(&self) -> Result<(), LinkError> {
+        let ms = [
+            ("delay_ms", self.delay_ms),
+            ("jitter_ms", self.jitter_ms),
+            ("reorder_gap_ms", self.reorder_gap_ms),
+            ("rate_bps", self.rate_bps),
+        ];
+        for (name, v) in ms {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(LinkError::Config(format!(
+                    "{name} must be finite and ≥ 0, not {v}"
+                )));
+            }
+        }
+        let p = [
+            ("loss", self.loss),
+            ("ge_good_to_bad", self.ge_good_to_bad),
+            ("ge_bad_to_good", self.ge_bad_to_good),
+            ("ge_bad_loss", self.ge_bad_loss),
+            ("reorder", self.reorder),
+            ("duplicate", self.duplicate),
+        ];
+        for (name, v) in p {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(LinkError::Config(format!(
+                    "{name} is a probability, not {v}"
+                )));
+            }
+        }
+        if self.ge_good_to_bad > 0.0 && self.ge_bad_to_good == 0.0 {
+            return Err(LinkError::Config(
+                "ge_bad_to_good = 0 would never leave the bad state".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What a link did, counted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct LinkStats {
+    /// Datagrams offered.
+    pub sent: u64,
+    /// Datagrams handed to the receiver (duplicates included).
+    pub delivered: u64,
+    /// Lost by random or Gilbert–Elliott loss.
+    pub lost: u64,
+    /// Dropped at the bandwidth cap's full queue.
+    pub queue_dropped: u64,
+    /// Extra copies made.
+    pub duplicated: u64,
+    /// Held back to be reordered.
+    pub reordered: u64,
+    /// Bytes offered.
+    pub bytes: u64,
+}
+
+#[derive(Debug, PartialEq, Eq)]
+struct InFlight {
+    /// Delivery time in nanoseconds (integer so the heap orders exactly).
+    at_ns: i64,
+    order: u64,
+    bytes: Vec<u8>,
+}
+
+impl Ord for InFlight {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        // A min-heap on (time, order): reverse.
+        (other.at_ns, other.order).cmp(&(self.at_ns, self.order))
+    }
+}
+
+impl PartialOrd for InFlight {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// One direction of an emulated network (see the module docs).
+#[derive(Debug)]
+pub struct Netem {
+    config: NetemConfig,
+    rng: crate::rng::SplitMix,
+    bad: bool,
+    /// When the capped link finishes sending what it has, seconds.
+    busy_until: f64,
+    /// Bytes waiting for the capped link, with the time each finishes.
+    backlog: std::collections::VecDeque<(f64, usize)>,
+    backlog_bytes: usize,
+    heap: BinaryHeap<InFlight>,
+    order: u64,
+    stats: LinkStats,
+}
+
+impl Netem {
+    /// A link with `config` (validated).
+    pub fn new(config: &NetemConfig) -> Result<Self, LinkError> {
+        config.validate()?;
+        Ok(Netem {
+            config: *config,
+            rng: crate::rng::SplitMix::new(config.seed ^ 0x6E65_7465_6D00_0001),
+            bad: false,
+            busy_until: f64::NEG_INFINITY,
+            backlog: Default::default(),
+            backlog_bytes: 0,
+            heap: BinaryHeap::new(),
+            order: 0,
+            stats: LinkStats::default(),
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &NetemConfig {
+        &self.config
+    }
+
+    /// What it has done so far.
+    pub fn stats(&self) -> LinkStats {
+        self.stats
+    }
+
+    /// Datagrams in flight.
+    pub fn in_flight(&self) -> usize {
+        self.heap.len()
+    }
+
+    /// Offer a datagram at `now`.
+    pub fn send(&mut self, now: f64, datagram: &[u8]) {
+        let c = self.config;
+        self.stats.sent += 1;
+        self.stats.bytes += datagram.len() as u64;
+        // Gilbert–Elliott state moves once per datagram, then the state's loss applies.
+        if c.ge_good_to_bad > 0.0 {
+            let u = self.rng.uniform();
+            self.bad = if self.bad {
+                u >= c.ge_bad_to_good
+            } else {
+                u < c.ge_good_to_bad
+            };
+        }
+        let p_loss = if self.bad { c.ge_bad_loss } else { c.loss };
+        if p_loss > 0.0 && self.rng.uniform() < p_loss {
+            self.stats.lost += 1;
+            return;
+        }
+        // The bandwidth cap: serialise behind what is already queued.
+        let mut depart = now;
+        if c.rate_bps > 0.0 {
+            while self.backlog.front().is_some_and(|b| b.0 <= now) {
+                if let Some((_, n)) = self.backlog.pop_front() {
+                    self.backlog_bytes -= n;
+                }
+            }
+            if self.backlog_bytes + datagram.len() > c.queue_bytes {
+                self.stats.queue_dropped += 1;
+                return;
+            }
+            depart = self.busy_until.max(now) + datagram.len() as f64 * 8.0 / c.rate_bps;
+            self.busy_until = depart;
+            self.backlog.push_back((depart, datagram.len()));
+            self.backlog_bytes += datagram.len();
+        }
+        let copies = if c.duplicate > 0.0 && self.rng.uniform() < c.duplicate {
+            self.stats.duplicated += 1;
+            2
+        } else {
+            1
+        };
+        for _ in 0..copies {
+            let mut delay = c.delay_ms;
+            if c.jitter_ms > 0.0 {
+                delay += c.jitter_ms * self.rng.normal();
+            }
+            if c.reorder > 0.0 && self.rng.uniform() < c.reorder {
+                self.stats.reordered += 1;
+                delay += c.reorder_gap_ms;
+            }
+            let at = depart + delay.max(0.0) / 1000.0;
+            self.order += 1;
+            self.heap.push(InFlight {
+                at_ns: (at * 1e9).round() as i64,
+                order: self.order,
+                bytes: datagram.to_vec(),
+            });
+        }
+    }
+
+    /// Take the next datagram delivered by `now`, if any.
+    pub fn recv(&mut self, now: f64) -> Option<Vec<u8>> {
+        let now_ns = (now * 1e9).round() as i64;
+        if self.heap.peek().is_some_and(|d| d.at_ns <= now_ns) {
+            self.stats.delivered += 1;
+            self.heap.pop().map(|d| d.bytes)
+        } else {
+            None
+        }
+    }
+}
+
+/// One end of an emulated duplex link: sends on one [`Netem`], receives from the other. The two
+/// ends may live on different threads.
+#[derive(Debug, Clone)]
+pub struct Emulated {
+    tx: Arc<Mutex<Netem>>,
+    rx: Arc<Mutex<Netem>>,
+}
+
+/// An emulated duplex link: (the operator's end, the remote end). `uplink` carries what the
+/// operator sends, `downlink` what the remote site sends.
+pub fn emulated_pair(
+    uplink: &NetemConfig,
+    downlink: &NetemConfig,
+) -> Result<(Emulated, Emulated), LinkError> {
+    let up = Arc::new(Mutex::new(Netem::new(uplink)?));
+    let down = Arc::new(Mutex::new(Netem::new(downlink)?));
+    Ok((
+        Emulated {
+            tx: Arc::clone(&up),
+            rx: Arc::clone(&down),
+        },
+        Emulated { tx: down, rx: up },
+    ))
+}
+
+impl Emulated {
+    /// What the sending direction has done so far.
+    pub fn sent_stats(&self) -> LinkStats {
+        self.tx.lock().map(|n| n.stats()).unwrap_or_default()
+    }
+}
+
+impl Transport for Emulated {
+    fn send(&mut self, now: f64, datagram: &[u8]) -> Result<(), LinkError> {
+        if datagram.len() > MAX_DATAGRAM {
+            return Err(LinkError::TooLong(datagram.len()));
+        }
+        // A poisoned lock means the other end panicked; its state is still sound data.
+        let mut n = self.tx.lock().unwrap_or_else(|e| e.into_inner());
+        n.send(now, datagram);
+        Ok(())
+    }
+
+    fn recv(&mut self, now: f64, buf: &mut Vec<u8>) -> Result<bool, LinkError> {
+        let mut n = self.rx.lock().unwrap_or_else(|e| e.into_inner());
+        match n.recv(now) {
+            Some(d) => {
+                *buf = d;
+                Ok(true)
+            }
+            None => Ok(false),
+        }
+    }
+}
+
+/// A real UDP socket. The remote site binds and learns its peer from the first datagram that
+/// arrives; the operator site connects to the remote's address.
+#[derive(Debug)]
+pub struct UdpTransport {
+    socket: UdpSocket,
+    peer: Option<SocketAddr>,
+    buf: Vec<u8>,
+}
+
+impl UdpTransport {
+    /// Bind `addr` and wait for a peer (the remote site).
+    pub fn listen(addr: &str) -> Result<Self, LinkError> {
+        let io = |what, source| LinkError::Io {
+            what,
+            addr: addr.to_string(),
+            source,
+        };
+        let socket = UdpSocket::bind(addr).map_err(|e| io("binding", e))?;
+        socket
+            .set_nonblocking(true)
+            .map_err(|e| io("configuring", e))?;
+        Ok(UdpTransport {
+            socket,
+            peer: None,
+            buf: vec![0; 2048],
+        })
+    }
+
+    /// Bind an ephemeral port and send to `addr` (the operator site).
+    pub fn connect(addr: &str) -> Result<Self, LinkError> {
+        let io = |what, source| LinkError::Io {
+            what,
+            addr: addr.to_string(),
+            source,
+        };
+        let peer = addr
+            .to_socket_addrs()
+            .map_err(|e| io("resolving", e))?
+            .next()
+            .ok_or_else(|| {
+                io(
+                    "resolving",
+                    std::io::Error::new(std::io::ErrorKind::NotFound, "no address"),
+                )
+            })?;
+        let local = if peer.is_ipv4() {
+            "0.0.0.0:0"
+        } else {
+            "[::]:0"
+        };
+        let socket = UdpSocket::bind(local).map_err(|e| io("binding", e))?;
+        socket
+            .set_nonblocking(true)
+            .map_err(|e| io("configuring", e))?;
+        Ok(UdpTransport {
+            socket,
+            peer: Some(peer),
+            buf: vec![0; 2048],
+        })
+    }
+
+    /// The local address.
+    pub fn local_addr(&self) -> Result<SocketAddr, LinkError> {
+        self.socket.local_addr().map_err(|source| LinkError::Io {
+            what: "reading the address of",
+            addr: "the socket".into(),
+            source,
+        })
+    }
+
+    /// The peer, once known.
+    pub fn peer(&self) -> Option<SocketAddr> {
+        self.peer
+    }
+}
+
+impl Transport for UdpTransport {
+    fn send(&mut self, _now: f64, datagram: &[u8]) -> Result<(), LinkError> {
+        if datagram.len() > MAX_DATAGRAM {
+            return Err(LinkError::TooLong(datagram.len()));
+        }
+        let Some(peer) = self.peer else {
+            // No peer yet: nobody to send to (the remote site before the operator's first
+            // datagram). Like a network with nobody listening, the datagram is gone.
+            return Ok(());
+        };
+        match self.socket.send_to(datagram, peer) {
+            Ok(_) => Ok(()),
+            // A full socket buffer or a peer not yet listening loses the datagram, as a network
+            // would; the protocol above recovers.
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::ConnectionRefused
+                ) =>
+            {
+                Ok(())
+            }
+            Err(source) => Err(LinkError::Io {
+                what: "sending to",
+                addr: peer.to_string(),
+                source,
+            }),
+        }
+    }
+
+    fn recv(&mut self, _now: f64, buf: &mut Vec<u8>) -> Result<bool, LinkError> {
+        loop {
+            match self.socket.recv_from(&mut self.buf) {
+                Ok((n, from)) => {
+                    if self.peer.is_none() {
+                        self.peer = Some(from);
+                    } else if self.peer != Some(from) {
+                        // Not our peer: ignore (the wire format's authentication would reject
+                        // it anyway).
+                        continue;
+                    }
+                    buf.clear();
+                    buf.extend_from_slice(&self.buf[..n]);
+                    return Ok(true);
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(false),
+                // An ICMP port-unreachable from an earlier send: the peer is not there yet.
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
+                Err(source) => {
+                    return Err(LinkError::Io {
+                        what: "receiving on",
+                        addr: self
+                            .socket
+                            .local_addr()
+                            .map(|a| a.to_string())
+                            .unwrap_or_default(),
+                        source,
+                    })
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn drain(n: &mut Netem, until: f64) -> Vec<(f64, Vec<u8>)> {
+        let mut out = Vec::new();
+        let mut t = 0.0;
+        while t <= until {
+            while let Some(d) = n.recv(t) {
+                out.push((t, d));
+            }
+            t += 1e-4;
+        }
+        out
+    }
+
+    #[test]
+    fn a_delay_line_delivers_in_order_after_the_delay() {
+        let mut n = Netem::new(&NetemConfig::delay(100.0)).unwrap();
+        for k in 0..10u8 {
+            n.send(k as f64 * 0.01, &[k]);
+        }
+        let got = drain(&mut n, 1.0);
+        assert_eq!(got.len(), 10);
+        for (k, (t, d)) in got.iter().enumerate() {
+            assert_eq!(d, &vec![k as u8]);
+            assert!((t - (k as f64 * 0.01 + 0.1)).abs() < 2e-4, "{t}");
+        }
+    }
+
+    #[test]
+    fn random_loss_is_near_its_rate_and_seeded() {
+        let cfg = NetemConfig {
+            loss: 0.1,
+            ..Default::default()
+        };
+        let mut a = Netem::new(&cfg).unwrap();
+        let mut b = Netem::new(&cfg).unwrap();
+        for k in 0..20_000u32 {
+            a.send(0.0, &k.to_le_bytes());
+            b.send(0.0, &k.to_le_bytes());
+        }
+        let lost = a.stats().lost as f64 / 20_000.0;
+        assert!((lost - 0.1).abs() < 0.01, "{lost}");
+        assert_eq!(a.stats(), b.stats());
+    }
+
+    #[test]
+    fn gilbert_elliott_losses_come_in_bursts() {
+        // Mean burst length 1 / 0.2 = 5 datagrams, steady-state bad share 0.02 / 0.22.
+        let cfg = NetemConfig {
+            ge_good_to_bad: 0.02,
+            ge_bad_to_good: 0.2,
+            ge_bad_loss: 1.0,
+            ..Default::default()
+        };
+        let mut n = Netem::new(&cfg).unwrap();
+        let mut lost_runs = Vec::new();
+        let mut run = 0;
+        let mut prev_lost = n.stats().lost;
+        for k in 0..50_000u32 {
+            n.send(0.0, &k.to_le_bytes());
+            let l = n.stats().lost;
+            if l > prev_lost {
+                run += 1;
+            } else if run > 0 {
+                lost_runs.push(run);
+                run = 0;
+            }
+            prev_lost = l;
+        }
+        let mean_run = lost_runs.iter().sum::<usize>() as f64 / lost_runs.len() as f64;
+        assert!((4.0..6.0).contains(&mean_run), "{mean_run}");
+        let share = n.stats().lost as f64 / 50_000.0;
+        assert!((share - 0.02 / 0.22).abs() < 0.015, "{share}");
+    }
+
+    #[test]
+    fn jitter_and_reordering_change_the_order_duplicates_add_copies() {
+        let cfg = NetemConfig {
+            delay_ms: 20.0,
+            reorder: 0.2,
+            reorder_gap_ms: 15.0,
+            duplicate: 0.1,
+            ..Default::default()
+        };
+        let mut n = Netem::new(&cfg).unwrap();
+        for k in 0..200u8 {
+            n.send(k as f64 * 0.002, &[k]);
+        }
+        let got = drain(&mut n, 1.0);
+        let s = n.stats();
+        assert_eq!(got.len() as u64, 200 + s.duplicated);
+        assert!(s.duplicated > 5 && s.reordered > 20, "{s:?}");
+        let inversions = got.windows(2).filter(|w| w[1].1[0] < w[0].1[0]).count();
+        assert!(inversions > 10, "{inversions}");
+    }
+
+    #[test]
+    fn a_bandwidth_cap_serialises_and_drops_at_a_full_queue() {
+        // 1000-byte datagrams at 800 kbit/s: 10 ms each.
+        let cfg = NetemConfig {
+            rate_bps: 800_000.0,
+            queue_bytes: 5_000,
+            ..Default::default()
+        };
+        let mut n = Netem::new(&cfg).unwrap();
+        for _ in 0..10 {
+            n.send(0.0, &[0u8; 1000]);
+        }
+        assert_eq!(n.stats().queue_dropped, 5);
+        let got = drain(&mut n, 1.0);
+        assert_eq!(got.len(), 5);
+        for (k, (t, _)) in got.iter().enumerate() {
+            assert!((t - 0.01 * (k + 1) as f64).abs() < 2e-4, "{t}");
+        }
+    }
+
+    #[test]
+    fn bad_settings_are_refused_by_name() {
+        let e = Netem::new(&NetemConfig {
+            loss: 1.5,
+            ..Default::default()
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("loss"), "{e}");
+        let e = Netem::new(&NetemConfig {
+            delay_ms: f64::NAN,
+            ..Default::default()
+        })
+        .unwrap_err();
+        assert!(e.to_string().contains("delay_ms"), "{e}");
+    }
+
+    #[test]
+    fn emulated_ends_carry_both_directions() {
+        let (mut op, mut remote) =
+            emulated_pair(&NetemConfig::delay(10.0), &NetemConfig::delay(20.0)).unwrap();
+        op.send(0.0, b"up").unwrap();
+        remote.send(0.0, b"down").unwrap();
+        let mut buf = Vec::new();
+        assert!(!remote.recv(0.009, &mut buf).unwrap());
+        assert!(remote.recv(0.010, &mut buf).unwrap());
+        assert_eq!(buf, b"up");
+        assert!(!op.recv(0.019, &mut buf).unwrap());
+        assert!(op.recv(0.020, &mut buf).unwrap());
+        assert_eq!(buf, b"down");
+        assert!(op.send(0.0, &[0u8; MAX_DATAGRAM + 1]).is_err());
+    }
+}
