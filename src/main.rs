@@ -33,6 +33,118 @@ enum Command {
     Haptics(HapticsArgs),
     /// Automated pick-and-place trials with the scripted operator (thesis Table 2), state mode.
     Trials(TrialsArgs),
+    /// The remote site: twin, renderer, HEVC encoder; streams to an operator over UDP.
+    Remote(RemoteArgs),
+    /// The operator site: device, predictor, HEVC decoder, display; connects to a remote site.
+    Operator(OperatorArgs),
+    /// Both sites in one process over an emulated network, in real time.
+    Stream(StreamArgs),
+    /// Measure a part of teletwin (`video`: each stage of the video path per frame).
+    Bench(BenchArgs),
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// What to measure: `video`.
+    what: String,
+    /// Frames to measure.
+    #[arg(long, default_value_t = 240)]
+    frames: usize,
+    #[command(flatten)]
+    video: VideoArgs,
+}
+
+#[derive(Args, Clone)]
+struct VideoArgs {
+    /// The scene file.
+    #[arg(long, default_value = "scenes/pick_place.toml")]
+    scene: PathBuf,
+    /// Video bit rate, kbit/s.
+    #[arg(long, default_value_t = 2000)]
+    bitrate_kbps: u32,
+    /// Frames between keyframes.
+    #[arg(long, default_value_t = 48)]
+    keyint: u32,
+    /// Intra refresh instead of periodic keyframes.
+    #[arg(long)]
+    intra_refresh: bool,
+    /// Send the twin's state only, no pixels.
+    #[arg(long)]
+    state_only: bool,
+    /// Seconds to run.
+    #[arg(long, default_value_t = 10.0)]
+    duration: f64,
+}
+
+#[derive(Args)]
+struct RemoteArgs {
+    /// Address to listen on (UDP).
+    #[arg(long, default_value = "127.0.0.1:7878")]
+    listen: String,
+    /// The session key file (64 hex digits; created if missing). Give the operator the same.
+    #[arg(long, default_value = "teletwin.key")]
+    key_file: PathBuf,
+    /// Also write the encoded stream, exactly as sent, to this Annex-B file (.hevc).
+    #[arg(long)]
+    save_video: Option<PathBuf>,
+    #[command(flatten)]
+    video: VideoArgs,
+}
+
+#[derive(Args, Clone)]
+struct OperatorSide {
+    /// `scripted` (the scripted operator doing the task), `omni` (OpenHaptics) or `replay:FILE`.
+    #[arg(long, default_value = "scripted")]
+    operator: String,
+    /// Path of OpenHaptics' libHD.so for `--operator omni` (default: $TELETWIN_LIBHD).
+    #[arg(long)]
+    libhd: Option<PathBuf>,
+    /// Predictor (`hold` = none).
+    #[arg(long, default_value = "hold")]
+    filter: String,
+    /// The latency the predictor hides, milliseconds (its horizon in frames, as in the thesis).
+    #[arg(long, default_value_t = 0.0)]
+    latency_ms: f64,
+    /// The scripted operator's seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+#[derive(Args)]
+struct OperatorArgs {
+    /// The remote site's address (UDP).
+    #[arg(long, default_value = "127.0.0.1:7878")]
+    connect: String,
+    /// The session key file the remote site made.
+    #[arg(long, default_value = "teletwin.key")]
+    key_file: PathBuf,
+    /// Write the last displayed frame here (PNG).
+    #[arg(long)]
+    save_frame: Option<PathBuf>,
+    #[command(flatten)]
+    side: OperatorSide,
+    #[command(flatten)]
+    video: VideoArgs,
+}
+
+#[derive(Args)]
+struct StreamArgs {
+    /// One-way jitter (normal, standard deviation), milliseconds.
+    #[arg(long, default_value_t = 0.0)]
+    jitter_ms: f64,
+    /// Random loss probability, each direction.
+    #[arg(long, default_value_t = 0.0)]
+    loss: f64,
+    /// Bandwidth cap per direction, kbit/s (0: none).
+    #[arg(long, default_value_t = 0.0)]
+    rate_kbps: f64,
+    /// Also write the encoded stream to this Annex-B file (.hevc).
+    #[arg(long)]
+    save_video: Option<PathBuf>,
+    #[command(flatten)]
+    side: OperatorSide,
+    #[command(flatten)]
+    video: VideoArgs,
 }
 
 #[derive(Args)]
@@ -159,6 +271,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Sim(a) => sim(a),
         Command::Haptics(a) => haptics(a),
         Command::Trials(a) => trials(a),
+        Command::Remote(a) => remote(a),
+        Command::Operator(a) => operator(a),
+        Command::Stream(a) => stream(a),
+        Command::Bench(a) => bench(a),
     }
 }
 
@@ -538,4 +654,177 @@ fn longest_segment(s: &evaluate::Series) -> usize {
         }
     }
     best.0
+}
+
+fn video_setup(
+    v: &VideoArgs,
+) -> Result<(
+    teletwin::sim::Scene,
+    teletwin::sim::Model,
+    teletwin::video::site::RemoteConfig,
+)> {
+    use teletwin::video::run::codec_for;
+    if !(v.duration.is_finite() && v.duration > 0.0) {
+        bail!("--duration must be > 0");
+    }
+    let scene = teletwin::sim::Scene::from_file(&v.scene)?;
+    let model = teletwin::sim::Model::from_file(&scene.urdf_path())?;
+    let codec = teletwin::video::codec::CodecConfig {
+        bitrate_kbps: v.bitrate_kbps,
+        keyint: v.keyint,
+        intra_refresh: v.intra_refresh,
+        ..codec_for(&scene)
+    };
+    codec.validate()?;
+    let remote = teletwin::video::site::RemoteConfig {
+        video: (!v.state_only).then_some(codec),
+        ..Default::default()
+    };
+    Ok((scene, model, remote))
+}
+
+fn operator_setup(
+    side: &OperatorSide,
+    video: &VideoArgs,
+    scene: &teletwin::sim::Scene,
+    model: &teletwin::sim::Model,
+) -> Result<(
+    teletwin::video::site::OperatorConfig,
+    teletwin::video::run::OperatorDevice,
+)> {
+    use teletwin::haptics::openhaptics::OpenHaptics;
+    use teletwin::haptics::replay::Replay;
+    use teletwin::haptics::ForceClamp;
+    use teletwin::video::run::OperatorDevice;
+    if !(side.latency_ms.is_finite() && side.latency_ms >= 0.0) {
+        bail!("--latency-ms must be >= 0");
+    }
+    let device = if side.operator == "scripted" {
+        OperatorDevice::scripted(scene, model, side.seed)?
+    } else if side.operator == "omni" {
+        let path = OpenHaptics::library_path(side.libhd.as_deref())?;
+        OperatorDevice::Device(Box::new(ForceClamp::new(OpenHaptics::open(&path)?)))
+    } else if let Some(file) = side.operator.strip_prefix("replay:") {
+        OperatorDevice::Device(Box::new(Replay::from_file(Path::new(file))?))
+    } else {
+        bail!(
+            "unknown --operator `{}`: use `scripted`, `omni` or `replay:FILE`",
+            side.operator
+        );
+    };
+    let config = teletwin::video::site::OperatorConfig {
+        filter: side.filter.clone(),
+        horizon_s: filters::Horizon::from_latency_ms(side.latency_ms, 24.0).seconds(),
+        video: !video.state_only,
+        ..Default::default()
+    };
+    Ok((config, device))
+}
+
+fn remote(a: RemoteArgs) -> Result<()> {
+    use teletwin::video::run;
+    let (scene, model, config) = video_setup(&a.video)?;
+    let key = run::session_key(&a.key_file, true)?;
+    let transport = run::listen(&a.listen)?;
+    println!(
+        "remote site listening on {} (session key {}) for {} s",
+        transport.local_addr()?,
+        a.key_file.display(),
+        a.video.duration
+    );
+    let report = run::run_remote(
+        &scene,
+        &model,
+        &config,
+        transport,
+        &key,
+        a.save_video.as_deref(),
+        a.video.duration,
+        std::time::Instant::now,
+    )?;
+    println!("{report}");
+    if let Some(p) = &a.save_video {
+        println!("wrote {} (HEVC Annex B)", p.display());
+    }
+    Ok(())
+}
+
+fn operator(a: OperatorArgs) -> Result<()> {
+    use teletwin::video::run;
+    let (scene, model, _) = video_setup(&a.video)?;
+    let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
+    let key = run::session_key(&a.key_file, false)?;
+    let transport = run::connect(&a.connect)?;
+    println!(
+        "operator site sending to {} ({}, predictor {}, horizon {:.0} ms) for {} s",
+        a.connect,
+        a.side.operator,
+        config.filter,
+        config.horizon_s * 1e3,
+        a.video.duration
+    );
+    let report = run::run_operator(
+        &config,
+        device,
+        transport,
+        &key,
+        a.video.duration,
+        std::time::Instant::now,
+        a.save_frame.as_deref(),
+    )?;
+    println!("{report}");
+    if let Some(p) = &a.save_frame {
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}
+
+fn stream(a: StreamArgs) -> Result<()> {
+    use teletwin::video::link::NetemConfig;
+    use teletwin::video::run;
+    let (scene, model, remote) = video_setup(&a.video)?;
+    let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
+    let link = |seed: u64| NetemConfig {
+        delay_ms: a.side.latency_ms / 2.0,
+        jitter_ms: a.jitter_ms,
+        loss: a.loss,
+        rate_bps: a.rate_kbps * 1000.0,
+        seed,
+        ..Default::default()
+    };
+    let (up, down) = (link(1), link(2));
+    up.validate()?;
+    println!(
+        "both sites in one process, {} ms round trip emulated (jitter {} ms, loss {}), for {} s",
+        a.side.latency_ms, a.jitter_ms, a.loss, a.video.duration
+    );
+    let (r, o) = run::run_stream(
+        &scene,
+        &model,
+        &remote,
+        &config,
+        device,
+        &up,
+        &down,
+        a.save_video.as_deref(),
+        a.video.duration,
+    )?;
+    println!("{r}\n{o}");
+    Ok(())
+}
+
+fn bench(a: BenchArgs) -> Result<()> {
+    if a.what != "video" {
+        bail!("unknown benchmark `{}`: use `video`", a.what);
+    }
+    if a.frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    let (scene, model, remote) = video_setup(&a.video)?;
+    let Some(codec) = remote.video else {
+        bail!("--state-only has no video to measure");
+    };
+    let r = teletwin::video::run::bench_video(&scene, &model, &codec, a.frames)?;
+    println!("{r}");
+    Ok(())
 }

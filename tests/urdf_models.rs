@@ -209,3 +209,14 @@ fn malformed_urdfs_name_the_link_or_joint() {
     let e = Model::parse_str("<robot name=\"x\"><link name=\"a\"></robot>").unwrap_err();
     assert!(matches!(e, UrdfError::Parse { .. }), "{e}");
 }
+
+#[test]
+fn named_materials_give_the_visuals_their_colours() {
+    let m =
+        Model::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("robots/arm.urdf")).unwrap();
+    let upper = m.link("upper_arm").unwrap();
+    let rgba = m.links[upper].visuals[0]
+        .rgba
+        .expect("arm_orange is defined at robot level");
+    assert_eq!(rgba, [0.95, 0.5, 0.1, 1.0]);
+}

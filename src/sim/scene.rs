@@ -266,6 +266,17 @@ impl Scene {
         self.dir.join(&self.arm.urdf)
     }
 
+    /// The background's source: a file resolved against the scene's folder, or `camera:N` as
+    /// given.
+    pub fn background_source(&self) -> String {
+        let s = &self.background.source;
+        if s.starts_with("camera:") {
+            s.clone()
+        } else {
+            self.dir.join(s).display().to_string()
+        }
+    }
+
     fn validate(&self, origin: &str) -> Result<(), SceneError> {
         let bad = |key: &str, message: String| SceneError::Key {
             origin: origin.to_string(),

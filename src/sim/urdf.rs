@@ -395,11 +395,19 @@ impl Model {
                 visuals.push(Placed {
                     pose: pose(&v.origin),
                     shape: shape(&v.geometry, &l.name, base)?,
-                    rgba: v
-                        .material
-                        .as_ref()
-                        .and_then(|m| m.color.as_ref())
-                        .map(|c| c.rgba.0),
+                    // A colour given in place, or the robot-level material of that name.
+                    rgba: v.material.as_ref().and_then(|m| {
+                        m.color
+                            .as_ref()
+                            .or_else(|| {
+                                robot
+                                    .materials
+                                    .iter()
+                                    .find(|g| g.name == m.name)
+                                    .and_then(|g| g.color.as_ref())
+                            })
+                            .map(|c| c.rgba.0)
+                    }),
                 });
             }
             let mut collisions = Vec::new();

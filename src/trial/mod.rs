@@ -318,6 +318,7 @@ pub fn run_trial(
                 gripper_q: twin.gripper_state().q,
                 grasped: twin.grasped(),
                 object_m: [o.x, o.y, o.z],
+                applied_operator_t,
             };
             let mut hd = Header::new(Kind::State);
             hd.sim_time = twin.time();

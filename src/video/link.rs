@@ -343,6 +343,15 @@ impl Emulated {
     pub fn sent_stats(&self) -> LinkStats {
         self.tx.lock().map(|n| n.stats()).unwrap_or_default()
     }
+
+    /// Change the sending direction's behaviour from now on (a loss burst starting or ending);
+    /// what is in flight keeps its delivery time.
+    pub fn reconfigure(&self, config: &NetemConfig) -> Result<(), LinkError> {
+        config.validate()?;
+        let mut n = self.tx.lock().unwrap_or_else(|e| e.into_inner());
+        n.config = *config;
+        Ok(())
+    }
 }
 
 impl Transport for Emulated {

@@ -1,9 +1,54 @@
-//! The video path: what crosses the network between the two sites.
+//! The video path: what the remote site shows the operator, and what crosses the network.
 //!
-//! This first slice holds the wire format ([`wire`]): authenticated, replay-protected datagrams
-//! of at most 1200 bytes for video fragments, control, feedback and keyframe requests, with
-//! NAL-aligned fragmentation and reassembly. The renderer, the camera source, HEVC, the
-//! transports and the network emulator build on it.
+//! - [`wire`]: authenticated, replay-protected datagrams of at most 1200 bytes for video
+//!   fragments, control, feedback, twin state and keyframe requests, with NAL-aligned
+//!   fragmentation and reassembly;
+//! - [`link`]: the transports (real UDP, and an emulated link with delay, jitter, loss,
+//!   reordering, duplication and a bandwidth cap);
+//! - [`codec`]: HEVC through FFmpeg (libx265 and the `hevc` decoder);
+//! - [`render`]: the twin drawn with wgpu, offscreen, over a background frame.
 
+pub mod codec;
 pub mod link;
+pub mod render;
+pub mod run;
+pub mod site;
+pub mod source;
+
 pub mod wire;
+
+/// An RGBA image: rows top to bottom, 4 bytes a pixel, no padding.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Image {
+    /// Width, pixels.
+    pub width: u32,
+    /// Height, pixels.
+    pub height: u32,
+    /// The pixels.
+    pub data: Vec<u8>,
+}
+
+impl Image {
+    /// An image of one colour.
+    pub fn filled(width: u32, height: u32, rgba: [u8; 4]) -> Self {
+        let n = width as usize * height as usize;
+        let mut data = Vec::with_capacity(n * 4);
+        for _ in 0..n {
+            data.extend_from_slice(&rgba);
+        }
+        Image {
+            width,
+            height,
+            data,
+        }
+    }
+
+    /// The pixel at (x, y), if inside.
+    pub fn pixel(&self, x: u32, y: u32) -> Option<[u8; 4]> {
+        if x >= self.width || y >= self.height {
+            return None;
+        }
+        let i = (y as usize * self.width as usize + x as usize) * 4;
+        self.data.get(i..i + 4).map(|p| [p[0], p[1], p[2], p[3]])
+    }
+}

@@ -503,13 +503,17 @@ pub struct StateFrame {
     pub grasped: bool,
     /// The object's position, metres.
     pub object_m: [f64; 3],
+    /// The operator time stamp of the newest control applied to this state, seconds: the
+    /// operator subtracts it from the display time to get the glass-to-glass latency.
+    pub applied_operator_t: f64,
 }
 
 impl StateFrame {
     /// Encoded length, bytes.
-    pub const LEN: usize = 1 + 7 * 8;
+    pub const LEN: usize = 1 + 8 * 8;
 
-    /// Encode: a flag byte (bit 0 grasped), the arm angles, the gripper, the object position.
+    /// Encode: a flag byte (bit 0 grasped), the arm angles, the gripper, the object position,
+    /// the applied control's time stamp.
     pub fn encode(&self) -> Vec<u8> {
         let mut b = Vec::with_capacity(Self::LEN);
         b.push(self.grasped as u8);
@@ -518,6 +522,7 @@ impl StateFrame {
             .iter()
             .chain([&self.gripper_q])
             .chain(&self.object_m)
+            .chain([&self.applied_operator_t])
         {
             b.extend_from_slice(&v.to_le_bytes());
         }
@@ -527,7 +532,7 @@ impl StateFrame {
     /// Decode, rejecting a wrong length, unknown flag bits or non-finite values.
     pub fn decode(b: &[u8]) -> Result<Self, WireError> {
         if b.len() != Self::LEN {
-            return Err(WireError::Payload(Kind::State, "length is not 57 bytes"));
+            return Err(WireError::Payload(Kind::State, "length is not 65 bytes"));
         }
         if b[0] & !1 != 0 {
             return Err(WireError::Payload(Kind::State, "unknown flag bits"));
@@ -542,11 +547,13 @@ impl StateFrame {
             arm_q: [f(1), f(9), f(17)],
             gripper_q: f(25),
             object_m: [f(33), f(41), f(49)],
+            applied_operator_t: f(57),
         };
         if s.arm_q
             .iter()
             .chain([&s.gripper_q])
             .chain(&s.object_m)
+            .chain([&s.applied_operator_t])
             .any(|v| !v.is_finite())
         {
             return Err(WireError::Payload(Kind::State, "non-finite value"));
@@ -609,6 +616,9 @@ pub fn fragment_nal_aligned(access_unit: &[u8]) -> Vec<(u16, Vec<u8>)> {
     out
 }
 
+/// Most frames kept in reassembly at once.
+const MAX_PENDING_FRAMES: usize = 16;
+
 /// A frame being reassembled: its fragment count and the fragments received so far.
 type Partial = (u16, Vec<Option<Vec<u8>>>);
 
@@ -645,7 +655,12 @@ impl Reassembler {
             return None;
         }
         entry.1[h.fragment as usize] = Some(payload);
-        if entry.1.iter().all(Option::is_some) {
+        let complete = entry.1.iter().all(Option::is_some);
+        // Bounded: frames that never complete (fragments lost) make way for newer ones.
+        while self.pending.len() > MAX_PENDING_FRAMES {
+            self.pending.pop_first();
+        }
+        if complete {
             let (_, parts) = self.pending.remove(&h.frame_id)?;
             let frame: Vec<u8> = parts.into_iter().flatten().flatten().collect();
             self.newest_complete = Some(h.frame_id);
@@ -741,6 +756,7 @@ mod tests {
             gripper_q: 0.017,
             grasped: true,
             object_m: [0.25, 0.0, 0.02],
+            applied_operator_t: 3.5,
         };
         assert_eq!(StateFrame::decode(&s.encode()).unwrap(), s);
         let mut bad = s.encode();

@@ -1,0 +1,116 @@
+//! `teletwin remote` and `teletwin operator` as two processes over loopback UDP: the operator
+//! shows the rendered twin, the remote applies the operator's control, and the saved stream is
+//! standard HEVC that FFmpeg's own tools read.
+
+use std::process::{Command, Stdio};
+
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn number_after(text: &str, before: &str) -> f64 {
+    let i = text
+        .find(before)
+        .unwrap_or_else(|| panic!("no `{before}` in {text}"));
+    text[i + before.len()..]
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn remote_and_operator_stream_to_each_other_over_loopback() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = dir.path().join("session.key");
+    let video = dir.path().join("remote.hevc");
+    let frame = dir.path().join("last.png");
+    let addr = format!("127.0.0.1:{}", free_port());
+    let bin = env!("CARGO_BIN_EXE_teletwin");
+    let remote = Command::new(bin)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["remote", "--listen", &addr, "--duration", "6"])
+        .arg("--key-file")
+        .arg(&key)
+        .arg("--save-video")
+        .arg(&video)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The remote writes the key before it listens; wait for it.
+    let t0 = std::time::Instant::now();
+    while !key.exists() && t0.elapsed().as_secs() < 20 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let op = Command::new(bin)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["operator", "--connect", &addr, "--duration", "4"])
+        .args(["--filter", "lkf", "--latency-ms", "0"])
+        .arg("--key-file")
+        .arg(&key)
+        .arg("--save-frame")
+        .arg(&frame)
+        .output()
+        .unwrap();
+    let remote = remote.wait_with_output().unwrap();
+    let (op_out, remote_out) = (
+        String::from_utf8_lossy(&op.stdout).to_string(),
+        String::from_utf8_lossy(&remote.stdout).to_string(),
+    );
+    assert!(
+        op.status.success(),
+        "{op_out}{}",
+        String::from_utf8_lossy(&op.stderr)
+    );
+    assert!(
+        remote.status.success(),
+        "{remote_out}{}",
+        String::from_utf8_lossy(&remote.stderr)
+    );
+    println!("{remote_out}\n{op_out}");
+    let shown = number_after(&op_out, "s, ");
+    assert!(shown >= 40.0, "{op_out}");
+    let applied = number_after(&remote_out, "kbit/s, ");
+    assert!(applied >= 40.0, "{remote_out}");
+    let g2g = number_after(&op_out, "glass-to-glass median ");
+    assert!(g2g > 0.0 && g2g < 150.0, "loopback glass-to-glass {g2g} ms");
+    assert!(frame.exists());
+    // The saved stream: HEVC, 640×480, every frame the remote sent.
+    let probe = Command::new("ffprobe")
+        .args(["-v", "error", "-count_frames", "-show_entries"])
+        .arg("stream=codec_name,width,height,nb_read_frames")
+        .args(["-of", "csv=p=0"])
+        .arg(&video)
+        .output()
+        .expect("ffprobe (scripts/setup.sh installs ffmpeg)");
+    let p = String::from_utf8_lossy(&probe.stdout);
+    let fields: Vec<&str> = p.trim().split(',').collect();
+    assert_eq!(&fields[..3], ["hevc", "640", "480"], "{p}");
+    let sent = number_after(&remote_out, "s, ");
+    let read: f64 = fields[3].parse().unwrap();
+    assert_eq!(read, sent, "ffprobe read {read} frames of {sent}");
+}
+
+#[test]
+fn an_operator_without_the_key_file_is_told_what_to_do() {
+    let o = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "operator",
+            "--key-file",
+            "/nonexistent/teletwin.key",
+            "--duration",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("remote site creates it"), "{e}");
+}

@@ -1,0 +1,269 @@
+//! The video path end to end: the twin rendered, HEVC-encoded, fragmented into authenticated
+//! datagrams, carried by the emulated link or real UDP, reassembled, decoded and displayed.
+
+use std::path::Path;
+
+use teletwin::haptics::DeviceState;
+use teletwin::sim::{Model, Scene, Twin};
+use teletwin::video::codec::{psnr, CodecConfig, Decoder, Encoder};
+use teletwin::video::link::{emulated_pair, Emulated, NetemConfig, Transport, UdpTransport};
+use teletwin::video::render::{Poses, Renderer};
+use teletwin::video::site::{OperatorConfig, OperatorSite, RemoteConfig, RemoteSite};
+
+const KEY: [u8; 32] = [42; 32];
+
+fn scene() -> (Scene, Model) {
+    let scene =
+        Scene::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/pick_place.toml"))
+            .unwrap();
+    let model = Model::from_file(&scene.urdf_path()).unwrap();
+    (scene, model)
+}
+
+/// The hand at the scene's home pose, sweeping the base joint slowly.
+fn hand(scene: &Scene, t: f64) -> DeviceState {
+    let mut q = scene.mapping.hand_for(&scene.arm.home_rad);
+    q[0] += 0.4 * (t * 1.5).sin();
+    DeviceState {
+        t,
+        device_t: t,
+        joints: q,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn the_rendered_scene_survives_hevc_at_the_default_bitrate() {
+    let (scene, model) = scene();
+    let mut twin = Twin::new(&scene, &model).unwrap();
+    let cfg = CodecConfig::default();
+    let mut r = Renderer::new(&scene, &model, cfg.width, cfg.height).unwrap();
+    let mut enc = Encoder::new(&cfg).unwrap();
+    let mut dec = Decoder::new().unwrap();
+    let mut worst = f64::INFINITY;
+    let mut bytes = 0;
+    for k in 0..48 {
+        twin.set_arm_targets(&[0.5 * (k as f64 / 10.0).sin(), 0.9, -1.6]);
+        for _ in 0..42 {
+            twin.step();
+        }
+        let img = r.render(&Poses::of(&twin, &model)).unwrap();
+        let au = enc.encode(&img).unwrap().unwrap();
+        bytes += au.data.len();
+        let out = dec.decode(&au.data).unwrap().unwrap();
+        worst = worst.min(psnr(&img, &out).unwrap());
+    }
+    let kbps = bytes as f64 * 8.0 / 2.0 / 1000.0;
+    println!("worst PSNR {worst:.1} dB at {kbps:.0} kbit/s");
+    assert!(worst >= 35.0, "PSNR {worst:.1} dB");
+}
+
+/// Run both sites over an emulated link on a virtual clock for `secs`; `during(t, up, down)`
+/// may reconfigure the link. Returns the operator site and the display times and frame ids.
+fn run_emulated(
+    secs: f64,
+    latency_ms: f64,
+    mut during: impl FnMut(f64, &Emulated, &Emulated),
+) -> (OperatorSite<Emulated>, Vec<(f64, u32)>) {
+    let (scene, model) = scene();
+    let (op_end, remote_end) = emulated_pair(
+        &NetemConfig::delay(latency_ms / 2.0),
+        &NetemConfig::delay(latency_ms / 2.0),
+    )
+    .unwrap();
+    let (up_ctl, down_ctl) = (op_end.clone(), remote_end.clone());
+    let mut remote = RemoteSite::new(
+        &scene,
+        &model,
+        &RemoteConfig {
+            video: Some(CodecConfig {
+                width: 320,
+                height: 240,
+                bitrate_kbps: 800,
+                ..Default::default()
+            }),
+            ..Default::default()
+        },
+        remote_end,
+        &KEY,
+    )
+    .unwrap();
+    let mut op = OperatorSite::new(&OperatorConfig::default(), op_end, &KEY).unwrap();
+    let mut shown = Vec::new();
+    let mut k = 0u64;
+    loop {
+        let t = k as f64 * 1e-3;
+        if t > secs {
+            break;
+        }
+        during(t, &up_ctl, &down_ctl);
+        let h = hand(&scene, t);
+        if op.step(t, Some(&h)).unwrap() {
+            let d = op.latest().unwrap();
+            shown.push((d.shown_at, d.frame_id));
+        }
+        remote.step(t).unwrap();
+        k += 1;
+    }
+    (op, shown)
+}
+
+fn in_order(shown: &[(f64, u32)]) {
+    for w in shown.windows(2) {
+        assert!(w[1].1 > w[0].1, "frame {} shown after {}", w[1].1, w[0].1);
+    }
+}
+
+#[test]
+fn frames_stream_over_the_emulated_link_with_their_latency() {
+    let (op, shown) = run_emulated(3.0, 200.0, |_, _, _| {});
+    let s = op.stats();
+    println!(
+        "{} frames shown, decode median {:?} ms, glass-to-glass {:?}",
+        s.shown,
+        teletwin::video::site::Percentiles::of(&s.decode_ms),
+        teletwin::video::site::Percentiles::of(&s.glass_to_glass_ms)
+    );
+    // 3 s at 24 fps less the 200 ms before the first arrives.
+    assert!(s.shown >= 65, "{}", s.shown);
+    assert_eq!(s.keyframe_requests, 0);
+    in_order(&shown);
+    let g2g = teletwin::video::site::Percentiles::of(&s.glass_to_glass_ms);
+    // The round trip plus up to a frame's wait at each end, plus the compute.
+    assert!((200.0..330.0).contains(&g2g.median), "{g2g:?}");
+    let d = op.latest().unwrap();
+    assert!(d.image.is_some() && d.state.is_some());
+}
+
+#[test]
+fn the_stream_recovers_within_a_second_of_random_loss_ending() {
+    let lossy = NetemConfig {
+        delay_ms: 50.0,
+        loss: 0.1,
+        seed: 3,
+        ..Default::default()
+    };
+    let clean = NetemConfig::delay(50.0);
+    let (op, shown) = run_emulated(5.0, 100.0, |t, _up, down| {
+        if (t - 1.0).abs() < 5e-4 {
+            down.reconfigure(&lossy).unwrap();
+        }
+        if (t - 3.0).abs() < 5e-4 {
+            down.reconfigure(&clean).unwrap();
+        }
+    });
+    let s = op.stats();
+    println!(
+        "{} shown, {} skipped, {} keyframe requests",
+        s.shown, s.skipped, s.keyframe_requests
+    );
+    in_order(&shown);
+    assert!(s.keyframe_requests > 0, "losses were noticed");
+    // After the loss ends (plus the link's delay), frames flow again within a second, and keep
+    // flowing to the end.
+    let after: Vec<f64> = shown.iter().map(|x| x.0).filter(|t| *t > 3.05).collect();
+    let first = after.first().copied().unwrap_or(f64::INFINITY);
+    assert!(first < 3.05 + 1.0, "first frame after the loss at {first}");
+    assert!(after.len() >= 40, "{} frames in the last 2 s", after.len());
+}
+
+#[test]
+fn the_stream_recovers_after_a_200_ms_blackout() {
+    let blackout = NetemConfig {
+        delay_ms: 50.0,
+        loss: 1.0,
+        ..Default::default()
+    };
+    let clean = NetemConfig::delay(50.0);
+    let (op, shown) = run_emulated(4.0, 100.0, |t, _up, down| {
+        if (t - 1.5).abs() < 5e-4 {
+            down.reconfigure(&blackout).unwrap();
+        }
+        if (t - 1.7).abs() < 5e-4 {
+            down.reconfigure(&clean).unwrap();
+        }
+    });
+    in_order(&shown);
+    let s = op.stats();
+    assert!(s.keyframe_requests > 0);
+    let first = shown
+        .iter()
+        .map(|x| x.0)
+        .find(|t| *t > 1.75)
+        .unwrap_or(f64::INFINITY);
+    assert!(
+        first < 1.75 + 1.0,
+        "first frame after the blackout at {first}"
+    );
+}
+
+#[test]
+fn frames_and_control_round_trip_over_udp_between_threads() {
+    let (scene, model) = scene();
+    let remote_sock = UdpTransport::listen("127.0.0.1:0").unwrap();
+    let addr = remote_sock.local_addr().unwrap().to_string();
+    let op_sock = UdpTransport::connect(&addr).unwrap();
+    let start = std::time::Instant::now();
+    let secs = 2.0;
+    let remote = std::thread::spawn({
+        let (scene, model) = (scene.clone(), model.clone());
+        move || {
+            let mut remote = RemoteSite::new(
+                &scene,
+                &model,
+                &RemoteConfig {
+                    video: Some(CodecConfig {
+                        width: 320,
+                        height: 240,
+                        ..Default::default()
+                    }),
+                    ..Default::default()
+                },
+                remote_sock,
+                &KEY,
+            )
+            .unwrap();
+            pace(start, secs + 0.3, |t| remote.step(t).unwrap());
+            remote.stats().controls
+        }
+    });
+    let mut op = OperatorSite::new(&OperatorConfig::default(), op_sock, &KEY).unwrap();
+    pace(start, secs, |t| {
+        let h = hand(&scene, t);
+        op.step(t, Some(&h)).unwrap();
+    });
+    let controls = remote.join().unwrap();
+    let s = op.stats();
+    println!(
+        "{} shown, {controls} controls applied, rtt {:?}",
+        s.shown,
+        teletwin::video::site::Percentiles::of(&s.rtt_ms)
+    );
+    assert!(s.shown >= 30, "{}", s.shown);
+    assert!(controls >= 30, "{controls}");
+    assert!(!s.rtt_ms.is_empty());
+}
+
+/// Call `f` at every millisecond of wall time since `start` for `secs`.
+fn pace(start: std::time::Instant, secs: f64, mut f: impl FnMut(f64)) {
+    let mut k = 0u64;
+    loop {
+        let target = k as f64 * 1e-3;
+        if target > secs {
+            break;
+        }
+        let now = start.elapsed().as_secs_f64();
+        if now < target {
+            std::thread::sleep(std::time::Duration::from_secs_f64(target - now));
+        }
+        f(start.elapsed().as_secs_f64());
+        k += 1;
+    }
+}
+
+#[test]
+fn a_transport_is_a_trait_object() {
+    let (a, _b) = emulated_pair(&NetemConfig::default(), &NetemConfig::default()).unwrap();
+    let mut t: Box<dyn Transport> = Box::new(a);
+    t.send(0.0, b"x").unwrap();
+}
