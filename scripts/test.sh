@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The whole test suite, as CI runs it: formatting, lints, the benchmarks run once as smoke tests,
-# the doc tests, and every unit and integration test.
+# the doc tests, every unit and integration test, and a bounded run of the wire-format fuzzer.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -10,3 +10,9 @@ cargo test --quiet --benches
 cargo test --quiet --doc
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet
 cargo test --quiet --lib --bins --tests
+# The datagram parser under libFuzzer (cargo fuzz), a bounded number of inputs. cargo fuzz passes
+# the compiler its sanitizer-coverage flags, which a stable toolchain takes with RUSTC_BOOTSTRAP.
+if ! cargo fuzz --version >/dev/null 2>&1; then
+    cargo install cargo-fuzz --locked --version 0.13.2 --quiet
+fi
+(cd fuzz && RUSTC_BOOTSTRAP=1 cargo fuzz run --sanitizer none datagram -- -runs=300000 -max_len=1400 2>&1 | tail -n 3)

@@ -1,0 +1,37 @@
+//! Fuzz the receiving side of the wire format: any bytes go through the receiver (header checks,
+//! authentication, replay window), every payload parser and the reassembler; nothing may panic.
+//! A second pass seals the input as a payload and opens it, which must give it back.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+use teletwin::video::wire::{
+    fragment_nal_aligned, parse_header, Control, Feedback, Header, Kind, Reassembler, Receiver,
+    Sender, StateFrame, MAX_PAYLOAD,
+};
+
+const KEY: [u8; 32] = [0x42; 32];
+
+fuzz_target!(|data: &[u8]| {
+    let mut rx = Receiver::new(&KEY, 1);
+    let _ = rx.open(data);
+    let _ = Control::decode(data);
+    let _ = Feedback::decode(data);
+    let _ = StateFrame::decode(data);
+    let mut reasm = Reassembler::new();
+    if let Ok(h) = parse_header(data) {
+        let _ = reasm.push(&h, data.to_vec());
+    }
+    for (flags, p) in fragment_nal_aligned(data) {
+        let mut h = Header::new(Kind::Video);
+        h.flags = flags;
+        let _ = reasm.push(&h, p);
+    }
+    if data.len() <= MAX_PAYLOAD {
+        let mut tx = Sender::new(&KEY, 1);
+        let mut d = Vec::new();
+        tx.seal(Header::new(Kind::Feedback), data, &mut d)
+            .expect("a payload that fits seals");
+        let (_, back) = rx.open(&d).expect("a sealed datagram opens");
+        assert_eq!(back, data);
+    }
+});
