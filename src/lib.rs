@@ -17,3 +17,4 @@ pub mod sim;
 pub mod trace;
 pub mod trial;
 pub mod video;
+pub mod vr;

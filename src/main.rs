@@ -39,8 +39,44 @@ enum Command {
     Operator(OperatorArgs),
     /// Both sites in one process over an emulated network, in real time.
     Stream(StreamArgs),
-    /// Measure a part of teletwin (`video`: each stage of the video path per frame).
+    /// Measure a part of teletwin (`video`: each stage of the video path per frame; `vr`: the
+    /// VR stage and the MJPEG server).
     Bench(BenchArgs),
+    /// Serve a video or image as the Cardboard view (stereo, lens correction, MJPEG over HTTP).
+    Vr(VrArgs),
+}
+
+#[derive(Args)]
+struct VrArgs {
+    /// A video file, `camera:N`, or a PNG or JPEG still (default: the default scene's
+    /// background).
+    #[arg(long, default_value = "backgrounds/lab.png")]
+    input: String,
+    /// Address to serve on; 127.0.0.1 (this machine only) unless another is asked for, e.g.
+    /// 0.0.0.0:8080 to reach it from a phone on the same network.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    serve: String,
+    /// Frames per second to publish.
+    #[arg(long, default_value_t = 24.0)]
+    fps: f64,
+    /// JPEG quality, 1–100.
+    #[arg(long, default_value_t = 80)]
+    quality: u8,
+    /// Eye shift as a cut of the width (thesis: 0.0625); ignored with --ipd-mm.
+    #[arg(long, default_value_t = 1.0 / 16.0)]
+    cut: f64,
+    /// Compute the shift from the interpupillary distance, mm (with --screen-width-mm).
+    #[arg(long)]
+    ipd_mm: Option<f64>,
+    /// The phone screen's width, mm.
+    #[arg(long, default_value_t = 120.0)]
+    screen_width_mm: f64,
+    /// Lens coefficients k1,k2 (default: Cardboard v1, 0.441,0.156).
+    #[arg(long, default_value = "0.441,0.156")]
+    k: String,
+    /// Seconds to serve (default: until stopped).
+    #[arg(long)]
+    duration: Option<f64>,
 }
 
 #[derive(Args)]
@@ -108,6 +144,9 @@ struct OperatorSide {
     /// The scripted operator's seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Also serve the Cardboard view of the displayed frames here (e.g. 127.0.0.1:8080).
+    #[arg(long)]
+    vr: Option<String>,
 }
 
 #[derive(Args)]
@@ -275,6 +314,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Operator(a) => operator(a),
         Command::Stream(a) => stream(a),
         Command::Bench(a) => bench(a),
+        Command::Vr(a) => vr(a),
     }
 }
 
@@ -770,7 +810,10 @@ fn operator(a: OperatorArgs) -> Result<()> {
         &key,
         a.video.duration,
         std::time::Instant::now,
-        a.save_frame.as_deref(),
+        run::Outputs {
+            save_frame: a.save_frame.clone(),
+            vr: vr_output(&a.side)?,
+        },
     )?;
     println!("{report}");
     if let Some(p) = &a.save_frame {
@@ -808,18 +851,64 @@ fn stream(a: StreamArgs) -> Result<()> {
         &down,
         a.save_video.as_deref(),
         a.video.duration,
+        run::Outputs {
+            save_frame: None,
+            vr: vr_output(&a.side)?,
+        },
     )?;
     println!("{r}\n{o}");
     Ok(())
 }
 
 fn bench(a: BenchArgs) -> Result<()> {
-    if a.what != "video" {
-        bail!("unknown benchmark `{}`: use `video`", a.what);
-    }
     if a.frames == 0 {
         bail!("--frames must be at least 1");
     }
+    match a.what.as_str() {
+        "video" => bench_video(a),
+        "vr" => bench_vr(a),
+        other => bail!("unknown benchmark `{other}`: use `video` or `vr`"),
+    }
+}
+
+fn bench_vr(a: BenchArgs) -> Result<()> {
+    use teletwin::video::render::{Poses, Renderer};
+    use teletwin::video::source::VideoSource;
+    let (scene, model, _) = video_setup(&a.video)?;
+    // Frames of the twin as the operator would see them: rendered over the background.
+    let mut twin = teletwin::sim::Twin::new(&scene, &model)?;
+    let mut r = Renderer::new(&scene, &model, scene.camera.width, scene.camera.height)?;
+    r.set_background(VideoSource::open(&scene.background_source())?.frame());
+    let mut frames = Vec::new();
+    for k in 0..24 {
+        twin.set_arm_targets(&[0.6 * (k as f64 / 4.0).sin(), 0.9, -1.6]);
+        for _ in 0..42 {
+            twin.step();
+        }
+        frames.push(r.render(&Poses::of(&twin, &model))?);
+    }
+    let b = teletwin::vr::bench(&frames, a.frames, 5, 5.0)?;
+    println!(
+        "VR stage, {} frames of {}×{} → {}×{} (stereo + Cardboard v1 correction, JPEG quality 80):",
+        b.frames, b.input.0, b.input.1, b.output.0, b.output.1
+    );
+    println!("| stage | median (ms) | p95 (ms) |\n|---|---:|---:|");
+    println!(
+        "| stereo + distortion (one remap) | {:.2} | {:.2} |",
+        b.remap_ms.0, b.remap_ms.1
+    );
+    println!(
+        "| whole stage (remap + JPEG) | {:.2} | {:.2} |",
+        b.total_ms.0, b.total_ms.1
+    );
+    println!(
+        "JPEG {:.0} bytes; server: {:.1} fps published, {} clients received {:.1}–{:.1} fps each",
+        b.jpeg_bytes, b.published_fps, b.clients, b.client_fps.0, b.client_fps.1
+    );
+    Ok(())
+}
+
+fn bench_video(a: BenchArgs) -> Result<()> {
     let (scene, model, remote) = video_setup(&a.video)?;
     let Some(codec) = remote.video else {
         bail!("--state-only has no video to measure");
@@ -827,4 +916,87 @@ fn bench(a: BenchArgs) -> Result<()> {
     let r = teletwin::video::run::bench_video(&scene, &model, &codec, a.frames)?;
     println!("{r}");
     Ok(())
+}
+
+fn vr(a: VrArgs) -> Result<()> {
+    use teletwin::video::source::VideoSource;
+    use teletwin::vr::lens::{LensConfig, Shift};
+    use teletwin::vr::server::MjpegServer;
+    use teletwin::vr::VrView;
+    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 120.0) {
+        bail!("--fps must be in (0, 120]");
+    }
+    let k: Vec<f64> =
+        a.k.split(',')
+            .map(|v| v.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("--k `{}`: two numbers, k1,k2", a.k))?;
+    let [k1, k2] = k[..] else {
+        bail!("--k `{}`: two numbers, k1,k2", a.k);
+    };
+    let shift = match a.ipd_mm {
+        Some(ipd_mm) => Shift::Geometry {
+            ipd_mm,
+            screen_width_mm: a.screen_width_mm,
+        },
+        None => Shift::Cut(a.cut),
+    };
+    let config = LensConfig {
+        shift,
+        k1,
+        k2,
+        ..Default::default()
+    };
+    let mut source = VideoSource::open(&a.input)?;
+    let mut view = VrView::new(&config, a.quality)?;
+    let server = MjpegServer::start(&a.serve)?;
+    let local = server.addr();
+    println!(
+        "serving the Cardboard view of {} on http://{local}/",
+        a.input
+    );
+    if local.ip().is_loopback() {
+        println!("(this machine only; pass --serve 0.0.0.0:8080 to reach it from a phone)");
+    }
+    let start = std::time::Instant::now();
+    let period = std::time::Duration::from_secs_f64(1.0 / a.fps);
+    let mut next = start;
+    loop {
+        if a.duration
+            .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+        {
+            break;
+        }
+        let frame = if source.is_live() {
+            view.process(source.next_frame()?)?
+        } else {
+            view.process(source.frame())?
+        };
+        server.publish(frame, None);
+        next += period;
+        let now = std::time::Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else {
+            next = now;
+        }
+    }
+    let s = server.stats();
+    println!(
+        "published {} frames, served {} parts, {} clients at the end",
+        s.frames_published, s.frames_served, s.clients
+    );
+    Ok(())
+}
+
+fn vr_output(
+    side: &OperatorSide,
+) -> Result<Option<(teletwin::vr::VrView, teletwin::vr::server::MjpegServer)>> {
+    let Some(addr) = &side.vr else {
+        return Ok(None);
+    };
+    let view = teletwin::vr::VrView::new(&Default::default(), 80)?;
+    let server = teletwin::vr::server::MjpegServer::start(addr)?;
+    println!("Cardboard view on http://{}/", server.addr());
+    Ok(Some((view, server)))
 }

@@ -197,6 +197,7 @@ pub struct Renderer {
     bg_layout: wgpu::BindGroupLayout,
     bg_sampler: wgpu::Sampler,
     bg_group: wgpu::BindGroup,
+    bg_texture: wgpu::Texture,
     bg_size: (u32, u32),
     vertices: wgpu::Buffer,
     indices: wgpu::Buffer,
@@ -698,14 +699,16 @@ impl Renderer {
         });
         let color_view = color.create_view(&Default::default());
         let depth_view = depth.create_view(&Default::default());
+        let (bg_group, bg_texture) = Self::background_group(
+            &device,
+            &queue,
+            &bg_layout,
+            &bg_sampler,
+            &Image::filled(2, 2, [90, 96, 104, 255]),
+        );
         let mut r = Renderer {
-            bg_group: Self::background_group(
-                &device,
-                &queue,
-                &bg_layout,
-                &bg_sampler,
-                &Image::filled(2, 2, [90, 96, 104, 255]),
-            ),
+            bg_group,
+            bg_texture,
             device,
             queue,
             adapter_info,
@@ -740,7 +743,7 @@ impl Renderer {
         layout: &wgpu::BindGroupLayout,
         sampler: &wgpu::Sampler,
         image: &Image,
-    ) -> wgpu::BindGroup {
+    ) -> (wgpu::BindGroup, wgpu::Texture) {
         let size = wgpu::Extent3d {
             width: image.width.max(1),
             height: image.height.max(1),
@@ -767,7 +770,7 @@ impl Renderer {
             size,
         );
         let view = tex.create_view(&Default::default());
-        device.create_bind_group(&wgpu::BindGroupDescriptor {
+        let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("background"),
             layout,
             entries: &[
@@ -780,7 +783,8 @@ impl Renderer {
                     resource: wgpu::BindingResource::Sampler(sampler),
                 },
             ],
-        })
+        });
+        (group, tex)
     }
 
     /// The adapter in use, for the log.
@@ -793,32 +797,38 @@ impl Renderer {
         (self.width, self.height)
     }
 
-    /// Show `image` behind the scene from now on (stretched to the output). A video source
-    /// calls this every frame; the texture is remade only when the size changes.
+    /// Show `image` behind the scene from now on (stretched to the output). A live source calls
+    /// this every frame; the texture is rewritten in place, and remade only when the size changes.
     pub fn set_background(&mut self, image: &Image) {
-        if image.width == 0
-            || image.height == 0
-            || image.data.len() != (image.width * image.height * 4) as usize
-        {
+        let n = image.width as usize * image.height as usize * 4;
+        if image.width == 0 || image.height == 0 || image.data.len() != n {
             return;
         }
         if (image.width, image.height) != self.bg_size {
-            self.bg_group = Self::background_group(
+            let (group, tex) = Self::background_group(
                 &self.device,
                 &self.queue,
                 &self.bg_layout,
                 &self.bg_sampler,
                 image,
             );
+            self.bg_group = group;
+            self.bg_texture = tex;
             self.bg_size = (image.width, image.height);
         } else {
-            // Same size: rewrite the texture through a fresh group (cheap, and keeps one path).
-            self.bg_group = Self::background_group(
-                &self.device,
-                &self.queue,
-                &self.bg_layout,
-                &self.bg_sampler,
-                image,
+            self.queue.write_texture(
+                self.bg_texture.as_image_copy(),
+                &image.data,
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(4 * image.width),
+                    rows_per_image: Some(image.height),
+                },
+                wgpu::Extent3d {
+                    width: image.width,
+                    height: image.height,
+                    depth_or_array_layers: 1,
+                },
             );
         }
     }

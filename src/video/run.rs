@@ -213,6 +213,10 @@ pub struct OperatorReport {
     pub task_done_s: Option<f64>,
     /// Samples the input guard refused.
     pub refused_samples: u64,
+    /// VR stage (stereo, distortion, JPEG) per displayed frame, ms.
+    pub vr_ms: Percentiles,
+    /// JPEG parts the VR page's clients were sent.
+    pub vr_served: u64,
 }
 
 impl std::fmt::Display for OperatorReport {
@@ -227,6 +231,13 @@ impl std::fmt::Display for OperatorReport {
             "operator: decode median {:.2} ms (p95 {:.2}), glass-to-glass median {:.1} ms (p95 {:.1}), round trip median {:.1} ms",
             self.decode_ms.median, self.decode_ms.p95, self.glass_to_glass_ms.median, self.glass_to_glass_ms.p95, self.rtt_ms.median
         )?;
+        if self.vr_ms.n > 0 {
+            write!(
+                f,
+                "\noperator: VR stage median {:.2} ms (p95 {:.2}), {} JPEG parts served",
+                self.vr_ms.median, self.vr_ms.p95, self.vr_served
+            )?;
+        }
         if let Some(t) = self.task_done_s {
             write!(
                 f,
@@ -253,9 +264,9 @@ pub fn run_remote<T: Transport>(
     let site = (|| {
         let mut site = RemoteSite::new(scene, model, config, transport, key)?;
         if config.video.is_some() {
-            let mut src = VideoSource::open(&scene.background_source())
+            let src = VideoSource::open(&scene.background_source())
                 .map_err(|e| RunError::Other(e.to_string()))?;
-            site.set_background(src.frame());
+            site.set_source(src);
         }
         if let Some(p) = save_video {
             let f = std::fs::File::create(p)
@@ -322,11 +333,12 @@ pub fn run_operator<T: Transport>(
     key: &[u8; 32],
     seconds: f64,
     start: impl FnOnce() -> Instant,
-    save_frame: Option<&Path>,
+    mut outputs: Outputs,
 ) -> Result<OperatorReport, RunError> {
     let site = OperatorSite::new(config, transport, key);
     let mut pacer = Pacer::from(start());
     let mut site = site?;
+    let mut vr_ms = Vec::new();
     let mut guard = InputGuard::new(GuardConfig::default());
     let limit = device.device().capabilities().max_continuous_force_n;
     loop {
@@ -347,6 +359,17 @@ pub fn run_operator<T: Transport>(
                     });
                 }
             }
+            // The VR stage consumes every displayed frame.
+            if let (Some((view, server)), Some(d)) = (&mut outputs.vr, site.latest()) {
+                if let Some(img) = &d.image {
+                    let started = Instant::now();
+                    let f = view
+                        .process(img)
+                        .map_err(|e| RunError::Other(e.to_string()))?;
+                    vr_ms.push(started.elapsed().as_secs_f64() * 1e3);
+                    server.publish(f, d.glass_to_glass_s.map(|g| g * 1e3));
+                }
+            }
         }
         let f = clamp_force(site.vibration_force(t), limit);
         // A device that cannot take a force is told to stop forcing; the loop goes on.
@@ -355,7 +378,10 @@ pub fn run_operator<T: Transport>(
         }
     }
     device.device().zero_force();
-    if let (Some(p), Some(img)) = (save_frame, site.latest().and_then(|d| d.image.as_ref())) {
+    if let (Some(p), Some(img)) = (
+        outputs.save_frame.as_deref(),
+        site.latest().and_then(|d| d.image.as_ref()),
+    ) {
         save_png(img, p).map_err(|e| RunError::Other(e.to_string()))?;
     }
     let s = site.stats();
@@ -373,7 +399,22 @@ pub fn run_operator<T: Transport>(
             OperatorDevice::Device(_) => None,
         },
         refused_samples: guard.refused(),
+        vr_ms: Percentiles::of(&vr_ms),
+        vr_served: outputs
+            .vr
+            .as_ref()
+            .map(|(_, srv)| srv.stats().frames_served)
+            .unwrap_or(0),
     })
+}
+
+/// Where the operator loop's displayed frames also go.
+#[derive(Default)]
+pub struct Outputs {
+    /// Write the last displayed frame here (PNG).
+    pub save_frame: Option<PathBuf>,
+    /// The VR stage and its MJPEG server.
+    pub vr: Option<(crate::vr::VrView, crate::vr::server::MjpegServer)>,
 }
 
 /// Run both sites in one process, on two threads, over an emulated link, in real time.
@@ -388,6 +429,7 @@ pub fn run_stream(
     downlink: &NetemConfig,
     save_video: Option<&Path>,
     seconds: f64,
+    outputs: Outputs,
 ) -> Result<(RemoteReport, OperatorReport), RunError> {
     let (op_end, remote_end) =
         emulated_pair(uplink, downlink).map_err(|e| RunError::Other(e.to_string()))?;
@@ -405,7 +447,7 @@ pub fn run_stream(
                 scene, model, remote, remote_end, &key, save_video, seconds, clock,
             )
         });
-        let o = run_operator(operator, device, op_end, &key, seconds, clock, None);
+        let o = run_operator(operator, device, op_end, &key, seconds, clock, outputs);
         let r = r
             .join()
             .map_err(|_| RunError::Other("the remote thread panicked".into()))?;
@@ -503,7 +545,7 @@ pub fn bench_video(
     let mut twin = crate::sim::Twin::new(scene, model).map_err(|e| err(e.to_string()))?;
     let mut renderer =
         Renderer::new(scene, model, codec.width, codec.height).map_err(|e| err(e.to_string()))?;
-    let mut src = VideoSource::open(&scene.background_source()).map_err(|e| err(e.to_string()))?;
+    let src = VideoSource::open(&scene.background_source()).map_err(|e| err(e.to_string()))?;
     renderer.set_background(src.frame());
     let mut enc = Encoder::new(codec).map_err(|e| err(e.to_string()))?;
     let mut dec = Decoder::new().map_err(|e| err(e.to_string()))?;

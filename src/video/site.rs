@@ -161,6 +161,7 @@ pub struct RemoteSite<T: Transport> {
     frame_id: u32,
     applied_operator_t: f64,
     save: Option<Box<dyn Write + Send>>,
+    source: Option<super::source::VideoSource>,
     buf: Vec<u8>,
     rx_buf: Vec<u8>,
     stats: RemoteStats,
@@ -202,6 +203,7 @@ impl<T: Transport> RemoteSite<T> {
             frame_id: 0,
             applied_operator_t: 0.0,
             save: None,
+            source: None,
             buf: Vec::with_capacity(MAX_DATAGRAM),
             rx_buf: Vec::with_capacity(MAX_DATAGRAM),
             stats: RemoteStats::default(),
@@ -213,6 +215,12 @@ impl<T: Transport> RemoteSite<T> {
         if let Some(v) = &mut self.video {
             v.renderer.set_background(image);
         }
+    }
+
+    /// Take the background from `source` (a live one gives a new frame with every video frame).
+    pub fn set_source(&mut self, source: super::source::VideoSource) {
+        self.set_background(source.frame());
+        self.source = Some(source);
     }
 
     /// Also write every encoded frame, exactly as sent, to `out` (an Annex-B byte stream that any
@@ -324,6 +332,12 @@ impl<T: Transport> RemoteSite<T> {
             return self.send(t, h, &state.encode());
         };
         let started = Instant::now();
+        if let Some(src) = self.source.as_mut().filter(|s| s.is_live()) {
+            // A camera that stops giving frames leaves the last one behind the twin.
+            if let Ok(img) = src.next_frame() {
+                v.renderer.set_background(img);
+            }
+        }
         let image = v.renderer.render(&Poses::of(&self.twin, &self.model))?;
         let rendered = started.elapsed().as_secs_f64();
         let au = v.encoder.encode(&image)?;

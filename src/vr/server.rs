@@ -1,0 +1,391 @@
+//! Motion JPEG over HTTP for a phone in a Cardboard (thesis 3.1).
+//!
+//! - `/` — the page: full screen, no scrolling, the stream filling the screen (letterboxed), and
+//!   a button that enters full screen and locks the phone in landscape where the browser allows;
+//! - `/stream.mjpg` — `multipart/x-mixed-replace` JPEG parts, one per published frame;
+//! - `/frame.jpg` — the newest frame;
+//! - `/stats` — JSON: frames published and served, the publishing rate, the newest frame's
+//!   glass-to-glass latency, the clients streaming now.
+//!
+//! Each client has its own thread that always sends the *newest* frame: a slow client skips
+//! frames instead of queueing them, so no client slows another and memory does not grow; a
+//! client that stops reading is dropped after a write timeout, one that disconnects costs
+//! nothing. The server binds what it is given; the command line gives 127.0.0.1 unless another
+//! address is asked for.
+
+use std::collections::VecDeque;
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use super::VrFrame;
+
+/// Most clients served at once; more are answered 503.
+pub const MAX_CLIENTS: usize = 32;
+const BOUNDARY: &str = "teletwinframe";
+
+const PAGE: &str = r#"<!doctype html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1, maximum-scale=1, user-scalable=no">
+<meta name="mobile-web-app-capable" content="yes">
+<title>teletwin VR</title>
+<style>
+  html, body { margin: 0; width: 100%; height: 100%; background: #000; overflow: hidden; }
+  #view { position: fixed; inset: 0; width: 100vw; height: 100vh; object-fit: contain; }
+  #fs { position: fixed; right: 1em; bottom: 1em; z-index: 2; font: 1.1em sans-serif;
+        padding: .6em 1em; border: 0; border-radius: .4em; background: #eee; }
+  :fullscreen #fs { display: none; }
+</style>
+</head>
+<body>
+<img id="view" src="/stream.mjpg" alt="the remote scene, one picture per eye">
+<button id="fs" type="button">Full screen</button>
+<script>
+document.getElementById("fs").addEventListener("click", async () => {
+  try {
+    await document.documentElement.requestFullscreen();
+    if (screen.orientation && screen.orientation.lock) await screen.orientation.lock("landscape");
+  } catch (e) { /* the browser declined; the page still works */ }
+});
+</script>
+</body>
+</html>
+"#;
+
+/// A frame as published.
+#[derive(Debug)]
+struct Published {
+    jpeg: Vec<u8>,
+    g2g_ms: Option<f64>,
+}
+
+#[derive(Debug, Default)]
+struct Latest {
+    seq: u64,
+    frame: Option<Arc<Published>>,
+}
+
+#[derive(Debug)]
+struct Shared {
+    latest: Mutex<Latest>,
+    changed: Condvar,
+    stop: AtomicBool,
+    clients: AtomicUsize,
+    served: AtomicU64,
+    published: AtomicU64,
+    refused: AtomicU64,
+    recent: Mutex<VecDeque<Instant>>,
+}
+
+/// What `/stats` reports.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ServerStats {
+    /// Frames published.
+    pub frames_published: u64,
+    /// JPEG parts written to clients, all clients together.
+    pub frames_served: u64,
+    /// Publishing rate over the last two seconds, frames per second.
+    pub fps: f64,
+    /// The newest frame's glass-to-glass latency, milliseconds.
+    pub glass_to_glass_ms: Option<f64>,
+    /// Clients streaming now.
+    pub clients: usize,
+    /// Connections refused because the server was full.
+    pub refused: u64,
+}
+
+/// Errors of the server.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ServerError {
+    /// The address could not be bound.
+    #[error("serving on {addr}: {source}")]
+    Bind {
+        /// The address.
+        addr: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+/// The MJPEG server (see the module docs). Dropping it stops it.
+pub struct MjpegServer {
+    shared: Arc<Shared>,
+    addr: SocketAddr,
+    accept: Option<JoinHandle<()>>,
+}
+
+impl MjpegServer {
+    /// Bind `addr` and start serving.
+    pub fn start(addr: &str) -> Result<Self, ServerError> {
+        let bind_err = |source| ServerError::Bind {
+            addr: addr.to_string(),
+            source,
+        };
+        let listener = TcpListener::bind(addr).map_err(bind_err)?;
+        let local = listener.local_addr().map_err(bind_err)?;
+        listener.set_nonblocking(true).map_err(bind_err)?;
+        let shared = Arc::new(Shared {
+            latest: Mutex::new(Latest::default()),
+            changed: Condvar::new(),
+            stop: AtomicBool::new(false),
+            clients: AtomicUsize::new(0),
+            served: AtomicU64::new(0),
+            published: AtomicU64::new(0),
+            refused: AtomicU64::new(0),
+            recent: Mutex::new(VecDeque::new()),
+        });
+        let sh = Arc::clone(&shared);
+        let accept = std::thread::Builder::new()
+            .name("mjpeg-accept".into())
+            .spawn(move || accept_loop(listener, sh))
+            .map_err(bind_err)?;
+        Ok(MjpegServer {
+            shared,
+            addr: local,
+            accept: Some(accept),
+        })
+    }
+
+    /// The address served.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Make `frame` the newest; `g2g_ms` is its glass-to-glass latency where known.
+    pub fn publish(&self, frame: VrFrame, g2g_ms: Option<f64>) {
+        let p = Arc::new(Published {
+            jpeg: frame.jpeg,
+            g2g_ms,
+        });
+        {
+            let mut l = self.shared.latest.lock().unwrap_or_else(|e| e.into_inner());
+            l.seq += 1;
+            l.frame = Some(p);
+        }
+        self.shared.published.fetch_add(1, Ordering::AcqRel);
+        {
+            let mut r = self.shared.recent.lock().unwrap_or_else(|e| e.into_inner());
+            let now = Instant::now();
+            r.push_back(now);
+            while r
+                .front()
+                .is_some_and(|t| now.duration_since(*t) > Duration::from_secs(2))
+            {
+                r.pop_front();
+            }
+        }
+        self.shared.changed.notify_all();
+    }
+
+    /// The numbers `/stats` gives.
+    pub fn stats(&self) -> ServerStats {
+        stats(&self.shared)
+    }
+}
+
+impl Drop for MjpegServer {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::Release);
+        self.shared.changed.notify_all();
+        if let Some(t) = self.accept.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn stats(sh: &Shared) -> ServerStats {
+    let fps = {
+        let r = sh.recent.lock().unwrap_or_else(|e| e.into_inner());
+        match (r.front(), r.back()) {
+            (Some(a), Some(b)) if r.len() > 1 => {
+                (r.len() - 1) as f64 / b.duration_since(*a).as_secs_f64().max(1e-9)
+            }
+            _ => 0.0,
+        }
+    };
+    let g2g = sh
+        .latest
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .frame
+        .as_ref()
+        .and_then(|f| f.g2g_ms);
+    ServerStats {
+        frames_published: sh.published.load(Ordering::Acquire),
+        frames_served: sh.served.load(Ordering::Acquire),
+        fps,
+        glass_to_glass_ms: g2g,
+        clients: sh.clients.load(Ordering::Acquire),
+        refused: sh.refused.load(Ordering::Acquire),
+    }
+}
+
+fn accept_loop(listener: TcpListener, sh: Arc<Shared>) {
+    let mut workers: Vec<JoinHandle<()>> = Vec::new();
+    while !sh.stop.load(Ordering::Acquire) {
+        match listener.accept() {
+            Ok((stream, _)) => {
+                workers.retain(|w| !w.is_finished());
+                if workers.len() >= MAX_CLIENTS {
+                    sh.refused.fetch_add(1, Ordering::AcqRel);
+                    let mut s = stream;
+                    let _ = s.write_all(
+                        b"HTTP/1.1 503 Service Unavailable\r\nContent-Length: 0\r\nConnection: close\r\n\r\n",
+                    );
+                    continue;
+                }
+                let sh2 = Arc::clone(&sh);
+                if let Ok(h) = std::thread::Builder::new()
+                    .name("mjpeg-client".into())
+                    .spawn(move || {
+                        let _ = serve(stream, &sh2);
+                    })
+                {
+                    workers.push(h);
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            Err(_) => std::thread::sleep(Duration::from_millis(20)),
+        }
+    }
+    for w in workers {
+        let _ = w.join();
+    }
+}
+
+/// Read the request head (at most 8 KiB) and return its path, or None for a bad request.
+fn request_path(stream: &mut TcpStream) -> std::io::Result<Option<(String, String)>> {
+    let mut head = Vec::with_capacity(512);
+    let mut buf = [0u8; 1024];
+    while !head.windows(4).any(|w| w == b"\r\n\r\n") {
+        if head.len() > 8192 {
+            return Ok(None);
+        }
+        let n = stream.read(&mut buf)?;
+        if n == 0 {
+            return Ok(None);
+        }
+        head.extend_from_slice(&buf[..n]);
+    }
+    let text = String::from_utf8_lossy(&head);
+    let mut parts = text.lines().next().unwrap_or("").split_whitespace();
+    let (Some(method), Some(target)) = (parts.next(), parts.next()) else {
+        return Ok(None);
+    };
+    let path = target.split('?').next().unwrap_or("/").to_string();
+    Ok(Some((method.to_string(), path)))
+}
+
+fn respond(stream: &mut TcpStream, status: &str, kind: &str, body: &[u8]) -> std::io::Result<()> {
+    write!(
+        stream,
+        "HTTP/1.1 {status}\r\nContent-Type: {kind}\r\nContent-Length: {}\r\nCache-Control: no-cache, no-store\r\nConnection: close\r\n\r\n",
+        body.len()
+    )?;
+    stream.write_all(body)
+}
+
+fn serve(mut stream: TcpStream, sh: &Shared) -> std::io::Result<()> {
+    stream.set_read_timeout(Some(Duration::from_secs(5)))?;
+    stream.set_write_timeout(Some(Duration::from_secs(2)))?;
+    let _ = stream.set_nodelay(true);
+    let Some((method, path)) = request_path(&mut stream)? else {
+        return respond(
+            &mut stream,
+            "400 Bad Request",
+            "text/plain",
+            b"bad request\n",
+        );
+    };
+    if method != "GET" && method != "HEAD" {
+        return respond(
+            &mut stream,
+            "405 Method Not Allowed",
+            "text/plain",
+            b"only GET\n",
+        );
+    }
+    match path.as_str() {
+        "/" | "/index.html" => respond(
+            &mut stream,
+            "200 OK",
+            "text/html; charset=utf-8",
+            PAGE.as_bytes(),
+        ),
+        "/frame.jpg" => {
+            let f = sh
+                .latest
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .frame
+                .clone();
+            match f {
+                Some(f) => respond(&mut stream, "200 OK", "image/jpeg", &f.jpeg),
+                None => respond(
+                    &mut stream,
+                    "503 Service Unavailable",
+                    "text/plain",
+                    b"no frame yet\n",
+                ),
+            }
+        }
+        "/stats" => {
+            let body = serde_json::to_vec(&stats(sh)).unwrap_or_default();
+            respond(&mut stream, "200 OK", "application/json", &body)
+        }
+        "/stream.mjpg" => stream_frames(stream, sh),
+        _ => respond(&mut stream, "404 Not Found", "text/plain", b"not found\n"),
+    }
+}
+
+struct ClientCount<'a>(&'a AtomicUsize);
+
+impl Drop for ClientCount<'_> {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+fn stream_frames(mut stream: TcpStream, sh: &Shared) -> std::io::Result<()> {
+    sh.clients.fetch_add(1, Ordering::AcqRel);
+    let _count = ClientCount(&sh.clients);
+    write!(
+        stream,
+        "HTTP/1.1 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary={BOUNDARY}\r\nCache-Control: no-cache, no-store\r\nPragma: no-cache\r\nConnection: close\r\n\r\n"
+    )?;
+    let mut sent = 0u64;
+    loop {
+        let frame = {
+            let mut l = sh.latest.lock().unwrap_or_else(|e| e.into_inner());
+            while l.seq == sent && !sh.stop.load(Ordering::Acquire) {
+                let (g, _) = sh
+                    .changed
+                    .wait_timeout(l, Duration::from_millis(500))
+                    .unwrap_or_else(|e| e.into_inner());
+                l = g;
+            }
+            if sh.stop.load(Ordering::Acquire) {
+                return Ok(());
+            }
+            sent = l.seq;
+            l.frame.clone()
+        };
+        let Some(f) = frame else { continue };
+        write!(
+            stream,
+            "--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n\r\n",
+            f.jpeg.len()
+        )?;
+        stream.write_all(&f.jpeg)?;
+        stream.write_all(b"\r\n")?;
+        sh.served.fetch_add(1, Ordering::AcqRel);
+    }
+}

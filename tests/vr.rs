@@ -1,0 +1,376 @@
+//! The VR view: stereo and lens geometry, the MJPEG server with several, slow and vanishing
+//! clients, and a real browser showing the page.
+
+use std::io::{Read, Write};
+use std::net::TcpStream;
+use std::time::{Duration, Instant};
+
+use teletwin::video::Image;
+use teletwin::vr::lens::{Direction, LensConfig, Shift};
+use teletwin::vr::server::MjpegServer;
+use teletwin::vr::VrView;
+
+const W: u32 = 640;
+const H: u32 = 480;
+
+fn black() -> Image {
+    Image::filled(W, H, [0, 0, 0, 255])
+}
+
+fn paint(img: &mut Image, x: u32, y: u32) {
+    let i = (y * img.width + x) as usize * 4;
+    img.data[i..i + 3].copy_from_slice(&[255, 255, 255]);
+}
+
+/// Centroid of bright pixels in columns [x0, x1) of `img`.
+fn centroid(img: &Image, x0: u32, x1: u32) -> (f64, f64) {
+    let (mut sx, mut sy, mut n) = (0.0, 0.0, 0.0);
+    for y in 0..img.height {
+        for x in x0..x1 {
+            let p = img.pixel(x, y).unwrap();
+            let v = p[0] as f64;
+            if v > 30.0 {
+                sx += x as f64 * v;
+                sy += y as f64 * v;
+                n += v;
+            }
+        }
+    }
+    assert!(n > 0.0, "nothing bright");
+    (sx / n, sy / n)
+}
+
+#[test]
+fn a_point_lands_at_the_radial_model() {
+    let cfg = LensConfig {
+        shift: Shift::Cut(0.0),
+        k1: -0.25,
+        k2: 0.05,
+        direction: Direction::Forward,
+        chromatic: None,
+    };
+    let mut vr = VrView::new(&cfg, 90).unwrap();
+    let (cx, cy) = ((W as f64 - 1.0) / 2.0, (H as f64 - 1.0) / 2.0);
+    let norm = (cx * cx + cy * cy).sqrt();
+    for (dx, dy) in [(150.0, 0.0), (100.0, 120.0), (-200.0, -150.0)] {
+        let mut img = black();
+        for ox in 0..3 {
+            for oy in 0..3 {
+                paint(
+                    &mut img,
+                    (cx + dx) as u32 + ox - 1,
+                    (cy + dy) as u32 + oy - 1,
+                );
+            }
+        }
+        let pair = vr.pair(&img).unwrap();
+        assert_eq!((pair.width, pair.height), (2 * W, H));
+        let (x, y) = centroid(&pair, 0, W);
+        let r = ((dx + 0.5_f64).hypot(dy + 0.5)) / norm;
+        let want = cfg.forward(r) * norm;
+        let got = (x - cx).hypot(y - cy);
+        assert!(
+            (got - want).abs() < 1.5,
+            "r {r:.3}: at {got:.1} px, model {want:.1} px"
+        );
+        // The right eye is the same picture (no cut).
+        let (xr, _) = centroid(&pair, W, 2 * W);
+        assert!((xr - W as f64 - x).abs() < 0.5);
+    }
+}
+
+#[test]
+fn the_default_cardboard_correction_bows_straight_lines_outward() {
+    let mut vr = VrView::new(&LensConfig::default(), 90).unwrap();
+    let mut img = black();
+    let y0 = 100;
+    for x in 0..W {
+        for dy in 0..3 {
+            paint(&mut img, x, y0 + dy);
+        }
+    }
+    let pair = vr.pair(&img).unwrap();
+    let eye = pair.width / 2;
+    let line_y = |col: u32| -> f64 {
+        let (mut s, mut n) = (0.0, 0.0);
+        for y in 0..pair.height {
+            let v = pair.pixel(col, y).unwrap()[0] as f64;
+            if v > 30.0 {
+                s += y as f64 * v;
+                n += v;
+            }
+        }
+        if n > 0.0 {
+            s / n
+        } else {
+            f64::NAN
+        }
+    };
+    let cy = (H as f64 - 1.0) / 2.0;
+    let mid = line_y(eye / 2);
+    // Look where the line still shows, towards the edge.
+    let edge = (5..eye / 2)
+        .map(line_y)
+        .find(|y| y.is_finite())
+        .expect("the line shows somewhere left of the centre");
+    assert!(
+        (cy - mid) > (cy - edge) + 5.0,
+        "barrel: the middle of the line ({mid:.1}) is farther from the centre than its end ({edge:.1})"
+    );
+}
+
+#[test]
+fn the_eyes_are_cut_by_the_configured_shift() {
+    let mut vr = VrView::new(&LensConfig::stereo_only(), 90).unwrap();
+    let mut img = black();
+    let x0 = 200;
+    for y in 0..H {
+        paint(&mut img, x0, y);
+    }
+    let pair = vr.pair(&img).unwrap();
+    let cut = W / 16;
+    let eye = W - cut;
+    assert_eq!(pair.width, 2 * eye);
+    let (xl, _) = centroid(&pair, 0, eye);
+    let (xr, _) = centroid(&pair, eye, 2 * eye);
+    assert!(
+        (xl - x0 as f64).abs() < 0.5,
+        "left eye keeps the left part: {xl}"
+    );
+    assert!(
+        (xr - eye as f64 - (x0 - cut) as f64).abs() < 0.5,
+        "right eye is cut by {cut} from the left: {xr}"
+    );
+}
+
+#[test]
+fn the_tables_are_built_once_per_size() {
+    let mut vr = VrView::new(&LensConfig::default(), 80).unwrap();
+    for _ in 0..3 {
+        let f = vr.process(&black()).unwrap();
+        assert_eq!((f.width, f.height), (2 * (W - W / 16), H));
+        assert_eq!(&f.jpeg[..2], &[0xFF, 0xD8], "a JPEG");
+    }
+    assert_eq!(vr.tables_built(), 1);
+    vr.process(&Image::filled(320, 240, [9, 9, 9, 255]))
+        .unwrap();
+    assert_eq!(vr.tables_built(), 2);
+    assert!(VrView::new(&LensConfig::default(), 0).is_err());
+    assert!(vr
+        .process(&Image {
+            width: 10,
+            height: 10,
+            data: vec![0; 7]
+        })
+        .is_err());
+}
+
+/// A test scene: a gradient with a bright square, as a VR pair.
+fn scene_frame(k: u32) -> Image {
+    let mut img = Image::filled(W, H, [0, 0, 0, 255]);
+    for y in 0..H {
+        for x in 0..W {
+            let i = ((y * W + x) * 4) as usize;
+            let on = (x + 4 * k) % W / 80 == 3 && y / 80 == 2;
+            img.data[i] = if on { 250 } else { (x / 4) as u8 };
+            img.data[i + 1] = (y / 3) as u8;
+            img.data[i + 2] = 120;
+        }
+    }
+    img
+}
+
+/// Publish VR frames at 24 fps for `secs` on a thread.
+fn publisher(server: std::sync::Arc<MjpegServer>, secs: f64) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let mut vr = VrView::new(&LensConfig::default(), 80).unwrap();
+        let start = Instant::now();
+        let mut k = 0;
+        while start.elapsed().as_secs_f64() < secs {
+            let f = vr.process(&scene_frame(k)).unwrap();
+            server.publish(f, Some(42.0));
+            k += 1;
+            std::thread::sleep(Duration::from_millis(41));
+        }
+    })
+}
+
+fn get(addr: std::net::SocketAddr, path: &str) -> (String, Vec<u8>) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    let mut all = Vec::new();
+    s.read_to_end(&mut all).unwrap();
+    let split = all.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
+    (
+        String::from_utf8_lossy(&all[..split]).to_string(),
+        all[split + 4..].to_vec(),
+    )
+}
+
+/// Read `n` multipart JPEG parts from `/stream.mjpg`; returns their sizes (width, height).
+fn read_parts(addr: std::net::SocketAddr, n: usize) -> Vec<(u32, u32)> {
+    let mut s = TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    write!(s, "GET /stream.mjpg HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    let mut buf = Vec::new();
+    let mut chunk = [0u8; 65536];
+    let head_end = loop {
+        let k = s.read(&mut chunk).unwrap();
+        assert!(k > 0);
+        buf.extend_from_slice(&chunk[..k]);
+        if let Some(p) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
+            break p + 4;
+        }
+    };
+    let head = String::from_utf8_lossy(&buf[..head_end]).to_string();
+    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+    assert!(
+        head.contains("multipart/x-mixed-replace; boundary=teletwinframe"),
+        "{head}"
+    );
+    let mut rest = buf[head_end..].to_vec();
+    let mut sizes = Vec::new();
+    while sizes.len() < n {
+        // A part: boundary line, headers, blank line, Content-Length bytes, CRLF.
+        if let Some(p) = rest.windows(4).position(|w| w == b"\r\n\r\n") {
+            let h = String::from_utf8_lossy(&rest[..p]).to_string();
+            assert!(h.starts_with("--teletwinframe"), "{h}");
+            let len: usize = h
+                .lines()
+                .find_map(|l| l.strip_prefix("Content-Length: "))
+                .unwrap()
+                .trim()
+                .parse()
+                .unwrap();
+            if rest.len() >= p + 4 + len + 2 {
+                let jpeg = &rest[p + 4..p + 4 + len];
+                let img = image::load_from_memory_with_format(jpeg, image::ImageFormat::Jpeg)
+                    .expect("a valid JPEG");
+                sizes.push((img.width(), img.height()));
+                rest.drain(..p + 4 + len + 2);
+                continue;
+            }
+        }
+        let k = s.read(&mut chunk).unwrap();
+        assert!(k > 0, "the stream ended");
+        rest.extend_from_slice(&chunk[..k]);
+    }
+    sizes
+}
+
+#[test]
+fn several_clients_get_valid_jpeg_parts_and_slow_ones_do_not_hold_others_back() {
+    let server = std::sync::Arc::new(MjpegServer::start("127.0.0.1:0").unwrap());
+    let addr = server.addr();
+    let pub_thread = publisher(server.clone(), 4.0);
+    // A client that connects and never reads, and one that vanishes at once.
+    let mut stalled = TcpStream::connect(addr).unwrap();
+    write!(stalled, "GET /stream.mjpg HTTP/1.1\r\n\r\n").unwrap();
+    {
+        let mut gone = TcpStream::connect(addr).unwrap();
+        write!(gone, "GET /stream.mjpg HTTP/1.1\r\n\r\n").unwrap();
+    }
+    let published_before = server.stats().frames_published;
+    let readers: Vec<_> = (0..3)
+        .map(|_| std::thread::spawn(move || read_parts(addr, 36)))
+        .collect();
+    for r in readers {
+        let sizes = r.join().unwrap();
+        assert!(
+            sizes.iter().all(|s| *s == (2 * (W - W / 16), H)),
+            "{sizes:?}"
+        );
+    }
+    // The stalled client did not hold them back: each got (nearly) every frame published while
+    // it read, rather than skipping frames while waiting.
+    let published = server.stats().frames_published - published_before;
+    assert!(
+        36.0 >= 0.8 * published as f64 - 2.0,
+        "36 frames received while {published} were published"
+    );
+    let (head, body) = get(addr, "/frame.jpg");
+    assert!(head.contains("image/jpeg"));
+    assert_eq!(&body[..2], &[0xFF, 0xD8]);
+    let (head, body) = get(addr, "/stats");
+    assert!(head.contains("application/json"));
+    let stats: serde_json::Value = serde_json::from_slice(&body).unwrap();
+    assert!(stats["frames_published"].as_u64().unwrap() > 30, "{stats}");
+    assert!(stats["fps"].as_f64().unwrap() > 15.0, "{stats}");
+    assert_eq!(stats["glass_to_glass_ms"].as_f64(), Some(42.0));
+    let (head, _) = get(addr, "/nothing");
+    assert!(head.starts_with("HTTP/1.1 404"), "{head}");
+    let (head, body) = get(addr, "/");
+    assert!(head.contains("text/html"));
+    assert!(String::from_utf8_lossy(&body).contains("/stream.mjpg"));
+    pub_thread.join().unwrap();
+    drop(stalled);
+    // The vanished and the stalled clients are gone once the stream notices.
+    let t0 = Instant::now();
+    while server.stats().clients > 0 && t0.elapsed().as_secs() < 5 {
+        std::thread::sleep(Duration::from_millis(50));
+        server.publish(
+            VrView::new(&LensConfig::default(), 50)
+                .unwrap()
+                .process(&black())
+                .unwrap(),
+            None,
+        );
+    }
+    assert_eq!(server.stats().clients, 0);
+}
+
+#[test]
+fn a_real_browser_shows_two_eye_images_side_by_side() {
+    let server = std::sync::Arc::new(MjpegServer::start("127.0.0.1:0").unwrap());
+    let addr = server.addr();
+    let pub_thread = publisher(server.clone(), 7.0);
+    let dir = tempfile::tempdir().unwrap();
+    let shot = dir.path().join("page.png");
+    let profile = dir.path().join("profile");
+    let o = std::process::Command::new("chromium")
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--hide-scrollbars",
+            "--window-size=1200,480",
+            "--timeout=4000",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(format!("http://{addr}/"))
+        .output()
+        .expect("chromium (scripts/setup.sh installs it)");
+    pub_thread.join().unwrap();
+    assert!(
+        shot.exists(),
+        "no screenshot: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let img = image::open(&shot).unwrap().to_rgb8();
+    let (w, h) = img.dimensions();
+    let lit = |x0: u32, x1: u32| {
+        let mut n = 0;
+        for y in 0..h {
+            for x in x0..x1 {
+                let p = img.get_pixel(x, y);
+                if p[0] as u32 + p[1] as u32 + p[2] as u32 > 60 {
+                    n += 1;
+                }
+            }
+        }
+        n as f64 / ((x1 - x0) * h) as f64
+    };
+    let (left, right) = (lit(0, w / 2), lit(w / 2, w));
+    println!("lit: left {left:.2}, right {right:.2}");
+    assert!(
+        left > 0.3 && right > 0.3,
+        "left {left:.2}, right {right:.2}"
+    );
+    assert!(server.stats().frames_served > 0);
+}
