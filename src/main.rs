@@ -40,7 +40,7 @@ enum Command {
     /// Both sites in one process over an emulated network, in real time.
     Stream(StreamArgs),
     /// Measure a part of teletwin (`video`: each stage of the video path per frame; `vr`: the
-    /// VR stage and the MJPEG server).
+    /// VR stage and the MJPEG server; `trials`: trials against real time).
     Bench(BenchArgs),
     /// Serve a video or image as the Cardboard view (stereo, lens correction, MJPEG over HTTP).
     Vr(VrArgs),
@@ -81,7 +81,7 @@ struct VrArgs {
 
 #[derive(Args)]
 struct BenchArgs {
-    /// What to measure: `video`.
+    /// What to measure: `video`, `vr` or `trials`.
     what: String,
     /// Frames to measure.
     #[arg(long, default_value_t = 240)]
@@ -209,9 +209,34 @@ struct TrialsArgs {
     /// Predictor configuration (TOML).
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Write summary.json, trials.csv and summary.md here.
+    /// Write summary.json, summary.md, trials.csv, trials.json, the plot and the angle traces
+    /// here.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// What the displayed frames carry: `state` (fast) or `full` (render, HEVC, decode, VR).
+    #[arg(long, value_enum, default_value_t = teletwin::trial::VideoMode::State)]
+    video: teletwin::trial::VideoMode,
+    /// Run only shard I of N (e.g. 0/8) of the sweep; `teletwin trials merge` joins them.
+    #[arg(long)]
+    shard: Option<String>,
+    #[command(subcommand)]
+    action: Option<TrialsAction>,
+}
+
+#[derive(Subcommand)]
+enum TrialsAction {
+    /// Merge the shards' output folders (their trials.json) into one sweep's files.
+    Merge(MergeArgs),
+}
+
+#[derive(Args)]
+struct MergeArgs {
+    /// The shards' --out folders.
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
+    /// Where to write the merged files.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Args)]
@@ -320,15 +345,30 @@ fn run(cli: Cli) -> Result<()> {
 
 fn trials(a: TrialsArgs) -> Result<()> {
     use teletwin::sim::{Model, Scene};
-    use teletwin::trial::{self, TrialConfig};
+    use teletwin::trial::{self, TrialConfig, TrialRecord};
+    if let Some(TrialsAction::Merge(m)) = &a.action {
+        return merge_trials(m);
+    }
     let scene = Scene::from_file(&a.scene)?;
     let model = Model::from_file(&scene.urdf_path())?;
     let names = filters::parse_names(&a.filter)?;
     if a.repeats == 0 || a.latency_ms.iter().any(|l| !(l.is_finite() && *l >= 0.0)) {
         bail!("--repeats must be >= 1 and --latency-ms values >= 0");
     }
+    let shard = match &a.shard {
+        None => None,
+        Some(s) => {
+            let (i, n) = s
+                .split_once('/')
+                .and_then(|(i, n)| Some((i.parse::<usize>().ok()?, n.parse::<usize>().ok()?)))
+                .filter(|(i, n)| *n >= 1 && i < n)
+                .with_context(|| format!("--shard `{s}`: I/N with 0 <= I < N"))?;
+            Some((i, n))
+        }
+    };
     let base = TrialConfig {
         predictors: load_config(a.config.as_deref())?,
+        video: a.video,
         ..TrialConfig::default()
     };
     let threads = a.threads.unwrap_or_else(|| {
@@ -338,64 +378,160 @@ fn trials(a: TrialsArgs) -> Result<()> {
     });
     let started = std::time::Instant::now();
     let spec = trial::SweepSpec {
-        filters: names,
+        filters: names.clone(),
         latencies_ms: a.latency_ms.clone(),
         repeats: a.repeats,
         seed: a.seed,
         threads,
+        shard,
+        progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
     };
     let (rows, all) = trial::sweep(&scene, &model, &base, &spec)?;
+    let mode = match a.video {
+        trial::VideoMode::State => "state mode: the displayed state crosses the emulated link as datagrams, without pixels",
+        trial::VideoMode::Full => "full mode: every frame rendered, HEVC-encoded, carried, decoded and made into the VR view",
+    };
     println!(
-        "{} trials (state mode: the displayed state crosses the delayed link without pixels) in {:.1} s on {threads} threads\n",
+        "{} trials{} ({mode}) in {:.1} s on {threads} threads\n",
         all.len(),
+        shard
+            .map(|(i, n)| format!(", shard {i}/{n}"))
+            .unwrap_or_default(),
         started.elapsed().as_secs_f64()
     );
-    print!("{}", trial::markdown_table(&rows));
+    print!("{}", trial::thesis_tables(&rows));
     if let Some(out) = &a.out {
-        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-        let f = File::create(out.join("summary.json")).context("creating summary.json")?;
-        serde_json::to_writer_pretty(BufWriter::new(f), &rows).context("writing summary.json")?;
-        std::fs::write(out.join("summary.md"), trial::markdown_table(&rows))
-            .context("writing summary.md")?;
-        let mut csv = String::from("filter,latency_ms,seed,completion_ms,success,submovements,frames,frames_lost,rtt_ms,sse_deg2,compute_ms\n");
-        for run in &all {
-            let (f, l, seed, r) = (&run.filter, run.latency_ms, run.seed, &run.result);
-            csv.push_str(&format!(
-                "{f},{l},{seed},{},{},{},{},{},{:.1},{},{}\n",
-                r.completion_s
-                    .map(|t| format!("{:.0}", t * 1e3))
-                    .unwrap_or_default(),
-                r.success,
-                r.submovements,
-                r.frames,
-                r.frames_lost,
-                r.rtt_ms,
-                r.sse_deg2,
-                r.compute_ms
-            ));
+        let records: Vec<TrialRecord> = all.iter().map(TrialRecord::of).collect();
+        write_trials(out, &rows, &records, a.repeats)?;
+        // The angle traces of each predictor × latency's first trial (thesis figures 13–18).
+        for run in all.iter().filter(|r| r.seed == a.seed) {
+            let name = format!("angles_{}_{}ms.csv", run.filter, run.latency_ms);
+            let mut csv = String::from("t,q1,q2,q3,shown_q1,shown_q2,shown_q3\n");
+            for x in &run.result.angles {
+                csv.push_str(&format!(
+                    "{},{},{},{},{},{},{}\n",
+                    x.t, x.hand[0], x.hand[1], x.hand[2], x.shown[0], x.shown[1], x.shown[2]
+                ));
+            }
+            std::fs::write(out.join(&name), csv).with_context(|| format!("writing {name}"))?;
         }
-        std::fs::write(out.join("trials.csv"), csv).context("writing trials.csv")?;
-        let series: Vec<(String, f64, f64, f64)> = rows
-            .iter()
-            .map(|r| {
-                (
-                    r.filter.clone(),
-                    r.latency_ms,
-                    r.completion_ms_mean,
-                    r.completion_ms_sd,
-                )
-            })
-            .collect();
-        plot::plot_completion(
-            &series,
-            &format!(
-                "pick-and-place completion time vs latency ({} trials each, state mode)",
-                a.repeats
-            ),
-            &out.join("completion_vs_latency.png"),
-        )?;
         println!("\nwrote {}", out.display());
     }
+    Ok(())
+}
+
+/// Write a sweep's files: summary.json, summary.md, trials.csv, trials.json, the plot.
+fn write_trials(
+    out: &Path,
+    rows: &[teletwin::trial::SweepRow],
+    records: &[teletwin::trial::TrialRecord],
+    repeats: usize,
+) -> Result<()> {
+    use teletwin::trial;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let f = File::create(out.join("summary.json")).context("creating summary.json")?;
+    serde_json::to_writer_pretty(BufWriter::new(f), rows).context("writing summary.json")?;
+    let f = File::create(out.join("trials.json")).context("creating trials.json")?;
+    serde_json::to_writer_pretty(BufWriter::new(f), records).context("writing trials.json")?;
+    std::fs::write(
+        out.join("summary.md"),
+        format!(
+            "{}\nAll measures, per predictor × latency:\n\n{}",
+            trial::thesis_tables(rows),
+            trial::markdown_table(rows)
+        ),
+    )
+    .context("writing summary.md")?;
+    let mut csv = String::from("filter,latency_ms,seed,completion_ms,success,submovements,frames,frames_lost,rtt_ms,sse_deg2,compute_ms,drops,knocked_over,glass_to_glass_ms\n");
+    for rec in records {
+        let r = &rec.metrics;
+        csv.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{:.1}\n",
+            rec.filter,
+            rec.latency_ms,
+            rec.seed,
+            r.completion_s
+                .map(|t| format!("{:.0}", t * 1e3))
+                .unwrap_or_default(),
+            r.success,
+            r.submovements,
+            r.frames,
+            r.frames_lost,
+            r.rtt_ms,
+            r.sse_deg2,
+            r.compute_ms,
+            r.drops,
+            r.knocked_over,
+            r.glass_to_glass_ms
+        ));
+    }
+    std::fs::write(out.join("trials.csv"), csv).context("writing trials.csv")?;
+    let series: Vec<(String, f64, f64, f64)> = rows
+        .iter()
+        .map(|r| {
+            (
+                r.filter.clone(),
+                r.latency_ms,
+                r.completion_ms_mean,
+                r.completion_ms_sd,
+            )
+        })
+        .collect();
+    plot::plot_completion(
+        &series,
+        &format!("pick-and-place completion time vs latency ({repeats} trials each)"),
+        &out.join("completion_vs_latency.png"),
+    )?;
+    Ok(())
+}
+
+/// `teletwin trials merge`: the shards' trials.json files into one sweep's files.
+fn merge_trials(m: &MergeArgs) -> Result<()> {
+    use teletwin::trial::{self, TrialRecord};
+    let mut records: Vec<TrialRecord> = Vec::new();
+    for d in &m.dirs {
+        let p = d.join("trials.json");
+        let text =
+            std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+        let mut r: Vec<TrialRecord> = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a trials.json of teletwin trials", p.display()))?;
+        records.append(&mut r);
+    }
+    let mut seen = std::collections::HashSet::new();
+    for r in &records {
+        if !seen.insert((r.filter.clone(), r.latency_ms.to_bits(), r.seed)) {
+            bail!(
+                "trial {} at {} ms with seed {} is in more than one shard",
+                r.filter,
+                r.latency_ms,
+                r.seed
+            );
+        }
+    }
+    let mut filters: Vec<String> = Vec::new();
+    let mut latencies: Vec<f64> = Vec::new();
+    for r in &records {
+        if !filters.contains(&r.filter) {
+            filters.push(r.filter.clone());
+        }
+        if !latencies.contains(&r.latency_ms) {
+            latencies.push(r.latency_ms);
+        }
+    }
+    latencies.sort_by(f64::total_cmp);
+    // The sweep's own order (predictor, latency, seed), so that sums come out the same.
+    let pos = |f: &str| filters.iter().position(|x| x == f).unwrap_or(usize::MAX);
+    records.sort_by(|a, b| {
+        (pos(&a.filter), a.latency_ms, a.seed)
+            .partial_cmp(&(pos(&b.filter), b.latency_ms, b.seed))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    let rows = trial::summarize(&records, &filters, &latencies);
+    let repeats = rows.iter().map(|r| r.repeats).max().unwrap_or(0);
+    println!("{} trials from {} shards\n", records.len(), m.dirs.len());
+    print!("{}", trial::thesis_tables(&rows));
+    write_trials(&m.out, &rows, &records, repeats)?;
+    println!("\nwrote {}", m.out.display());
     Ok(())
 }
 
@@ -867,8 +1003,37 @@ fn bench(a: BenchArgs) -> Result<()> {
     match a.what.as_str() {
         "video" => bench_video(a),
         "vr" => bench_vr(a),
-        other => bail!("unknown benchmark `{other}`: use `video` or `vr`"),
+        "trials" => bench_trials(a),
+        other => bail!("unknown benchmark `{other}`: use `video`, `vr` or `trials`"),
     }
+}
+
+fn bench_trials(a: BenchArgs) -> Result<()> {
+    use teletwin::trial::{run_trial, TrialConfig, VideoMode};
+    let (scene, model, _) = video_setup(&a.video)?;
+    println!(
+        "| mode | latency | predictor | sim time (s) | wall time (s) | faster than real time |"
+    );
+    println!("|---|---:|---|---:|---:|---:|");
+    for video in [VideoMode::State, VideoMode::Full] {
+        for (latency_ms, filter) in [(0.0, "hold"), (200.0, "sg-lkf"), (800.0, "adaptive")] {
+            let cfg = TrialConfig {
+                latency_ms,
+                filter: filter.into(),
+                video,
+                ..Default::default()
+            };
+            let started = std::time::Instant::now();
+            let r = run_trial(&scene, &model, &cfg)?;
+            let wall = started.elapsed().as_secs_f64();
+            let sim = r.metrics.completion_s.unwrap_or(cfg.timeout_s);
+            println!(
+                "| {video:?} | {latency_ms} ms | {filter} | {sim:.2} | {wall:.3} | {:.0}× |",
+                sim / wall
+            );
+        }
+    }
+    Ok(())
 }
 
 fn bench_vr(a: BenchArgs) -> Result<()> {

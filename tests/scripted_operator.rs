@@ -26,10 +26,14 @@ fn completes_the_task_without_latency() {
     for seed in 1..=3 {
         let r = trial(0.0, "hold", seed);
         let t = r
+            .metrics
             .completion_s
             .unwrap_or_else(|| panic!("seed {seed} did not finish: {:?}", r.events));
-        println!("seed {seed}: {t:.2} s, {} sub-movements", r.submovements);
-        assert!(r.success, "seed {seed}: object not in the target");
+        println!(
+            "seed {seed}: {t:.2} s, {} sub-movements",
+            r.metrics.submovements
+        );
+        assert!(r.metrics.success, "seed {seed}: object not in the target");
         // The thesis's operator took about 2.85 s; ours 3.1 s on average over 10 seeds.
         assert!((2.3..4.0).contains(&t), "seed {seed}: {t} s");
     }
@@ -37,17 +41,17 @@ fn completes_the_task_without_latency() {
 
 #[test]
 fn latency_without_prediction_costs_more_than_the_latency() {
-    let base = trial(0.0, "hold", 2).completion_s.unwrap();
+    let base = trial(0.0, "hold", 2).metrics.completion_s.unwrap();
     let mut prev = base;
     for latency in [200.0, 400.0, 800.0] {
         let r = trial(latency, "hold", 2);
-        let t = r.completion_s.unwrap();
+        let t = r.metrics.completion_s.unwrap();
         println!(
             "{latency} ms: {t:.2} s (+{:.2} s), success {}",
             t - base,
-            r.success
+            r.metrics.success
         );
-        assert!(r.success);
+        assert!(r.metrics.success);
         assert!(t > prev, "{latency} ms: {t} s is not slower than {prev} s");
         assert!(
             t - base > latency / 1000.0,
@@ -62,11 +66,11 @@ fn latency_without_prediction_costs_more_than_the_latency() {
 fn the_same_seed_gives_the_same_trial() {
     let (mut a, mut b) = (trial(200.0, "hold", 7), trial(200.0, "hold", 7));
     // The predictor's compute time is wall time, the one thing allowed to differ.
-    a.compute_ms = 0.0;
-    b.compute_ms = 0.0;
+    a.metrics.compute_ms = 0.0;
+    b.metrics.compute_ms = 0.0;
     assert_eq!(a, b);
     let c = trial(200.0, "hold", 8);
-    assert_ne!(a.completion_s, c.completion_s);
+    assert_ne!(a.metrics.completion_s, c.metrics.completion_s);
 }
 
 fn mean_completion(
@@ -75,10 +79,10 @@ fn mean_completion(
     seeds: std::ops::RangeInclusive<u64>,
 ) -> (f64, usize) {
     let runs: Vec<TrialResult> = seeds.map(|s| trial(latency_ms, filter, s)).collect();
-    let ok = runs.iter().filter(|r| r.success).count();
+    let ok = runs.iter().filter(|r| r.metrics.success).count();
     let t: f64 = runs
         .iter()
-        .map(|r| r.completion_s.unwrap_or(f64::INFINITY))
+        .map(|r| r.metrics.completion_s.unwrap_or(f64::INFINITY))
         .sum::<f64>()
         / runs.len() as f64;
     (t, ok)
@@ -120,14 +124,18 @@ fn trials_survive_a_lossy_jittery_network() {
     let r = run_trial(&scene, &model, &cfg).unwrap();
     println!(
         "{:?} s, {} frames shown, {} lost or out of order, rtt {:.0} ms",
-        r.completion_s, r.frames, r.frames_lost, r.rtt_ms
+        r.metrics.completion_s, r.metrics.frames, r.metrics.frames_lost, r.metrics.rtt_ms
     );
-    assert!(r.completion_s.is_some() && r.success);
-    assert!(r.frames_lost > 0, "10 % loss must lose frames");
+    assert!(r.metrics.completion_s.is_some() && r.metrics.success);
+    assert!(r.metrics.frames_lost > 0, "10 % loss must lose frames");
     // Duplicates are replays: the wire format rejects them.
-    assert!(r.rejected > 0);
+    assert!(r.metrics.rejected > 0);
     // The round trip measured from the echoes: the 200 ms plus the control period's wait.
-    assert!((200.0..260.0).contains(&r.rtt_ms), "{}", r.rtt_ms);
+    assert!(
+        (200.0..260.0).contains(&r.metrics.rtt_ms),
+        "{}",
+        r.metrics.rtt_ms
+    );
 }
 
 #[test]

@@ -24,7 +24,18 @@ fn trials_write_summary_csv_and_plot() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = String::from_utf8_lossy(&o.stdout);
-    assert!(text.contains("| 200 ms | adaptive |"), "{text}");
+    assert!(text.contains("| latency | hold | adaptive |"), "{text}");
+    assert!(text.contains("| 200 ms | "), "{text}");
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(
+        md.contains("Table 3") && md.contains("| 200 ms | adaptive |"),
+        "{md}"
+    );
+    let angles = std::fs::read_to_string(out.join("angles_adaptive_200ms.csv")).unwrap();
+    assert!(angles.starts_with("t,q1,q2,q3,shown_q1") && angles.lines().count() > 40);
+    let records: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("trials.json")).unwrap()).unwrap();
+    assert_eq!(records.as_array().unwrap().len(), 8);
     let rows: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let rows = rows.as_array().unwrap();
@@ -60,4 +71,96 @@ fn trials_write_summary_csv_and_plot() {
         !o.status.success()
             && String::from_utf8_lossy(&o.stderr).contains("/nonexistent/scene.toml")
     );
+}
+
+#[test]
+fn shards_merge_into_the_whole_sweep() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&str], out: &std::path::Path| {
+        let o = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args([
+                "trials",
+                "--repeats",
+                "2",
+                "--filter",
+                "hold,lkf",
+                "--latency-ms",
+                "0,400",
+            ])
+            .args(extra)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).to_string()
+    };
+    let whole = dir.path().join("whole");
+    let text = run(&[], &whole);
+    for t in ["Table 2", "Table 3", "Table 4", "knock-overs"] {
+        assert!(text.contains(t), "{t} missing from {text}");
+    }
+    let shards: Vec<_> = (0..3).map(|i| dir.path().join(format!("s{i}"))).collect();
+    for (i, s) in shards.iter().enumerate() {
+        run(&["--shard", &format!("{i}/3")], s);
+    }
+    let merged = dir.path().join("merged");
+    let o = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .args(["trials", "merge"])
+        .args(&shards)
+        .arg("--out")
+        .arg(&merged)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The same trials, the same numbers (the predictor's compute time is wall time).
+    let rows = |d: &std::path::Path| -> Vec<serde_json::Value> {
+        let mut v: Vec<serde_json::Value> =
+            serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap())
+                .unwrap();
+        for r in &mut v {
+            r.as_object_mut().unwrap().remove("compute_ms");
+        }
+        v
+    };
+    assert_eq!(rows(&whole), rows(&merged));
+    // Merging a shard twice is refused.
+    let o = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .args(["trials", "merge"])
+        .arg(&shards[0])
+        .arg(&shards[0])
+        .arg("--out")
+        .arg(dir.path().join("bad"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("more than one shard"));
+}
+
+#[test]
+fn a_full_video_trial_runs_through_render_hevc_and_vr() {
+    let scene = teletwin::sim::Scene::from_file(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/pick_place.toml"),
+    )
+    .unwrap();
+    let model = teletwin::sim::Model::from_file(&scene.urdf_path()).unwrap();
+    let mut cfg = teletwin::trial::TrialConfig {
+        latency_ms: 200.0,
+        filter: "adaptive".into(),
+        video: teletwin::trial::VideoMode::Full,
+        ..Default::default()
+    };
+    cfg.operator.seed = 1;
+    let full = teletwin::trial::run_trial(&scene, &model, &cfg).unwrap();
+    cfg.video = teletwin::trial::VideoMode::State;
+    let state = teletwin::trial::run_trial(&scene, &model, &cfg).unwrap();
+    println!(
+        "full: {:?} s, {} frames; state: {:?} s",
+        full.metrics.completion_s, full.metrics.frames, state.metrics.completion_s
+    );
+    assert!(full.metrics.success && full.metrics.completion_s.is_some());
+    assert!(full.metrics.frames > 50 && full.metrics.frames_lost <= 6);
+    // The operator acts on the same states either way: pixels change nothing it sees.
+    assert_eq!(full.metrics.completion_s, state.metrics.completion_s);
 }

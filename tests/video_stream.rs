@@ -58,6 +58,27 @@ fn the_rendered_scene_survives_hevc_at_the_default_bitrate() {
     assert!(worst >= 35.0, "PSNR {worst:.1} dB");
 }
 
+/// A remote site sending 320×240 video at 800 kbit/s; on a virtual clock (`charge_compute`
+/// false) its frames leave at their tick, so that the run does not depend on the machine's load.
+fn small_remote<T: Transport>(
+    scene: &Scene,
+    model: &Model,
+    transport: T,
+    charge_compute: bool,
+) -> RemoteSite<T> {
+    let config = RemoteConfig {
+        video: Some(CodecConfig {
+            width: 320,
+            height: 240,
+            bitrate_kbps: 800,
+            ..Default::default()
+        }),
+        charge_compute,
+        ..Default::default()
+    };
+    RemoteSite::new(scene, model, &config, transport, &KEY).unwrap()
+}
+
 /// Run both sites over an emulated link on a virtual clock for `secs`; `during(t, up, down)`
 /// may reconfigure the link. Returns the operator site and the display times and frame ids.
 fn run_emulated(
@@ -72,23 +93,12 @@ fn run_emulated(
     )
     .unwrap();
     let (up_ctl, down_ctl) = (op_end.clone(), remote_end.clone());
-    let mut remote = RemoteSite::new(
-        &scene,
-        &model,
-        &RemoteConfig {
-            video: Some(CodecConfig {
-                width: 320,
-                height: 240,
-                bitrate_kbps: 800,
-                ..Default::default()
-            }),
-            ..Default::default()
-        },
-        remote_end,
-        &KEY,
-    )
-    .unwrap();
-    let mut op = OperatorSite::new(&OperatorConfig::default(), op_end, &KEY).unwrap();
+    let mut remote = small_remote(&scene, &model, remote_end, false);
+    let op_config = OperatorConfig {
+        charge_compute: false,
+        ..Default::default()
+    };
+    let mut op = OperatorSite::new(&op_config, op_end, &KEY).unwrap();
     let mut shown = Vec::new();
     let mut k = 0u64;
     loop {
@@ -129,8 +139,8 @@ fn frames_stream_over_the_emulated_link_with_their_latency() {
     assert_eq!(s.keyframe_requests, 0);
     in_order(&shown);
     let g2g = teletwin::video::site::Percentiles::of(&s.glass_to_glass_ms);
-    // The round trip plus up to a frame's wait at each end, plus the compute.
-    assert!((200.0..330.0).contains(&g2g.median), "{g2g:?}");
+    // The round trip plus up to a frame's wait at each end (a virtual clock: no compute).
+    assert!((200.0..290.0).contains(&g2g.median), "{g2g:?}");
     let d = op.latest().unwrap();
     assert!(d.image.is_some() && d.state.is_some());
 }
@@ -208,21 +218,7 @@ fn frames_and_control_round_trip_over_udp_between_threads() {
     let remote = std::thread::spawn({
         let (scene, model) = (scene.clone(), model.clone());
         move || {
-            let mut remote = RemoteSite::new(
-                &scene,
-                &model,
-                &RemoteConfig {
-                    video: Some(CodecConfig {
-                        width: 320,
-                        height: 240,
-                        ..Default::default()
-                    }),
-                    ..Default::default()
-                },
-                remote_sock,
-                &KEY,
-            )
-            .unwrap();
+            let mut remote = small_remote(&scene, &model, remote_sock, true);
             pace(start, secs + 0.3, |t| remote.step(t).unwrap());
             remote.stats().controls
         }

@@ -19,18 +19,21 @@
 
 use nalgebra::Point3;
 
-use crate::filters::{self, Horizon, PredictorConfig, Sample};
+use crate::filters::{self, Horizon, PredictorConfig};
 use crate::haptics::guard::{GuardConfig, InputGuard};
 use crate::haptics::operator::{Accuracy, Goal, OperatorConfig, ScriptedOperator, Shown};
-use crate::haptics::vibration::{Vibration, VibrationConfig};
+use crate::haptics::vibration::VibrationConfig;
 use crate::haptics::{clamp_force, HapticDevice};
 use crate::sim::ik::PointIk;
-use crate::sim::physics::{PhysicsError, Twin, DT};
+use crate::sim::physics::{PhysicsError, DT};
 use crate::sim::{Model, Scene};
-use crate::video::link::{emulated_pair, LinkError, NetemConfig, Transport};
-use crate::video::wire::{
-    Control, Feedback, Header, Kind, Receiver, Sender, StateFrame, WireError, MAX_DATAGRAM,
+use crate::video::codec::CodecConfig;
+use crate::video::link::{emulated_pair, LinkError, NetemConfig};
+use crate::video::site::{
+    OperatorConfig as SiteConfig, OperatorSite, RemoteConfig, RemoteSite, SiteError,
 };
+use crate::video::source::VideoSource;
+use crate::vr::VrView;
 
 /// Errors of trials.
 #[derive(Debug, thiserror::Error)]
@@ -48,9 +51,9 @@ pub enum TrialError {
     /// The emulated link could not be built or used.
     #[error(transparent)]
     Link(#[from] LinkError),
-    /// A datagram could not be sealed.
-    #[error("sealing a datagram: {0}")]
-    Wire(#[from] WireError),
+    /// A site of the loop failed.
+    #[error(transparent)]
+    Site(#[from] SiteError),
 }
 
 /// One trial's settings.
@@ -75,6 +78,12 @@ pub struct TrialConfig {
     pub feedback_hz: f64,
     /// The vibration the operator's device renders on contact.
     pub vibration: VibrationConfig,
+    /// What the frames carry (default: state).
+    pub video: VideoMode,
+    /// Encoder settings in full mode (its size is the scene camera's).
+    pub codec: CodecConfig,
+    /// In full mode, also run every displayed frame through the VR stage.
+    pub vr: bool,
     /// Give up after this much sim time, seconds.
     pub timeout_s: f64,
 }
@@ -91,14 +100,17 @@ impl Default for TrialConfig {
             network: NetemConfig::default(),
             feedback_hz: 100.0,
             vibration: VibrationConfig::default(),
+            video: VideoMode::State,
+            codec: CodecConfig::default(),
+            vr: true,
             timeout_s: 60.0,
         }
     }
 }
 
-/// What a trial measured.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TrialResult {
+/// What a trial measured, in numbers.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrialMetrics {
     /// When the operator saw the task done, seconds; None if it timed out.
     pub completion_s: Option<f64>,
     /// Whether the object ended inside the target region.
@@ -117,11 +129,50 @@ pub struct TrialResult {
     /// Wall time spent in the predictor's observe and predict calls, milliseconds (thesis
     /// Table 4; a measurement of the computer, not part of the simulated loop).
     pub compute_ms: f64,
-    /// What happened, in time order: (sim time, event).
-    pub events: Vec<(f64, String)>,
     /// Σ over displayed frames of the squared difference between the hand angles the display
     /// implied and the operator's true hand angles at display time, degree² (thesis Table 3).
     pub sse_deg2: f64,
+    /// Grasps lost before the operator released (the object dropped).
+    pub drops: usize,
+    /// Whether the object ended tipped over or off the table.
+    pub knocked_over: bool,
+    /// Mean glass-to-glass latency of the displayed frames, milliseconds.
+    pub glass_to_glass_ms: f64,
+}
+
+/// What a trial measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialResult {
+    /// The numbers.
+    pub metrics: TrialMetrics,
+    /// What happened, in time order: (sim time, event).
+    pub events: Vec<(f64, String)>,
+    /// The operator's true hand angles and the ones the display implied, per displayed frame
+    /// (thesis figures 13–18).
+    pub angles: Vec<AngleSample>,
+}
+
+/// One displayed frame's angles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AngleSample {
+    /// Display time, seconds.
+    pub t: f64,
+    /// The operator's hand (Omni joint angles), radians.
+    pub hand: [f64; 3],
+    /// The hand angles the displayed arm implies, radians.
+    pub shown: [f64; 3],
+}
+
+/// What the displayed frames carry in a trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VideoMode {
+    /// The twin's state only, through the same link: fast sweeps.
+    #[default]
+    State,
+    /// Every frame rendered, HEVC-encoded, carried, decoded (and, with `vr`, made into the
+    /// Cardboard view).
+    Full,
 }
 
 /// The task's goals in the arm's joint space for a scene (position IK of the grip point): via
@@ -212,13 +263,10 @@ pub fn run_trial(
     model: &Model,
     cfg: &TrialConfig,
 ) -> Result<TrialResult, TrialError> {
-    let mut twin = Twin::new(scene, model)?;
     let goals = task_goals(scene, model)?;
-    let mut predictor = filters::build(&cfg.filter, &cfg.predictors)?;
     let start_hand = scene.mapping.hand_for(&scene.arm.home_rad);
     let mut op = ScriptedOperator::new(&cfg.operator, &scene.mapping, goals, start_hand);
     let caps = op.capabilities();
-    let mut vibration = Vibration::new(&cfg.vibration).map_err(TrialError::Plan)?;
     let mut guard = InputGuard::new(GuardConfig::default());
     let latency = cfg.latency_ms.max(0.0);
     let share = cfg.uplink_share.clamp(0.0, 1.0);
@@ -233,21 +281,53 @@ pub fn run_trial(
         seed: seed.wrapping_mul(2).wrapping_add(1),
         ..cfg.network
     };
-    let (mut op_end, mut remote_end) = emulated_pair(&up_cfg, &down_cfg)?;
+    let (op_end, remote_end) = emulated_pair(&up_cfg, &down_cfg)?;
     let key = trial_key(seed);
-    let (mut up_tx, mut up_rx) = (Sender::new(&key, 0), Receiver::new(&key, 0));
-    let (mut down_tx, mut down_rx) = (Sender::new(&key, 1), Receiver::new(&key, 1));
-    let mut datagram = Vec::with_capacity(MAX_DATAGRAM);
-    let mut rx_buf = Vec::with_capacity(MAX_DATAGRAM);
-    let horizon = Horizon::from_latency_ms(cfg.latency_ms, cfg.fps).seconds();
-    let frame = 1.0 / cfg.fps;
-    let feedback_period = 1.0 / cfg.feedback_hz.max(1.0);
-    let (mut next_up, mut next_frame, mut next_feedback) = (0.0, 0.0, 0.0);
+    let full = cfg.video == VideoMode::Full;
+    let codec = CodecConfig {
+        width: scene.camera.width,
+        height: scene.camera.height,
+        fps: cfg.fps.round().max(1.0) as u32,
+        ..cfg.codec.clone()
+    };
+    // A virtual clock: stages are not charged their compute time, so a seed gives one run.
+    let mut remote = RemoteSite::new(
+        scene,
+        model,
+        &RemoteConfig {
+            fps: cfg.fps,
+            feedback_hz: cfg.feedback_hz,
+            video: full.then_some(codec),
+            charge_compute: false,
+        },
+        remote_end,
+        &key,
+    )?;
+    if full {
+        let src = VideoSource::open(&scene.background_source())
+            .map_err(|e| TrialError::Plan(e.to_string()))?;
+        remote.set_source(src);
+    }
+    let mut site = OperatorSite::new(
+        &SiteConfig {
+            fps: cfg.fps,
+            filter: cfg.filter.clone(),
+            predictors: cfg.predictors,
+            horizon_s: Horizon::from_latency_ms(cfg.latency_ms, cfg.fps).seconds(),
+            video: full,
+            vibration: cfg.vibration,
+            charge_compute: false,
+        },
+        op_end,
+        &key,
+    )?;
+    let mut vr = match (full, cfg.vr) {
+        (true, true) => Some(
+            VrView::new(&Default::default(), 80).map_err(|e| TrialError::Plan(e.to_string()))?,
+        ),
+        _ => None,
+    };
     let mut frames = 0;
-    let mut frames_sent: usize = 0;
-    let mut last_state_id = None;
-    let mut applied_operator_t = 0.0;
-    let mut rtt = (0.0, 0usize);
     let mut sse = 0.0;
     let mut k: u64 = 0;
     let mut done = None;
@@ -257,13 +337,15 @@ pub fn run_trial(
     let mut contacts_seen = 0;
     let mut guard_seen = 0;
     let mut buttons_seen = 0;
-    let mut compute = std::time::Duration::ZERO;
+    let mut vibrating = false;
+    let mut trace = Vec::new();
     while done.is_none() {
         let t = k as f64 * DT;
         if t > cfg.timeout_s {
             break;
         }
-        // Operator site: read the hand (through the guard), predict, send control.
+        // Operator site: read the hand (through the guard); while the guard holds, nothing new
+        // is sent and the arm keeps its last target.
         let read = op.read(t);
         let hand = guard.accept(t, read).copied();
         if let Some(ev) = guard.events().get(guard_seen) {
@@ -274,125 +356,51 @@ pub fn run_trial(
             buttons_seen = h.buttons;
             events.push((t, format!("operator: buttons {:#04b}", h.buttons)));
         }
-        if t + 1e-9 >= next_up {
-            next_up += frame;
-            // While the guard holds, nothing new is sent: the arm keeps its last target.
-            if let Some(h) = hand.filter(|_| !guard.holding()) {
-                let started = std::time::Instant::now();
-                predictor.observe(&Sample::new(t, h.joints))?;
-                let q = predictor.predict(horizon);
-                compute += started.elapsed();
-                let c = Control {
-                    joints: q,
-                    buttons: h.buttons,
-                    operator_t: t,
-                };
-                let mut hd = Header::new(Kind::Control);
-                hd.sim_time = t;
-                up_tx.seal(hd, &c.encode(), &mut datagram)?;
-                op_end.send(t, &datagram)?;
-            }
-        }
-        // Remote site: apply control, step, send state frames and feedback.
-        while remote_end.recv(t, &mut rx_buf)? {
-            // A datagram that fails its checks is counted by the receiver and dropped.
-            let Ok((h, payload)) = up_rx.open(&rx_buf) else {
-                continue;
-            };
-            if h.kind != Kind::Control {
-                continue;
-            }
-            if let Ok(c) = Control::decode(&payload) {
-                twin.set_arm_targets(&scene.mapping.targets(&c.joints));
-                twin.set_gripper_closed(c.buttons & 1 == 1);
-                applied_operator_t = c.operator_t;
-            }
-        }
-        twin.step();
-        if t + 1e-9 >= next_frame {
-            next_frame += frame;
-            let s = twin.arm_state();
-            let o = twin.object_pose().translation.vector;
-            let st = StateFrame {
-                arm_q: [s[0].q, s[1].q, s[2].q],
-                gripper_q: twin.gripper_state().q,
-                grasped: twin.grasped(),
-                object_m: [o.x, o.y, o.z],
-                applied_operator_t,
-            };
-            let mut hd = Header::new(Kind::State);
-            hd.sim_time = twin.time();
-            hd.state_id = twin.steps();
-            down_tx.seal(hd, &st.encode(), &mut datagram)?;
-            remote_end.send(t, &datagram)?;
-            frames_sent += 1;
-        }
-        if t + 1e-9 >= next_feedback {
-            next_feedback += feedback_period;
-            let touching = twin.touching();
-            let fb = Feedback {
-                touching,
-                force_n: twin.finger_forces(),
-                grasped: twin.grasped(),
-                echo_operator_t: applied_operator_t,
-            };
-            down_tx.seal(Header::new(Kind::Feedback), &fb.encode(), &mut datagram)?;
-            remote_end.send(t, &datagram)?;
-        }
-        // Operator site: show frames in order, render the feedback.
-        while op_end.recv(t, &mut rx_buf)? {
-            let Ok((h, payload)) = down_rx.open(&rx_buf) else {
-                continue;
-            };
-            match h.kind {
-                Kind::State => {
-                    let Ok(st) = StateFrame::decode(&payload) else {
-                        continue;
-                    };
-                    // Frames are never shown out of order: an older one arriving late is dropped.
-                    if last_state_id.is_some_and(|id| h.state_id <= id) {
-                        continue;
-                    }
-                    last_state_id = Some(h.state_id);
-                    if let Some(hand) = hand {
-                        let implied = op.hand_for(&st.arm_q);
-                        for i in 0..3 {
-                            sse += (implied[i] - hand.joints[i]).to_degrees().powi(2);
-                        }
+        let sound = hand.filter(|_| !guard.holding());
+        if site.step(t, sound.as_ref())? {
+            if let Some(d) = site.latest() {
+                if let (Some(st), Some(h)) = (d.state, hand) {
+                    let implied = op.hand_for(&st.arm_q);
+                    for i in 0..3 {
+                        sse += (implied[i] - h.joints[i]).to_degrees().powi(2);
                     }
                     frames += 1;
+                    trace.push(AngleSample {
+                        t: d.shown_at,
+                        hand: h.joints,
+                        shown: implied,
+                    });
                     op.show(Shown {
-                        t,
+                        t: d.shown_at,
                         arm_q: st.arm_q,
                         grasped: st.grasped,
                     });
                 }
-                Kind::Feedback => {
-                    let Ok(fb) = Feedback::decode(&payload) else {
-                        continue;
-                    };
-                    let touching = fb.touching[0] || fb.touching[1];
-                    if touching != vibration.active() {
-                        events.push((
-                            t,
-                            format!(
-                                "operator: vibration {}",
-                                if touching { "starts" } else { "stops" }
-                            ),
-                        ));
-                    }
-                    vibration.set_contact(t, touching, fb.force_n[0].max(fb.force_n[1]));
-                    if fb.echo_operator_t > 0.0 {
-                        rtt.0 += t - fb.echo_operator_t;
-                        rtt.1 += 1;
-                    }
+                if let (Some(v), Some(img)) = (&mut vr, &d.image) {
+                    v.process(img)
+                        .map_err(|e| TrialError::Plan(e.to_string()))?;
                 }
-                _ => {}
             }
         }
+        if site.vibrating() != vibrating {
+            vibrating = site.vibrating();
+            events.push((
+                t,
+                format!(
+                    "operator: vibration {}",
+                    if vibrating { "starts" } else { "stops" }
+                ),
+            ));
+        }
         // The device renders the vibration, clamped like every force.
-        op.command_force(clamp_force(vibration.force(t), caps.max_continuous_force_n))
-            .map_err(|e| TrialError::Plan(e.to_string()))?;
+        op.command_force(clamp_force(
+            site.vibration_force(t),
+            caps.max_continuous_force_n,
+        ))
+        .map_err(|e| TrialError::Plan(e.to_string()))?;
+        // Remote site: apply control, step the twin, send state, video and feedback.
+        remote.step(t)?;
+        let twin = remote.twin();
         if op.goal_index() != goal_seen {
             goal_seen = op.goal_index();
             let a = twin.arm_state();
@@ -429,6 +437,7 @@ pub fn run_trial(
         done = op.done_at();
         k += 1;
     }
+    let twin = remote.twin();
     let o = twin.object_pose().translation.vector;
     events.push((
         k as f64 * DT,
@@ -443,22 +452,62 @@ pub fn run_trial(
     let tg = &scene.target;
     let success = (o.x - tg.centre_xy_m[0]).abs() <= tg.size_xy_m[0] / 2.0
         && (o.y - tg.centre_xy_m[1]).abs() <= tg.size_xy_m[1] / 2.0;
-    let rejected = up_rx.rejected().total() + down_rx.rejected().total();
+    let s = site.stats();
+    let rtt = if s.rtt_ms.is_empty() {
+        f64::NAN
+    } else {
+        s.rtt_ms.iter().sum::<f64>() / s.rtt_ms.len() as f64
+    };
+    // Drops: grasps lost while the operator still held the button and not regained within
+    // 0.2 s (a brief loss of contact force while carrying is not a drop).
+    let releases: Vec<f64> = events
+        .iter()
+        .filter(|(_, e)| e == "operator: buttons 0b00")
+        .map(|(t, _)| *t)
+        .collect();
+    let grasps = twin.grasp_events();
+    let drops = grasps
+        .iter()
+        .enumerate()
+        .filter(|(i, (tg, on))| {
+            let released = releases.iter().any(|r| *r <= *tg && *tg - *r < 1.0);
+            let regained = grasps[i + 1..]
+                .iter()
+                .any(|(t2, on2)| *on2 && *t2 - *tg < 0.2);
+            !*on && !released && !regained
+        })
+        .count();
+    // A cube rests on any face: it is tipped when none of its axes is within 30° of vertical.
+    let r = twin.object_pose().rotation;
+    let upright = [
+        nalgebra::Vector3::x(),
+        nalgebra::Vector3::y(),
+        nalgebra::Vector3::z(),
+    ]
+    .iter()
+    .any(|a| (r * a).z.abs() > 30f64.to_radians().cos());
+    let knocked_over = !upright || o.z < scene.table.top_z_m - 0.01;
     Ok(TrialResult {
-        completion_s: done,
-        success,
-        submovements: op.submovements(),
-        frames,
-        frames_lost: frames_sent.saturating_sub(frames),
-        rtt_ms: if rtt.1 > 0 {
-            1e3 * rtt.0 / rtt.1 as f64
-        } else {
-            f64::NAN
+        metrics: TrialMetrics {
+            completion_s: done,
+            success,
+            submovements: op.submovements(),
+            frames,
+            frames_lost: (remote.stats().frames as usize).saturating_sub(frames),
+            rtt_ms: rtt,
+            rejected: site.rejected() + remote.rejected(),
+            compute_ms: s.predictor_time.as_secs_f64() * 1e3,
+            sse_deg2: sse,
+            drops,
+            knocked_over,
+            glass_to_glass_ms: if s.glass_to_glass_ms.is_empty() {
+                f64::NAN
+            } else {
+                s.glass_to_glass_ms.iter().sum::<f64>() / s.glass_to_glass_ms.len() as f64
+            },
         },
-        rejected,
-        compute_ms: compute.as_secs_f64() * 1e3,
         events,
-        sse_deg2: sse,
+        angles: trace,
     })
 }
 
@@ -480,17 +529,26 @@ pub struct SweepRow {
     pub completion_ms_mean: f64,
     /// Its standard deviation across repeats, milliseconds.
     pub completion_ms_sd: f64,
-    /// Mean completion time minus that of the same predictor's 0 ms row (or of hold-last at 0 ms),
-    /// milliseconds (thesis Table 2's "dt").
+    /// Mean completion time minus that of hold-last at 0 ms (or, without that row, of the same
+    /// predictor's lowest latency), milliseconds (thesis Table 2's "dt").
     pub deviation_ms: f64,
     /// Mean SSE per trial between displayed and true hand angles, degree².
     pub sse_deg2: f64,
+    /// SSE per displayed frame, degree² (comparable across predictors whose trials show
+    /// different numbers of frames).
+    pub sse_per_frame_deg2: f64,
     /// Mean frames displayed per trial.
     pub frames: f64,
     /// Mean frames lost (or dropped as out of order) per trial.
     pub frames_lost: f64,
     /// Mean measured round trip, milliseconds.
     pub rtt_ms: f64,
+    /// Mean glass-to-glass latency of the displayed frames, milliseconds.
+    pub glass_to_glass_ms: f64,
+    /// Grasps lost before release, all trials together.
+    pub drops: usize,
+    /// Trials that ended with the object tipped or off the table.
+    pub knock_overs: usize,
     /// Mean predictor compute time per trial, milliseconds.
     pub compute_ms: f64,
     /// Mean sub-movements per trial.
@@ -510,6 +568,11 @@ pub struct SweepSpec {
     pub seed: u64,
     /// Worker threads.
     pub threads: usize,
+    /// Run only shard `I` of `N` (trials whose index in the full sweep is I modulo N), so that a
+    /// sweep can run as a job array; [`summarize`] merges the shards' records.
+    pub shard: Option<(usize, usize)>,
+    /// Report progress on standard error as trials finish.
+    pub progress: bool,
 }
 
 /// One trial of a sweep.
@@ -541,14 +604,20 @@ pub fn sweep(
         spec.threads,
     );
     let mut jobs = Vec::new();
+    let mut index = 0usize;
     for f in filters {
         for &l in latencies_ms {
             for r in 0..repeats as u64 {
-                jobs.push((f.clone(), l, seed + r));
+                if spec.shard.is_none_or(|(i, n)| index % n.max(1) == i) {
+                    jobs.push((f.clone(), l, seed + r));
+                }
+                index += 1;
             }
         }
     }
     let next = std::sync::atomic::AtomicUsize::new(0);
+    let finished = std::sync::atomic::AtomicUsize::new(0);
+    let total = jobs.len();
     let results: std::sync::Mutex<Vec<Option<Result<TrialResult, TrialError>>>> =
         std::sync::Mutex::new((0..jobs.len()).map(|_| None).collect());
     std::thread::scope(|s| {
@@ -561,6 +630,19 @@ pub fn sweep(
                 cfg.latency_ms = *l;
                 cfg.operator.seed = *sd;
                 let r = run_trial(scene, model, &cfg);
+                let n = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                if spec.progress {
+                    let width = 30;
+                    let filled = width * n / total.max(1);
+                    eprint!(
+                        "\r[{}{}] {n}/{total} trials",
+                        "#".repeat(filled),
+                        ".".repeat(width - filled)
+                    );
+                    if n == total {
+                        eprintln!();
+                    }
+                }
                 if let Ok(mut v) = results.lock() {
                     v[i] = Some(r);
                 }
@@ -580,14 +662,68 @@ pub fn sweep(
             result,
         });
     }
+    let records: Vec<TrialRecord> = all.iter().map(TrialRecord::of).collect();
+    let rows = summarize(&records, filters, latencies_ms);
+    Ok((rows, all))
+}
+
+/// One trial's numbers, as written to `trials.json` and read back to merge shards.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrialRecord {
+    /// Predictor.
+    pub filter: String,
+    /// Latency, milliseconds.
+    pub latency_ms: f64,
+    /// Operator seed.
+    pub seed: u64,
+    /// What it measured.
+    #[serde(flatten)]
+    pub metrics: TrialMetrics,
+}
+
+impl TrialRecord {
+    /// The numbers of a run.
+    pub fn of(run: &TrialRun) -> Self {
+        TrialRecord {
+            filter: run.filter.clone(),
+            latency_ms: run.latency_ms,
+            seed: run.seed,
+            metrics: run.result.metrics.clone(),
+        }
+    }
+}
+
+/// Mean of the finite values, NaN if none.
+fn mean_finite(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v
+        .filter(|x| x.is_finite())
+        .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
+}
+
+/// Tabulate trial records per predictor × latency (in the order given); the deviation "dt" is
+/// taken from the hold-last 0 ms row when there is one (the thesis's "standard spending time",
+/// the task without latency), else from each predictor's lowest latency.
+pub fn summarize(
+    records: &[TrialRecord],
+    filters: &[String],
+    latencies_ms: &[f64],
+) -> Vec<SweepRow> {
     let mut rows: Vec<SweepRow> = Vec::new();
     for f in filters {
         for &l in latencies_ms {
-            let trials: Vec<&TrialResult> = all
+            let trials: Vec<&TrialMetrics> = records
                 .iter()
                 .filter(|x| &x.filter == f && x.latency_ms == l)
-                .map(|x| &x.result)
+                .map(|x| &x.metrics)
                 .collect();
+            if trials.is_empty() {
+                continue;
+            }
             let times: Vec<f64> = trials
                 .iter()
                 .filter_map(|r| r.completion_s)
@@ -618,11 +754,16 @@ pub fn sweep(
                 completion_ms_sd: sd,
                 deviation_ms: f64::NAN,
                 sse_deg2: trials.iter().map(|r| r.sse_deg2).sum::<f64>() / n,
+                sse_per_frame_deg2: trials.iter().map(|r| r.sse_deg2).sum::<f64>()
+                    / trials.iter().map(|r| r.frames).sum::<usize>().max(1) as f64,
                 frames: trials.iter().map(|r| r.frames as f64).sum::<f64>() / n,
                 frames_lost: trials.iter().map(|r| r.frames_lost as f64).sum::<f64>() / n,
-                rtt_ms: trials.iter().map(|r| r.rtt_ms).sum::<f64>() / n,
+                rtt_ms: mean_finite(trials.iter().map(|r| r.rtt_ms)),
+                glass_to_glass_ms: mean_finite(trials.iter().map(|r| r.glass_to_glass_ms)),
                 compute_ms: trials.iter().map(|r| r.compute_ms).sum::<f64>() / n,
                 submovements: trials.iter().map(|r| r.submovements as f64).sum::<f64>() / n,
+                drops: trials.iter().map(|r| r.drops).sum(),
+                knock_overs: trials.iter().filter(|r| r.knocked_over).count(),
             });
         }
     }
@@ -645,7 +786,7 @@ pub fn sweep(
         let base = reference.or_else(|| own.iter().find(|(f, _)| *f == r.filter).map(|x| x.1));
         r.deviation_ms = base.map(|b| r.completion_ms_mean - b).unwrap_or(f64::NAN);
     }
-    Ok((rows, all))
+    rows
 }
 
 /// The sweep as thesis Table 2 (Markdown), with success rates and Tables 3–4's measures.
@@ -677,4 +818,116 @@ pub fn markdown_table(rows: &[SweepRow]) -> String {
         ));
     }
     s
+}
+
+/// The sweep as the thesis's three tables (Markdown): Table 2, completion time and its deviation
+/// per latency × predictor with the spread and the success rate; Table 3, the SSE between the
+/// angles shown and the true ones at display time, per displayed frame and scaled to 100 frames;
+/// Table 4, the predictor's compute time per trial and per frame. Then what else happened:
+/// drops, knock-overs, frames lost, measured round trip and glass-to-glass latency.
+pub fn thesis_tables(rows: &[SweepRow]) -> String {
+    let mut filters: Vec<&str> = Vec::new();
+    let mut latencies: Vec<f64> = Vec::new();
+    for r in rows {
+        if !filters.contains(&r.filter.as_str()) {
+            filters.push(&r.filter);
+        }
+        if !latencies.contains(&r.latency_ms) {
+            latencies.push(r.latency_ms);
+        }
+    }
+    let cell = |f: &str, l: f64| rows.iter().find(|r| r.filter == f && r.latency_ms == l);
+    let header = |title: &str| {
+        let mut h = format!("{title}\n\n| latency |");
+        for f in &filters {
+            h.push_str(&format!(" {f} |"));
+        }
+        h.push_str("\n|---:|");
+        for _ in &filters {
+            h.push_str("---:|");
+        }
+        h.push('\n');
+        h
+    };
+    let num = |v: f64, d: usize| {
+        if v.is_finite() {
+            format!("{v:.d$}")
+        } else {
+            "–".into()
+        }
+    };
+    let mut out = header(
+        "Table 2 — mean completion time, ms (± sd across repeats), deviation dt from the no-latency time, placed/trials",
+    );
+    for &l in &latencies {
+        out.push_str(&format!("| {l} ms |"));
+        for f in &filters {
+            match cell(f, l) {
+                Some(r) => out.push_str(&format!(
+                    " {} ± {} (dt {}), {}/{} |",
+                    num(r.completion_ms_mean, 0),
+                    num(r.completion_ms_sd, 0),
+                    num(r.deviation_ms, 0),
+                    r.successes,
+                    r.repeats
+                )),
+                None => out.push_str(" |"),
+            }
+        }
+        out.push('\n');
+    }
+    out.push('\n');
+    out.push_str(&header(
+        "Table 3 — SSE between the hand angles shown and the true ones at display time, degree² per 100 frames",
+    ));
+    for &l in &latencies {
+        out.push_str(&format!("| {l} ms |"));
+        for f in &filters {
+            match cell(f, l) {
+                Some(r) => out.push_str(&format!(" {} |", num(100.0 * r.sse_per_frame_deg2, 0))),
+                None => out.push_str(" |"),
+            }
+        }
+        out.push('\n');
+    }
+    out.push('\n');
+    out.push_str(&header(
+        "Table 4 — predictor compute time per trial, ms (per displayed frame, µs)",
+    ));
+    for &l in &latencies {
+        out.push_str(&format!("| {l} ms |"));
+        for f in &filters {
+            match cell(f, l) {
+                Some(r) => out.push_str(&format!(
+                    " {} ({}) |",
+                    num(r.compute_ms, 3),
+                    num(1e3 * r.compute_ms / r.frames.max(1.0), 2)
+                )),
+                None => out.push_str(" |"),
+            }
+        }
+        out.push('\n');
+    }
+    out.push('\n');
+    out.push_str(&header(
+        "What else happened — drops / knock-overs (all trials), frames lost per trial, round trip and glass-to-glass latency, ms",
+    ));
+    for &l in &latencies {
+        out.push_str(&format!("| {l} ms |"));
+        for f in &filters {
+            match cell(f, l) {
+                Some(r) => out.push_str(&format!(
+                    " {} / {}, {} lost, rtt {}, g2g {} |",
+                    r.drops,
+                    r.knock_overs,
+                    num(r.frames_lost, 1),
+                    num(r.rtt_ms, 0),
+                    num(r.glass_to_glass_ms, 0)
+                )),
+                None => out.push_str(" |"),
+            }
+        }
+        out.push('\n');
+    }
+    out
 }

@@ -108,6 +108,9 @@ pub struct RemoteConfig {
     pub feedback_hz: f64,
     /// Encoder settings; `None` sends states only (state mode, no pixels).
     pub video: Option<CodecConfig>,
+    /// Whether a frame leaves when rendering and encoding it is done (the wall clock's truth;
+    /// default) or at its tick (a virtual clock, so that the same seed gives the same run).
+    pub charge_compute: bool,
 }
 
 impl Default for RemoteConfig {
@@ -116,6 +119,7 @@ impl Default for RemoteConfig {
             fps: 24.0,
             feedback_hz: 100.0,
             video: Some(CodecConfig::default()),
+            charge_compute: true,
         }
     }
 }
@@ -345,7 +349,11 @@ impl<T: Transport> RemoteSite<T> {
         self.stats.render_ms.push(rendered * 1e3);
         self.stats.encode_ms.push((spent - rendered) * 1e3);
         // The frame leaves when it is ready.
-        let t_out = t + spent;
+        let t_out = if self.config.charge_compute {
+            t + spent
+        } else {
+            t
+        };
         // The state goes first, so it is there when the frame completes.
         self.send(t_out, h, &state.encode())?;
         let Some(au) = au else { return Ok(()) };
@@ -386,6 +394,9 @@ pub struct OperatorConfig {
     pub video: bool,
     /// The vibration rendered on contact.
     pub vibration: VibrationConfig,
+    /// Whether a frame is displayed when decoding it is done (default) or at its tick (see
+    /// [`RemoteConfig::charge_compute`]).
+    pub charge_compute: bool,
 }
 
 impl Default for OperatorConfig {
@@ -397,6 +408,7 @@ impl Default for OperatorConfig {
             horizon_s: 0.0,
             video: true,
             vibration: VibrationConfig::default(),
+            charge_compute: true,
         }
     }
 }
@@ -437,6 +449,8 @@ pub struct OperatorStats {
     pub glass_to_glass_ms: Vec<f64>,
     /// Round trips measured from the feedback echo, ms.
     pub rtt_ms: Vec<f64>,
+    /// Wall time spent in the predictor's observe and predict calls (thesis Table 4).
+    pub predictor_time: std::time::Duration,
 }
 
 /// The operator site (see the module docs).
@@ -519,6 +533,11 @@ impl<T: Transport> OperatorSite<T> {
         self.last_feedback.as_ref()
     }
 
+    /// Whether the feedback says the fingers touch the object (the vibration is on).
+    pub fn vibrating(&self) -> bool {
+        self.vibration.active()
+    }
+
     /// The vibration force to render at `t`, newtons (device frame, before clamping).
     pub fn vibration_force(&self, t: f64) -> [f64; 3] {
         self.vibration.force(t)
@@ -551,8 +570,10 @@ impl<T: Transport> OperatorSite<T> {
         if t + 1e-9 >= self.next_up {
             self.next_up += 1.0 / self.config.fps;
             if let Some(h) = hand {
+                let started = Instant::now();
                 self.predictor.observe(&Sample::new(t, h.joints))?;
                 let q = self.predictor.predict(self.config.horizon_s);
+                self.stats.predictor_time += started.elapsed();
                 let c = Control {
                     joints: q,
                     buttons: h.buttons,
@@ -646,7 +667,12 @@ impl<T: Transport> OperatorSite<T> {
             self.need_keyframe = false;
         }
         let state = self.states.remove(&h.frame_id);
-        self.display(t + spent, h.frame_id, h.sim_time, Some(image), state)
+        let at = if self.config.charge_compute {
+            t + spent
+        } else {
+            t
+        };
+        self.display(at, h.frame_id, h.sim_time, Some(image), state)
     }
 
     fn display(
