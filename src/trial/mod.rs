@@ -119,7 +119,8 @@ pub struct TrialMetrics {
     pub submovements: usize,
     /// Frames displayed.
     pub frames: usize,
-    /// Frames sent but never displayed (lost, or overtaken and dropped as out of order).
+    /// Frames the operator never saw: lost on the way (a gap in the frame numbers), or, with
+    /// video, undecodable or skipped while waiting for a keyframe.
     pub frames_lost: usize,
     /// Mean round trip measured from the feedback's echoed time stamps, milliseconds (it
     /// includes up to a control period of waiting at the remote site).
@@ -493,7 +494,7 @@ pub fn run_trial(
             success,
             submovements: op.submovements(),
             frames,
-            frames_lost: (remote.stats().frames as usize).saturating_sub(frames),
+            frames_lost: s.skipped as usize,
             rtt_ms: rtt,
             rejected: site.rejected() + remote.rejected(),
             compute_ms: s.predictor_time.as_secs_f64() * 1e3,

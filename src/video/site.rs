@@ -596,6 +596,13 @@ impl<T: Transport> OperatorSite<T> {
                         continue;
                     };
                     if self.decoder.is_none() {
+                        // State mode: a gap in the frame numbers is frames lost on the way.
+                        if let Some(l) = &self.latest {
+                            let gap = h.frame_id.wrapping_sub(l.frame_id);
+                            if gap > 1 && (gap as i32) > 0 {
+                                self.stats.skipped += (gap - 1) as u64;
+                            }
+                        }
                         shown |= self.display(t, h.frame_id, h.sim_time, None, Some(st))?;
                     } else {
                         self.states.insert(h.frame_id, st);

@@ -864,10 +864,13 @@ mod tests {
             let mut tx = Sender::new(&KEY, 1);
             let mut d = Vec::new();
             tx.seal(Header::new(Kind::Feedback), &payload, &mut d).unwrap();
+            let original = d.clone();
             for (i, x) in flips {
                 let n = d.len();
                 d[i % n] ^= x;
             }
+            // Two flips of one byte by the same value cancel: that is no alteration.
+            prop_assume!(d != original);
             let mut rx = Receiver::new(&KEY, 1);
             prop_assert!(rx.open(&d).is_err());
         }
