@@ -39,6 +39,10 @@ enum Command {
     Operator(OperatorArgs),
     /// Both sites in one process over an emulated network, in real time.
     Stream(StreamArgs),
+    /// A live session: the operator's device, the predictor and both sites in real time over
+    /// an emulated network, with the VR page and a recording of the device; Ctrl-C stops it
+    /// cleanly.
+    Run(StreamArgs),
     /// Measure a part of teletwin (`video`: each stage of the video path per frame; `vr`: the
     /// VR stage and the MJPEG server; `trials`: trials against real time).
     Bench(BenchArgs),
@@ -180,6 +184,9 @@ struct StreamArgs {
     /// Also write the encoded stream to this Annex-B file (.hevc).
     #[arg(long)]
     save_video: Option<PathBuf>,
+    /// Record the operator's device to this CSV trace (replay it with `--operator replay:FILE`).
+    #[arg(long)]
+    record: Option<PathBuf>,
     #[command(flatten)]
     side: OperatorSide,
     #[command(flatten)]
@@ -338,6 +345,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Remote(a) => remote(a),
         Command::Operator(a) => operator(a),
         Command::Stream(a) => stream(a),
+        Command::Run(a) => stream(a),
         Command::Bench(a) => bench(a),
         Command::Vr(a) => vr(a),
     }
@@ -414,6 +422,25 @@ fn trials(a: TrialsArgs) -> Result<()> {
                 ));
             }
             std::fs::write(out.join(&name), csv).with_context(|| format!("writing {name}"))?;
+            let a = &run.result.angles;
+            let series = evaluate::Series {
+                latency_ms: run.latency_ms,
+                segment: vec![0; a.len()],
+                t: a.iter().map(|x| x.t).collect(),
+                truth: a.iter().map(|x| x.hand).collect(),
+                predicted: vec![("shown".into(), a.iter().map(|x| x.shown).collect())],
+            };
+            plot::plot_series(
+                &series,
+                0,
+                usize::MAX,
+                &[],
+                &format!(
+                    "trial {} at {} ms (seed {}): the operator's hand vs what the display showed",
+                    run.filter, run.latency_ms, run.seed
+                ),
+                &out.join(name.replace(".csv", ".png")),
+            )?;
         }
         println!("\nwrote {}", out.display());
     }
@@ -902,6 +929,7 @@ fn remote(a: RemoteArgs) -> Result<()> {
     let (scene, model, config) = video_setup(&a.video)?;
     let key = run::session_key(&a.key_file, true)?;
     let transport = run::listen(&a.listen)?;
+    run::stop_on_ctrl_c()?;
     println!(
         "remote site listening on {} (session key {}) for {} s",
         transport.local_addr()?,
@@ -931,6 +959,7 @@ fn operator(a: OperatorArgs) -> Result<()> {
     let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
     let key = run::session_key(&a.key_file, false)?;
     let transport = run::connect(&a.connect)?;
+    run::stop_on_ctrl_c()?;
     println!(
         "operator site sending to {} ({}, predictor {}, horizon {:.0} ms) for {} s",
         a.connect,
@@ -949,6 +978,7 @@ fn operator(a: OperatorArgs) -> Result<()> {
         run::Outputs {
             save_frame: a.save_frame.clone(),
             vr: vr_output(&a.side)?,
+            record: None,
         },
     )?;
     println!("{report}");
@@ -973,6 +1003,17 @@ fn stream(a: StreamArgs) -> Result<()> {
     };
     let (up, down) = (link(1), link(2));
     up.validate()?;
+    let record = match &a.record {
+        Some(p) => {
+            let f = File::create(p).with_context(|| format!("creating {}", p.display()))?;
+            Some(teletwin::haptics::TraceWriter::new(
+                BufWriter::new(f),
+                p.clone(),
+            ))
+        }
+        None => None,
+    };
+    run::stop_on_ctrl_c()?;
     println!(
         "both sites in one process, {} ms round trip emulated (jitter {} ms, loss {}), for {} s",
         a.side.latency_ms, a.jitter_ms, a.loss, a.video.duration
@@ -990,9 +1031,13 @@ fn stream(a: StreamArgs) -> Result<()> {
         run::Outputs {
             save_frame: None,
             vr: vr_output(&a.side)?,
+            record,
         },
     )?;
     println!("{r}\n{o}");
+    if let Some(p) = &a.record {
+        println!("recorded the device to {}", p.display());
+    }
     Ok(())
 }
 
@@ -1123,12 +1168,14 @@ fn vr(a: VrArgs) -> Result<()> {
     if local.ip().is_loopback() {
         println!("(this machine only; pass --serve 0.0.0.0:8080 to reach it from a phone)");
     }
+    teletwin::video::run::stop_on_ctrl_c()?;
     let start = std::time::Instant::now();
     let period = std::time::Duration::from_secs_f64(1.0 / a.fps);
     let mut next = start;
     loop {
         if a.duration
             .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+            || teletwin::video::run::STOP.load(std::sync::atomic::Ordering::SeqCst)
         {
             break;
         }

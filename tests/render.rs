@@ -1,20 +1,13 @@
 //! The renderer draws the twin where the sim says it is (wgpu, offscreen; on this machine Mesa's
 //! software Vulkan or GL).
 
-use std::path::Path;
-
 use nalgebra::Point3;
-use teletwin::sim::{Model, Scene, Twin};
+use teletwin::sim::{Model, Twin};
 use teletwin::video::render::{Poses, Renderer};
 use teletwin::video::Image;
 
-fn scene() -> (Scene, Model) {
-    let scene =
-        Scene::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/pick_place.toml"))
-            .unwrap();
-    let model = Model::from_file(&scene.urdf_path()).unwrap();
-    (scene, model)
-}
+mod common;
+use common::default_scene as scene;
 
 /// The centre of the left finger's visual box, in the world.
 fn finger_centre(twin: &Twin, model: &Model) -> Point3<f64> {

@@ -33,6 +33,8 @@ fn trials_write_summary_csv_and_plot() {
     );
     let angles = std::fs::read_to_string(out.join("angles_adaptive_200ms.csv")).unwrap();
     assert!(angles.starts_with("t,q1,q2,q3,shown_q1") && angles.lines().count() > 40);
+    let png = std::fs::read(out.join("angles_adaptive_200ms.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
     let records: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("trials.json")).unwrap()).unwrap();
     assert_eq!(records.as_array().unwrap().len(), 8);

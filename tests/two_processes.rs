@@ -114,3 +114,52 @@ fn an_operator_without_the_key_file_is_told_what_to_do() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(e.contains("remote site creates it"), "{e}");
 }
+
+#[test]
+fn a_live_session_stops_cleanly_on_ctrl_c_with_its_recording_flushed() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("session.csv");
+    let child = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "run",
+            "--latency-ms",
+            "200",
+            "--filter",
+            "adaptive",
+            "--duration",
+            "60",
+        ])
+        .arg("--record")
+        .arg(&rec)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(5));
+    let ok = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let t0 = std::time::Instant::now();
+    let out = child.wait_with_output().unwrap();
+    assert!(t0.elapsed().as_secs() < 10, "it stopped promptly");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("operator:") && text.contains("recorded the device"),
+        "{text}"
+    );
+    // The recording is whole: a header and a line per tick, the last one complete.
+    let csv = std::fs::read_to_string(&rec).unwrap();
+    assert!(csv.starts_with("t,q1,q2,q3,x,y,z,buttons\n"));
+    assert!(csv.lines().count() > 1000, "{} lines", csv.lines().count());
+    assert!(csv.ends_with('\n'));
+    let trace = teletwin::trace::load(&rec, teletwin::trace::TraceFormat::Csv, &Default::default());
+    assert!(trace.is_ok(), "{:?}", trace.err());
+}

@@ -1,8 +1,6 @@
 //! The video path end to end: the twin rendered, HEVC-encoded, fragmented into authenticated
 //! datagrams, carried by the emulated link or real UDP, reassembled, decoded and displayed.
 
-use std::path::Path;
-
 use teletwin::haptics::DeviceState;
 use teletwin::sim::{Model, Scene, Twin};
 use teletwin::video::codec::{psnr, CodecConfig, Decoder, Encoder};
@@ -12,13 +10,8 @@ use teletwin::video::site::{OperatorConfig, OperatorSite, RemoteConfig, RemoteSi
 
 const KEY: [u8; 32] = [42; 32];
 
-fn scene() -> (Scene, Model) {
-    let scene =
-        Scene::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/pick_place.toml"))
-            .unwrap();
-    let model = Model::from_file(&scene.urdf_path()).unwrap();
-    (scene, model)
-}
+mod common;
+use common::default_scene as scene;
 
 /// The hand at the scene's home pose, sweeping the base joint slowly.
 fn hand(scene: &Scene, t: f64) -> DeviceState {

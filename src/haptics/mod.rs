@@ -227,55 +227,36 @@ impl<D: HapticDevice> HapticDevice for ForceClamp<D> {
     }
 }
 
-/// A decorator that records every state read to the project's CSV trace format
-/// (`t,q1,q2,q3,x,y,z,buttons`), so a session with a real device becomes a dataset.
-pub struct Recorder<D: HapticDevice, W: Write + Send> {
-    inner: D,
+/// Writes device states as the project's CSV trace (`t,q1,q2,q3,x,y,z,buttons`); `{}` on f64
+/// prints the shortest text that parses back to the same value, so a recording round-trips
+/// exactly.
+pub struct TraceWriter<W: Write + Send> {
     out: W,
     path: PathBuf,
     header_written: bool,
 }
 
-impl<D: HapticDevice, W: Write + Send> Recorder<D, W> {
-    /// Record `inner`'s states to `out` (`path` names it in errors).
-    pub fn new(inner: D, out: W, path: PathBuf) -> Self {
-        Recorder {
-            inner,
+impl<W: Write + Send> TraceWriter<W> {
+    /// Write to `out` (`path` names it in errors).
+    pub fn new(out: W, path: PathBuf) -> Self {
+        TraceWriter {
             out,
             path,
             header_written: false,
         }
     }
 
-    /// Flush and return the writer.
-    pub fn finish(mut self) -> Result<W, HapticError> {
-        let path = self.path.clone();
-        self.out
-            .flush()
-            .map_err(|source| HapticError::Record { path, source })?;
-        Ok(self.out)
-    }
-}
-
-impl<D: HapticDevice, W: Write + Send> HapticDevice for Recorder<D, W> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn capabilities(&self) -> Capabilities {
-        self.inner.capabilities()
-    }
-    fn read(&mut self, now: f64) -> Result<DeviceState, HapticError> {
-        let s = self.inner.read(now)?;
+    /// Append one state.
+    pub fn write(&mut self, s: &DeviceState) -> Result<(), HapticError> {
+        let path = &self.path;
         let err = |source| HapticError::Record {
-            path: self.path.clone(),
+            path: path.clone(),
             source,
         };
         if !self.header_written {
             writeln!(self.out, "t,q1,q2,q3,x,y,z,buttons").map_err(err)?;
             self.header_written = true;
         }
-        // `{}` on f64 prints the shortest text that parses back to the same value: the
-        // recording round-trips exactly.
         writeln!(
             self.out,
             "{},{},{},{},{},{},{},{}",
@@ -288,10 +269,51 @@ impl<D: HapticDevice, W: Write + Send> HapticDevice for Recorder<D, W> {
             s.stylus_m[2],
             s.buttons
         )
-        .map_err(|source| HapticError::Record {
-            path: self.path.clone(),
-            source,
-        })?;
+        .map_err(err)
+    }
+
+    /// Flush and return the writer.
+    pub fn finish(mut self) -> Result<W, HapticError> {
+        let path = self.path.clone();
+        self.out
+            .flush()
+            .map_err(|source| HapticError::Record { path, source })?;
+        Ok(self.out)
+    }
+}
+
+/// A decorator that records every state read to the project's CSV trace format
+/// ([`TraceWriter`]), so a session with a real device becomes a dataset.
+pub struct Recorder<D: HapticDevice, W: Write + Send> {
+    inner: D,
+    trace: TraceWriter<W>,
+}
+
+impl<D: HapticDevice, W: Write + Send> Recorder<D, W> {
+    /// Record `inner`'s states to `out` (`path` names it in errors).
+    pub fn new(inner: D, out: W, path: PathBuf) -> Self {
+        Recorder {
+            inner,
+            trace: TraceWriter::new(out, path),
+        }
+    }
+
+    /// Flush and return the writer.
+    pub fn finish(self) -> Result<W, HapticError> {
+        self.trace.finish()
+    }
+}
+
+impl<D: HapticDevice, W: Write + Send> HapticDevice for Recorder<D, W> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn capabilities(&self) -> Capabilities {
+        self.inner.capabilities()
+    }
+    fn read(&mut self, now: f64) -> Result<DeviceState, HapticError> {
+        let s = self.inner.read(now)?;
+        self.trace.write(&s)?;
         Ok(s)
     }
     fn command_force(&mut self, force_n: [f64; 3]) -> Result<(), HapticError> {

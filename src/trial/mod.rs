@@ -837,19 +837,6 @@ pub fn thesis_tables(rows: &[SweepRow]) -> String {
             latencies.push(r.latency_ms);
         }
     }
-    let cell = |f: &str, l: f64| rows.iter().find(|r| r.filter == f && r.latency_ms == l);
-    let header = |title: &str| {
-        let mut h = format!("{title}\n\n| latency |");
-        for f in &filters {
-            h.push_str(&format!(" {f} |"));
-        }
-        h.push_str("\n|---:|");
-        for _ in &filters {
-            h.push_str("---:|");
-        }
-        h.push('\n');
-        h
-    };
     let num = |v: f64, d: usize| {
         if v.is_finite() {
             format!("{v:.d$}")
@@ -857,78 +844,70 @@ pub fn thesis_tables(rows: &[SweepRow]) -> String {
             "–".into()
         }
     };
-    let mut out = header(
-        "Table 2 — mean completion time, ms (± sd across repeats), deviation dt from the no-latency time, placed/trials",
-    );
-    for &l in &latencies {
-        out.push_str(&format!("| {l} ms |"));
+    // One table: a row per latency, a column per predictor, `show` filling each cell.
+    let table = |title: &str, show: &dyn Fn(&SweepRow) -> String| {
+        let mut t = format!("{title}\n\n| latency |");
         for f in &filters {
-            match cell(f, l) {
-                Some(r) => out.push_str(&format!(
-                    " {} ± {} (dt {}), {}/{} |",
+            t.push_str(&format!(" {f} |"));
+        }
+        t.push_str("\n|---:|");
+        for _ in &filters {
+            t.push_str("---:|");
+        }
+        t.push('\n');
+        for &l in &latencies {
+            t.push_str(&format!("| {l} ms |"));
+            for f in &filters {
+                match rows.iter().find(|r| r.filter == *f && r.latency_ms == l) {
+                    Some(r) => t.push_str(&format!(" {} |", show(r))),
+                    None => t.push_str(" |"),
+                }
+            }
+            t.push('\n');
+        }
+        t
+    };
+    [
+        table(
+            "Table 2 — mean completion time, ms (± sd across repeats), deviation dt from the no-latency time, placed/trials",
+            &|r| {
+                format!(
+                    "{} ± {} (dt {}), {}/{}",
                     num(r.completion_ms_mean, 0),
                     num(r.completion_ms_sd, 0),
                     num(r.deviation_ms, 0),
                     r.successes,
                     r.repeats
-                )),
-                None => out.push_str(" |"),
-            }
-        }
-        out.push('\n');
-    }
-    out.push('\n');
-    out.push_str(&header(
-        "Table 3 — SSE between the hand angles shown and the true ones at display time, degree² per 100 frames",
-    ));
-    for &l in &latencies {
-        out.push_str(&format!("| {l} ms |"));
-        for f in &filters {
-            match cell(f, l) {
-                Some(r) => out.push_str(&format!(" {} |", num(100.0 * r.sse_per_frame_deg2, 0))),
-                None => out.push_str(" |"),
-            }
-        }
-        out.push('\n');
-    }
-    out.push('\n');
-    out.push_str(&header(
-        "Table 4 — predictor compute time per trial, ms (per displayed frame, µs)",
-    ));
-    for &l in &latencies {
-        out.push_str(&format!("| {l} ms |"));
-        for f in &filters {
-            match cell(f, l) {
-                Some(r) => out.push_str(&format!(
-                    " {} ({}) |",
+                )
+            },
+        ),
+        table(
+            "Table 3 — SSE between the hand angles shown and the true ones at display time, degree² per 100 frames",
+            &|r| num(100.0 * r.sse_per_frame_deg2, 0),
+        ),
+        table(
+            "Table 4 — predictor compute time per trial, ms (per displayed frame, µs)",
+            &|r| {
+                format!(
+                    "{} ({})",
                     num(r.compute_ms, 3),
                     num(1e3 * r.compute_ms / r.frames.max(1.0), 2)
-                )),
-                None => out.push_str(" |"),
-            }
-        }
-        out.push('\n');
-    }
-    out.push('\n');
-    out.push_str(&header(
-        "What else happened — drops / knock-overs (all trials), frames lost per trial, round trip and glass-to-glass latency, ms",
-    ));
-    for &l in &latencies {
-        out.push_str(&format!("| {l} ms |"));
-        for f in &filters {
-            match cell(f, l) {
-                Some(r) => out.push_str(&format!(
-                    " {} / {}, {} lost, rtt {}, g2g {} |",
+                )
+            },
+        ),
+        table(
+            "What else happened — drops / knock-overs (all trials), frames lost per trial, round trip and glass-to-glass latency, ms",
+            &|r| {
+                format!(
+                    "{} / {}, {} lost, rtt {}, g2g {}",
                     r.drops,
                     r.knock_overs,
                     num(r.frames_lost, 1),
                     num(r.rtt_ms, 0),
                     num(r.glass_to_glass_ms, 0)
-                )),
-                None => out.push_str(" |"),
-            }
-        }
-        out.push('\n');
-    }
-    out
+                )
+            },
+        ),
+    ]
+    .join("\n")
 }

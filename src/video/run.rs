@@ -16,6 +16,20 @@ use crate::haptics::operator::{OperatorConfig as HumanConfig, ScriptedOperator, 
 use crate::haptics::{clamp_force, HapticDevice};
 use crate::sim::{Model, Scene};
 
+/// Set when the user asks the loops to stop (Ctrl-C, see [`stop_on_ctrl_c`]); every loop checks
+/// it each tick and then ends cleanly: force off, files flushed and closed.
+pub static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Make Ctrl-C (SIGINT) stop the loops cleanly instead of killing the process.
+pub fn stop_on_ctrl_c() -> Result<(), RunError> {
+    ctrlc::set_handler(|| STOP.store(true, std::sync::atomic::Ordering::SeqCst))
+        .map_err(|e| RunError::Other(format!("installing the Ctrl-C handler: {e}")))
+}
+
+fn stopped() -> bool {
+    STOP.load(std::sync::atomic::Ordering::SeqCst)
+}
+
 /// Errors of the run loops.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
@@ -281,7 +295,7 @@ pub fn run_remote<T: Transport>(
     let mut site = site?;
     loop {
         let t = pacer.tick();
-        if t > seconds {
+        if t > seconds || stopped() {
             break;
         }
         site.step(t)?;
@@ -343,10 +357,13 @@ pub fn run_operator<T: Transport>(
     let limit = device.device().capabilities().max_continuous_force_n;
     loop {
         let t = pacer.tick();
-        if t > seconds {
+        if t > seconds || stopped() {
             break;
         }
         let read = device.device().read(t);
+        if let (Some(w), Ok(s)) = (&mut outputs.record, &read) {
+            w.write(s).map_err(|e| RunError::Other(e.to_string()))?;
+        }
         let hand = guard.accept(t, read).copied();
         let hand = hand.filter(|_| !guard.holding());
         if site.step(t, hand.as_ref())? {
@@ -378,6 +395,9 @@ pub fn run_operator<T: Transport>(
         }
     }
     device.device().zero_force();
+    if let Some(w) = outputs.record.take() {
+        w.finish().map_err(|e| RunError::Other(e.to_string()))?;
+    }
     if let (Some(p), Some(img)) = (
         outputs.save_frame.as_deref(),
         site.latest().and_then(|d| d.image.as_ref()),
@@ -415,6 +435,8 @@ pub struct Outputs {
     pub save_frame: Option<PathBuf>,
     /// The VR stage and its MJPEG server.
     pub vr: Option<(crate::vr::VrView, crate::vr::server::MjpegServer)>,
+    /// Record every state the device gives (the project's CSV trace).
+    pub record: Option<crate::haptics::TraceWriter<BufWriter<std::fs::File>>>,
 }
 
 /// Run both sites in one process, on two threads, over an emulated link, in real time.

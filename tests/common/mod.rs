@@ -70,3 +70,13 @@ impl Controls {
         }
     }
 }
+
+/// The default scene and its arm.
+pub fn default_scene() -> (teletwin::sim::Scene, teletwin::sim::Model) {
+    let scene = teletwin::sim::Scene::from_file(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/pick_place.toml"),
+    )
+    .unwrap();
+    let model = teletwin::sim::Model::from_file(&scene.urdf_path()).unwrap();
+    (scene, model)
+}
