@@ -574,16 +574,14 @@ fn haptics(a: HapticsArgs) -> Result<()> {
         let path = OpenHaptics::library_path(a.libhd.as_deref())?;
         Box::new(ForceClamp::new(OpenHaptics::open(&path)?))
     } else if a.device == "scripted" {
-        use teletwin::haptics::operator::{OperatorConfig, Rehearsal, ScriptedOperator};
+        use teletwin::haptics::operator::{OperatorConfig, Rehearsal};
         let scene = teletwin::sim::Scene::from_file(&a.scene)?;
         let model = teletwin::sim::Model::from_file(&scene.urdf_path())?;
-        let goals = teletwin::trial::task_goals(&scene, &model)?;
         let config = OperatorConfig {
             seed: a.seed,
             ..Default::default()
         };
-        let start = scene.mapping.hand_for(&scene.arm.home_rad);
-        let op = ScriptedOperator::new(&config, &scene.mapping, goals, start);
+        let op = teletwin::trial::scripted_operator(&scene, &model, &config)?;
         println!(
             "scripted operator (seed {}): the task of {} in front of an ideal display",
             a.seed,

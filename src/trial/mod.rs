@@ -258,15 +258,30 @@ fn trial_key(seed: u64) -> [u8; 32] {
     k
 }
 
+/// The scripted operator doing `scene`'s task ([`task_goals`]) with `config`, its hand at the
+/// arm's home pose.
+pub fn scripted_operator(
+    scene: &Scene,
+    model: &Model,
+    config: &OperatorConfig,
+) -> Result<ScriptedOperator, TrialError> {
+    let goals = task_goals(scene, model)?;
+    let start_hand = scene.mapping.hand_for(&scene.arm.home_rad);
+    Ok(ScriptedOperator::new(
+        config,
+        &scene.mapping,
+        goals,
+        start_hand,
+    ))
+}
+
 /// Run one trial (see the module docs).
 pub fn run_trial(
     scene: &Scene,
     model: &Model,
     cfg: &TrialConfig,
 ) -> Result<TrialResult, TrialError> {
-    let goals = task_goals(scene, model)?;
-    let start_hand = scene.mapping.hand_for(&scene.arm.home_rad);
-    let mut op = ScriptedOperator::new(&cfg.operator, &scene.mapping, goals, start_hand);
+    let mut op = scripted_operator(scene, model, &cfg.operator)?;
     let caps = op.capabilities();
     let mut guard = InputGuard::new(GuardConfig::default());
     let latency = cfg.latency_ms.max(0.0);
@@ -454,11 +469,7 @@ pub fn run_trial(
     let success = (o.x - tg.centre_xy_m[0]).abs() <= tg.size_xy_m[0] / 2.0
         && (o.y - tg.centre_xy_m[1]).abs() <= tg.size_xy_m[1] / 2.0;
     let s = site.stats();
-    let rtt = if s.rtt_ms.is_empty() {
-        f64::NAN
-    } else {
-        s.rtt_ms.iter().sum::<f64>() / s.rtt_ms.len() as f64
-    };
+    let rtt = mean_finite(s.rtt_ms.iter().copied());
     // Drops: grasps lost while the operator still held the button and not regained within
     // 0.2 s (a brief loss of contact force while carrying is not a drop).
     let releases: Vec<f64> = events
@@ -501,11 +512,7 @@ pub fn run_trial(
             sse_deg2: sse,
             drops,
             knocked_over,
-            glass_to_glass_ms: if s.glass_to_glass_ms.is_empty() {
-                f64::NAN
-            } else {
-                s.glass_to_glass_ms.iter().sum::<f64>() / s.glass_to_glass_ms.len() as f64
-            },
+            glass_to_glass_ms: mean_finite(s.glass_to_glass_ms.iter().copied()),
         },
         events,
         angles: trace,

@@ -192,7 +192,6 @@ pub struct Renderer {
     height: u32,
     scene_pipeline: wgpu::RenderPipeline,
     bg_pipeline: wgpu::RenderPipeline,
-    globals: wgpu::Buffer,
     globals_group: wgpu::BindGroup,
     bg_layout: wgpu::BindGroupLayout,
     bg_sampler: wgpu::Sampler,
@@ -521,7 +520,7 @@ impl Renderer {
         let globals = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("globals"),
             contents: bytemuck::bytes_of(&globals_data),
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            usage: wgpu::BufferUsages::UNIFORM,
         });
 
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -716,7 +715,6 @@ impl Renderer {
             height,
             scene_pipeline,
             bg_pipeline,
-            globals,
             globals_group,
             bg_layout,
             bg_sampler,
@@ -966,8 +964,6 @@ impl Renderer {
             }
         }
         self.readback.unmap();
-        // The globals never change after construction; keep the buffer alive with the renderer.
-        let _ = &self.globals;
         Ok(Image {
             width: self.width,
             height: self.height,

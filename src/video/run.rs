@@ -315,19 +315,13 @@ pub enum OperatorDevice {
 impl OperatorDevice {
     /// The scripted operator doing `scene`'s task.
     pub fn scripted(scene: &Scene, model: &Model, seed: u64) -> Result<Self, RunError> {
-        let goals =
-            crate::trial::task_goals(scene, model).map_err(|e| RunError::Other(e.to_string()))?;
         let config = HumanConfig {
             seed,
             ..Default::default()
         };
-        let start = scene.mapping.hand_for(&scene.arm.home_rad);
-        Ok(OperatorDevice::Scripted(Box::new(ScriptedOperator::new(
-            &config,
-            &scene.mapping,
-            goals,
-            start,
-        ))))
+        let op = crate::trial::scripted_operator(scene, model, &config)
+            .map_err(|e| RunError::Other(e.to_string()))?;
+        Ok(OperatorDevice::Scripted(Box::new(op)))
     }
 
     fn device(&mut self) -> &mut dyn HapticDevice {

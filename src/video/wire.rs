@@ -376,6 +376,13 @@ pub fn parse_header(d: &[u8]) -> Result<Header, WireError> {
     })
 }
 
+/// The little-endian f64 at `o` in `b` (the caller has checked the length).
+fn f64_at(b: &[u8], o: usize) -> f64 {
+    let mut x = [0u8; 8];
+    x.copy_from_slice(&b[o..o + 8]);
+    f64::from_le_bytes(x)
+}
+
 /// The uplink's control message.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Control {
@@ -407,11 +414,7 @@ impl Control {
         if b.len() != Self::LEN {
             return Err(WireError::Payload(Kind::Control, "length is not 36 bytes"));
         }
-        let f = |o: usize| {
-            let mut x = [0u8; 8];
-            x.copy_from_slice(&b[o..o + 8]);
-            f64::from_le_bytes(x)
-        };
+        let f = |o| f64_at(b, o);
         let c = Control {
             joints: [f(0), f(8), f(16)],
             buttons: u32::from_le_bytes([b[24], b[25], b[26], b[27]]),
@@ -468,11 +471,7 @@ impl Feedback {
         if b[0] & !0b111 != 0 {
             return Err(WireError::Payload(Kind::Feedback, "unknown flag bits"));
         }
-        let f = |o: usize| {
-            let mut x = [0u8; 8];
-            x.copy_from_slice(&b[o..o + 8]);
-            f64::from_le_bytes(x)
-        };
+        let f = |o| f64_at(b, o);
         let fb = Feedback {
             touching: [b[0] & 1 != 0, b[0] & 2 != 0],
             grasped: b[0] & 4 != 0,
@@ -537,11 +536,7 @@ impl StateFrame {
         if b[0] & !1 != 0 {
             return Err(WireError::Payload(Kind::State, "unknown flag bits"));
         }
-        let f = |o: usize| {
-            let mut x = [0u8; 8];
-            x.copy_from_slice(&b[o..o + 8]);
-            f64::from_le_bytes(x)
-        };
+        let f = |o| f64_at(b, o);
         let s = StateFrame {
             grasped: b[0] & 1 != 0,
             arm_q: [f(1), f(9), f(17)],

@@ -106,7 +106,7 @@ impl VrView {
             .is_none_or(|p| p.maps.input != (w, h))
         {
             let maps = Maps::build(&self.config, w, h).map_err(VrError::Config)?;
-            let (ow, oh) = (maps.output.0 as i32, maps.output.1 as i32);
+            let oh = maps.output.1 as i32;
             let mut cv_maps = Vec::new();
             for (mx, my) in maps.x.iter().zip(&maps.y) {
                 let fx = Mat::from_slice(mx).map_err(cv("map x"))?;
@@ -118,7 +118,6 @@ impl VrView {
                     .map_err(cv("converting the maps"))?;
                 cv_maps.push((m1, m2));
             }
-            debug_assert_eq!(ow as u32, maps.output.0);
             self.prepared = Some(Prepared { maps, cv_maps });
             self.rebuilt += 1;
         }
@@ -230,13 +229,9 @@ pub struct VrBench {
     pub published_fps: f64,
 }
 
-fn median_p95(v: &mut [f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    v.sort_by(f64::total_cmp);
-    let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
-    (at(0.5), at(0.95))
+fn median_p95(v: &[f64]) -> (f64, f64) {
+    let p = crate::video::site::Percentiles::of(v);
+    (p.median, p.p95)
 }
 
 /// Measure the VR stage on `frames` (cycled) and the server with `clients` readers at 24 fps
@@ -327,8 +322,8 @@ pub fn bench(frames: &[Image], n: usize, clients: usize, serve_s: f64) -> Result
         frames: n,
         input: (first.width, first.height),
         output: out.unwrap_or((0, 0)),
-        remap_ms: median_p95(&mut remap),
-        total_ms: median_p95(&mut total),
+        remap_ms: median_p95(&remap),
+        total_ms: median_p95(&total),
         jpeg_bytes: bytes as f64 / n.max(1) as f64,
         clients,
         client_fps: (lo, hi),
