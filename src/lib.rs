@@ -14,6 +14,7 @@ pub mod haptics;
 pub mod plot;
 pub mod rng;
 pub mod sim;
+pub mod telemetry;
 pub mod trace;
 pub mod trial;
 pub mod video;

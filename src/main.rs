@@ -145,6 +145,11 @@ struct OperatorSide {
     /// The latency the predictor hides, milliseconds (its horizon in frames, as in the thesis).
     #[arg(long, default_value_t = 0.0)]
     latency_ms: f64,
+    /// Where the prediction horizon comes from: `latency` (the configured latency in frames, as
+    /// in the thesis) or `measured` (the median glass-to-glass delay of the last second, measured
+    /// from the echoed time stamps: the round trip plus the pipeline's own latency).
+    #[arg(long, value_enum, default_value_t = teletwin::video::site::HorizonSource::Configured)]
+    horizon: teletwin::video::site::HorizonSource,
     /// The scripted operator's seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -187,6 +192,16 @@ struct StreamArgs {
     /// Record the operator's device to this CSV trace (replay it with `--operator replay:FILE`).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Stream the session to a running Rerun viewer (`rerun` in another terminal), at its
+    /// default address or at URL (e.g. rerun+http://127.0.0.1:9876/proxy).
+    #[arg(long, value_name = "URL", num_args = 0..=1, conflicts_with = "rrd")]
+    rerun: Option<Option<String>>,
+    /// Save the session's Rerun recording to this .rrd file (open it with `rerun FILE`).
+    #[arg(long, value_name = "FILE")]
+    rrd: Option<PathBuf>,
+    /// Rerun: samples of the twin and the hand per second.
+    #[arg(long, default_value_t = 100.0)]
+    rerun_rate_hz: f64,
     #[command(flatten)]
     side: OperatorSide,
     #[command(flatten)]
@@ -226,6 +241,14 @@ struct TrialsArgs {
     /// Run only shard I of N (e.g. 0/8) of the sweep; `teletwin trials merge` joins them.
     #[arg(long)]
     shard: Option<String>,
+    /// Where the prediction horizon comes from: `latency` (the latency in frames, as in the
+    /// thesis) or `measured` (the median glass-to-glass delay of the last second).
+    #[arg(long, value_enum, default_value_t = teletwin::video::site::HorizonSource::Configured)]
+    horizon: teletwin::video::site::HorizonSource,
+    /// Log the first repeat of each predictor × latency to a Rerun recording (.rrd) in this
+    /// folder.
+    #[arg(long, value_name = "DIR")]
+    rrd: Option<PathBuf>,
     #[command(subcommand)]
     action: Option<TrialsAction>,
 }
@@ -377,6 +400,7 @@ fn trials(a: TrialsArgs) -> Result<()> {
     let base = TrialConfig {
         predictors: load_config(a.config.as_deref())?,
         video: a.video,
+        horizon_source: a.horizon,
         ..TrialConfig::default()
     };
     let threads = a.threads.unwrap_or_else(|| {
@@ -393,6 +417,7 @@ fn trials(a: TrialsArgs) -> Result<()> {
         threads,
         shard,
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        rrd_dir: a.rrd.clone(),
     };
     let (rows, all) = trial::sweep(&scene, &model, &base, &spec)?;
     let mode = match a.video {
@@ -916,6 +941,7 @@ fn operator_setup(
     let config = teletwin::video::site::OperatorConfig {
         filter: side.filter.clone(),
         horizon_s: filters::Horizon::from_latency_ms(side.latency_ms, 24.0).seconds(),
+        horizon_source: side.horizon,
         video: !video.state_only,
         ..Default::default()
     };
@@ -943,6 +969,7 @@ fn remote(a: RemoteArgs) -> Result<()> {
         a.save_video.as_deref(),
         a.video.duration,
         std::time::Instant::now,
+        None,
     )?;
     println!("{report}");
     if let Some(p) = &a.save_video {
@@ -977,6 +1004,7 @@ fn operator(a: OperatorArgs) -> Result<()> {
             save_frame: a.save_frame.clone(),
             vr: vr_output(&a.side)?,
             record: None,
+            telemetry: None,
         },
     )?;
     println!("{report}");
@@ -1011,11 +1039,35 @@ fn stream(a: StreamArgs) -> Result<()> {
         }
         None => None,
     };
+    let sink = match (&a.rerun, &a.rrd) {
+        (Some(url), _) => Some(teletwin::telemetry::Sink::Viewer(url.clone())),
+        (None, Some(p)) => Some(teletwin::telemetry::Sink::File(p.clone())),
+        (None, None) => None,
+    };
+    let telemetry = match &sink {
+        Some(sink) => Some(teletwin::telemetry::Telemetry::open(
+            sink,
+            &format!(
+                "{} {} ms {}",
+                a.side.operator, a.side.latency_ms, a.side.filter
+            ),
+            &scene,
+            &model,
+            teletwin::telemetry::TelemetryConfig {
+                rate_hz: a.rerun_rate_hz,
+                ..Default::default()
+            },
+        )?),
+        None => None,
+    };
     run::stop_on_ctrl_c()?;
     println!(
         "both sites in one process, {} ms round trip emulated (jitter {} ms, loss {}), for {} s",
         a.side.latency_ms, a.jitter_ms, a.loss, a.video.duration
     );
+    if let Some(t) = &telemetry {
+        println!("Rerun: logging to {}", t.sink());
+    }
     let (r, o) = run::run_stream(
         &scene,
         &model,
@@ -1030,9 +1082,23 @@ fn stream(a: StreamArgs) -> Result<()> {
             save_frame: None,
             vr: vr_output(&a.side)?,
             record,
+            telemetry: telemetry.clone(),
         },
     )?;
     println!("{r}\n{o}");
+    if let Some(t) = &telemetry {
+        t.finish()?;
+        match t.sink() {
+            teletwin::telemetry::Sink::File(p) => {
+                println!(
+                    "Rerun recording: {} (open it with `rerun {}`)",
+                    p.display(),
+                    p.display()
+                )
+            }
+            s => println!("Rerun: streamed to the {s}"),
+        }
+    }
     if let Some(p) = &a.record {
         println!("recorded the device to {}", p.display());
     }

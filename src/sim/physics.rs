@@ -688,6 +688,36 @@ impl Twin {
         self.touching
     }
 
+    /// World positions of the finger–object contact points this step (both fingers), metres.
+    pub fn contact_points(&self) -> Vec<[f64; 3]> {
+        let mut out = Vec::new();
+        for finger in self.fingers {
+            let Some(pair) = self
+                .world
+                .narrow_phase
+                .contact_pair(finger, self.object_collider)
+            else {
+                continue;
+            };
+            let Some(c1) = self.world.colliders.get(pair.collider1) else {
+                continue;
+            };
+            let pose = from_pose(c1.position());
+            for m in pair.manifolds() {
+                for c in m.points.iter().filter(|c| c.dist <= 0.0) {
+                    let p = nalgebra::Point3::new(
+                        c.local_p1.x as f64,
+                        c.local_p1.y as f64,
+                        c.local_p1.z as f64,
+                    );
+                    let w = pose * p;
+                    out.push([w.x, w.y, w.z]);
+                }
+            }
+        }
+        out
+    }
+
     /// Steps taken since the start (the id of the current state).
     pub fn steps(&self) -> u64 {
         self.steps

@@ -19,6 +19,8 @@
 
 use nalgebra::Point3;
 
+pub mod thesis;
+
 use crate::filters::{self, Horizon, PredictorConfig};
 use crate::haptics::guard::{GuardConfig, InputGuard};
 use crate::haptics::operator::{Accuracy, Goal, OperatorConfig, ScriptedOperator, Shown};
@@ -27,10 +29,11 @@ use crate::haptics::{clamp_force, HapticDevice};
 use crate::sim::ik::PointIk;
 use crate::sim::physics::{PhysicsError, DT};
 use crate::sim::{Model, Scene};
+use crate::telemetry::{OperatorProbe, RemoteProbe, Sink, Telemetry, TelemetryConfig};
 use crate::video::codec::CodecConfig;
 use crate::video::link::{emulated_pair, LinkError, NetemConfig};
 use crate::video::site::{
-    OperatorConfig as SiteConfig, OperatorSite, RemoteConfig, RemoteSite, SiteError,
+    HorizonSource, OperatorConfig as SiteConfig, OperatorSite, RemoteConfig, RemoteSite, SiteError,
 };
 use crate::video::source::VideoSource;
 use crate::vr::VrView;
@@ -54,6 +57,9 @@ pub enum TrialError {
     /// A site of the loop failed.
     #[error(transparent)]
     Site(#[from] SiteError),
+    /// The trial's Rerun log failed.
+    #[error(transparent)]
+    Telemetry(#[from] crate::telemetry::TelemetryError),
 }
 
 /// One trial's settings.
@@ -86,6 +92,11 @@ pub struct TrialConfig {
     pub vr: bool,
     /// Give up after this much sim time, seconds.
     pub timeout_s: f64,
+    /// Where the prediction horizon comes from (default: the latency in frames, as in the
+    /// thesis).
+    pub horizon_source: HorizonSource,
+    /// Log the trial to this Rerun recording (`.rrd`).
+    pub rrd: Option<std::path::PathBuf>,
 }
 
 impl Default for TrialConfig {
@@ -104,6 +115,8 @@ impl Default for TrialConfig {
             codec: CodecConfig::default(),
             vr: true,
             timeout_s: 60.0,
+            horizon_source: HorizonSource::Configured,
+            rrd: None,
         }
     }
 }
@@ -139,6 +152,10 @@ pub struct TrialMetrics {
     pub knocked_over: bool,
     /// Mean glass-to-glass latency of the displayed frames, milliseconds.
     pub glass_to_glass_ms: f64,
+    /// Mean prediction horizon of the controls sent, milliseconds (the configured one, or the
+    /// measured one with [`HorizonSource::Measured`]).
+    #[serde(default)]
+    pub horizon_ms: f64,
 }
 
 /// What a trial measured.
@@ -330,6 +347,7 @@ pub fn run_trial(
             filter: cfg.filter.clone(),
             predictors: cfg.predictors,
             horizon_s: Horizon::from_latency_ms(cfg.latency_ms, cfg.fps).seconds(),
+            horizon_source: cfg.horizon_source,
             video: full,
             vibration: cfg.vibration,
             charge_compute: false,
@@ -355,6 +373,22 @@ pub fn run_trial(
     let mut buttons_seen = 0;
     let mut vibrating = false;
     let mut trace = Vec::new();
+    let telemetry = match &cfg.rrd {
+        Some(p) => Some(Telemetry::open(
+            &Sink::File(p.clone()),
+            &format!(
+                "trial {} {} ms seed {}",
+                cfg.filter, cfg.latency_ms, cfg.operator.seed
+            ),
+            scene,
+            model,
+            TelemetryConfig::default(),
+        )?),
+        None => None,
+    };
+    let mut probes = telemetry
+        .as_ref()
+        .map(|t| (RemoteProbe::new(t), OperatorProbe::new(t)));
     while done.is_none() {
         let t = k as f64 * DT;
         if t > cfg.timeout_s {
@@ -373,6 +407,7 @@ pub fn run_trial(
             events.push((t, format!("operator: buttons {:#04b}", h.buttons)));
         }
         let sound = hand.filter(|_| !guard.holding());
+        let mut vr_jpeg = None;
         if site.step(t, sound.as_ref())? {
             if let Some(d) = site.latest() {
                 if let (Some(st), Some(h)) = (d.state, hand) {
@@ -393,8 +428,12 @@ pub fn run_trial(
                     });
                 }
                 if let (Some(v), Some(img)) = (&mut vr, &d.image) {
-                    v.process(img)
+                    let f = v
+                        .process(img)
                         .map_err(|e| TrialError::Plan(e.to_string()))?;
+                    if probes.is_some() {
+                        vr_jpeg = Some(f.jpeg);
+                    }
                 }
             }
         }
@@ -414,8 +453,14 @@ pub fn run_trial(
             caps.max_continuous_force_n,
         ))
         .map_err(|e| TrialError::Plan(e.to_string()))?;
+        if let Some((_, p)) = &mut probes {
+            p.record(t, &site, hand.as_ref(), vr_jpeg.as_deref())?;
+        }
         // Remote site: apply control, step the twin, send state, video and feedback.
         remote.step(t)?;
+        if let Some((p, _)) = &mut probes {
+            p.record(t, &remote)?;
+        }
         let twin = remote.twin();
         if op.goal_index() != goal_seen {
             goal_seen = op.goal_index();
@@ -465,6 +510,12 @@ pub fn run_trial(
             twin.finger_forces()
         ),
     ));
+    if let Some(tel) = &telemetry {
+        for (t, e) in &events {
+            tel.event(*t, e)?;
+        }
+        tel.finish()?;
+    }
     let tg = &scene.target;
     let success = (o.x - tg.centre_xy_m[0]).abs() <= tg.size_xy_m[0] / 2.0
         && (o.y - tg.centre_xy_m[1]).abs() <= tg.size_xy_m[1] / 2.0;
@@ -513,6 +564,7 @@ pub fn run_trial(
             drops,
             knocked_over,
             glass_to_glass_ms: mean_finite(s.glass_to_glass_ms.iter().copied()),
+            horizon_ms: mean_finite(s.horizon_ms.iter().copied()),
         },
         events,
         angles: trace,
@@ -553,6 +605,8 @@ pub struct SweepRow {
     pub rtt_ms: f64,
     /// Mean glass-to-glass latency of the displayed frames, milliseconds.
     pub glass_to_glass_ms: f64,
+    /// Mean prediction horizon, milliseconds.
+    pub horizon_ms: f64,
     /// Grasps lost before release, all trials together.
     pub drops: usize,
     /// Trials that ended with the object tipped or off the table.
@@ -581,6 +635,9 @@ pub struct SweepSpec {
     pub shard: Option<(usize, usize)>,
     /// Report progress on standard error as trials finish.
     pub progress: bool,
+    /// Log the first repeat of each predictor × latency to a Rerun recording in this folder
+    /// ([`crate::telemetry::trial_file`]).
+    pub rrd_dir: Option<std::path::PathBuf>,
 }
 
 /// One trial of a sweep.
@@ -637,6 +694,9 @@ pub fn sweep(
                 cfg.filter = f.clone();
                 cfg.latency_ms = *l;
                 cfg.operator.seed = *sd;
+                if let Some(dir) = spec.rrd_dir.as_deref().filter(|_| *sd == seed) {
+                    cfg.rrd = Some(crate::telemetry::trial_file(dir, f, *l, *sd));
+                }
                 let r = run_trial(scene, model, &cfg);
                 let n = finished.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 if spec.progress {
@@ -768,6 +828,7 @@ pub fn summarize(
                 frames_lost: trials.iter().map(|r| r.frames_lost as f64).sum::<f64>() / n,
                 rtt_ms: mean_finite(trials.iter().map(|r| r.rtt_ms)),
                 glass_to_glass_ms: mean_finite(trials.iter().map(|r| r.glass_to_glass_ms)),
+                horizon_ms: mean_finite(trials.iter().map(|r| r.horizon_ms)),
                 compute_ms: trials.iter().map(|r| r.compute_ms).sum::<f64>() / n,
                 submovements: trials.iter().map(|r| r.submovements as f64).sum::<f64>() / n,
                 drops: trials.iter().map(|r| r.drops).sum(),
@@ -851,8 +912,10 @@ pub fn thesis_tables(rows: &[SweepRow]) -> String {
             "–".into()
         }
     };
-    // One table: a row per latency, a column per predictor, `show` filling each cell.
-    let table = |title: &str, show: &dyn Fn(&SweepRow) -> String| {
+    // One table: a row per latency, a column per predictor, `show` filling each cell; below a
+    // latency's row, the thesis's numbers for the same cells where it has them.
+    type Thesis<'a> = &'a dyn Fn(&str, f64) -> Option<String>;
+    let table = |title: &str, show: &dyn Fn(&SweepRow) -> String, thesis: Thesis| {
         let mut t = format!("{title}\n\n| latency |");
         for f in &filters {
             t.push_str(&format!(" {f} |"));
@@ -871,12 +934,21 @@ pub fn thesis_tables(rows: &[SweepRow]) -> String {
                 }
             }
             t.push('\n');
+            let theirs: Vec<Option<String>> = filters.iter().map(|f| thesis(f, l)).collect();
+            if theirs.iter().any(|c| c.is_some()) {
+                t.push_str("| ↳ thesis |");
+                for c in theirs {
+                    t.push_str(&format!(" {} |", c.unwrap_or_default()));
+                }
+                t.push('\n');
+            }
         }
         t
     };
+    let none: Thesis = &|_, _| None;
     [
         table(
-            "Table 2 — mean completion time, ms (± sd across repeats), deviation dt from the no-latency time, placed/trials",
+            "Table 2 — mean completion time, ms (± sd across repeats), deviation dt from the no-latency time, placed/trials; ↳ thesis: its mean and dt",
             &|r| {
                 format!(
                     "{} ± {} (dt {}), {}/{}",
@@ -887,10 +959,12 @@ pub fn thesis_tables(rows: &[SweepRow]) -> String {
                     r.repeats
                 )
             },
+            &|f, l| thesis::table2(f, l).map(|(m, d)| format!("{m:.0} (dt {d:.0})")),
         ),
         table(
-            "Table 3 — SSE between the hand angles shown and the true ones at display time, degree² per 100 frames",
-            &|r| num(100.0 * r.sse_per_frame_deg2, 0),
+            "Table 3 — SSE between the hand angles shown and the true ones at display time, degree² per 340 frames (the thesis's count)",
+            &|r| num(thesis::FRAMES * r.sse_per_frame_deg2, 0),
+            &|f, l| thesis::table3(f, l).map(|v| format!("{v:.0}")),
         ),
         table(
             "Table 4 — predictor compute time per trial, ms (per displayed frame, µs)",
@@ -901,19 +975,25 @@ pub fn thesis_tables(rows: &[SweepRow]) -> String {
                     num(1e3 * r.compute_ms / r.frames.max(1.0), 2)
                 )
             },
+            &|f, l| {
+                thesis::table4(f, l)
+                    .map(|v| format!("{v:.0} per 340 frames ({:.0})", 1e3 * v / thesis::FRAMES))
+            },
         ),
         table(
-            "What else happened — drops / knock-overs (all trials), frames lost per trial, round trip and glass-to-glass latency, ms",
+            "What else happened — drops / knock-overs (all trials), frames lost per trial, round trip, glass-to-glass latency and prediction horizon, ms",
             &|r| {
                 format!(
-                    "{} / {}, {} lost, rtt {}, g2g {}",
+                    "{} / {}, {} lost, rtt {}, g2g {}, horizon {}",
                     r.drops,
                     r.knock_overs,
                     num(r.frames_lost, 1),
                     num(r.rtt_ms, 0),
-                    num(r.glass_to_glass_ms, 0)
+                    num(r.glass_to_glass_ms, 0),
+                    num(r.horizon_ms, 0)
                 )
             },
+            none,
         ),
     ]
     .join("\n")

@@ -15,6 +15,7 @@ use crate::haptics::guard::{GuardConfig, InputGuard};
 use crate::haptics::operator::{OperatorConfig as HumanConfig, ScriptedOperator, Shown};
 use crate::haptics::{clamp_force, HapticDevice};
 use crate::sim::{Model, Scene};
+use crate::telemetry::{OperatorProbe, RemoteProbe, Telemetry, TelemetryError};
 
 /// Set when the user asks the loops to stop (Ctrl-C, see [`stop_on_ctrl_c`]); every loop checks
 /// it each tick and then ends cleanly: force off, files flushed and closed.
@@ -45,6 +46,9 @@ pub enum RunError {
         /// Why.
         message: String,
     },
+    /// Telemetry failed.
+    #[error(transparent)]
+    Telemetry(#[from] TelemetryError),
     /// Anything else, said plainly.
     #[error("{0}")]
     Other(String),
@@ -274,6 +278,7 @@ pub fn run_remote<T: Transport>(
     save_video: Option<&Path>,
     seconds: f64,
     start: impl FnOnce() -> Instant,
+    telemetry: Option<&Telemetry>,
 ) -> Result<RemoteReport, RunError> {
     let site = (|| {
         let mut site = RemoteSite::new(scene, model, config, transport, key)?;
@@ -293,12 +298,16 @@ pub fn run_remote<T: Transport>(
     // it is started even when building failed, so that a partner waiting on it is released.
     let mut pacer = Pacer::from(start());
     let mut site = site?;
+    let mut probe = telemetry.map(RemoteProbe::new);
     loop {
         let t = pacer.tick();
         if t > seconds || stopped() {
             break;
         }
         site.step(t)?;
+        if let Some(p) = &mut probe {
+            p.record(t, &site)?;
+        }
     }
     site.finish()?;
     Ok(remote_report(&site, pacer.now(), pacer.skipped))
@@ -349,6 +358,8 @@ pub fn run_operator<T: Transport>(
     let mut vr_ms = Vec::new();
     let mut guard = InputGuard::new(GuardConfig::default());
     let limit = device.device().capabilities().max_continuous_force_n;
+    let mut probe = outputs.telemetry.as_ref().map(OperatorProbe::new);
+    let mut guard_seen = 0;
     loop {
         let t = pacer.tick();
         if t > seconds || stopped() {
@@ -360,6 +371,7 @@ pub fn run_operator<T: Transport>(
         }
         let hand = guard.accept(t, read).copied();
         let hand = hand.filter(|_| !guard.holding());
+        let mut vr_jpeg = None;
         if site.step(t, hand.as_ref())? {
             if let (OperatorDevice::Scripted(op), Some(d)) = (&mut device, site.latest()) {
                 if let Some(s) = d.state {
@@ -378,9 +390,19 @@ pub fn run_operator<T: Transport>(
                         .process(img)
                         .map_err(|e| RunError::Other(e.to_string()))?;
                     vr_ms.push(started.elapsed().as_secs_f64() * 1e3);
+                    if probe.is_some() {
+                        vr_jpeg = Some(f.jpeg.clone());
+                    }
                     server.publish(f, d.glass_to_glass_s.map(|g| g * 1e3));
                 }
             }
+        }
+        if let (Some(p), Some(tel)) = (&mut probe, &outputs.telemetry) {
+            p.record(t, &site, hand.as_ref(), vr_jpeg.as_deref())?;
+            for ev in &guard.events()[guard_seen..] {
+                tel.event(t, &format!("operator input: {ev:?}"))?;
+            }
+            guard_seen = guard.events().len();
         }
         let f = clamp_force(site.vibration_force(t), limit);
         // A device that cannot take a force is told to stop forcing; the loop goes on.
@@ -431,6 +453,8 @@ pub struct Outputs {
     pub vr: Option<(crate::vr::VrView, crate::vr::server::MjpegServer)>,
     /// Record every state the device gives (the project's CSV trace).
     pub record: Option<crate::haptics::TraceWriter<BufWriter<std::fs::File>>>,
+    /// Log the session to Rerun (in [`run_stream`], both sites log to it).
+    pub telemetry: Option<Telemetry>,
 }
 
 /// Run both sites in one process, on two threads, over an emulated link, in real time.
@@ -450,6 +474,7 @@ pub fn run_stream(
     let (op_end, remote_end) =
         emulated_pair(uplink, downlink).map_err(|e| RunError::Other(e.to_string()))?;
     let key = [0x5Au8; 32];
+    let tel = outputs.telemetry.clone();
     // One clock for both ends of the emulated link, started when both sites are ready.
     let ready = std::sync::Barrier::new(2);
     let start = std::sync::OnceLock::new();
@@ -460,7 +485,15 @@ pub fn run_stream(
     std::thread::scope(|s| {
         let r = s.spawn(|| {
             run_remote(
-                scene, model, remote, remote_end, &key, save_video, seconds, clock,
+                scene,
+                model,
+                remote,
+                remote_end,
+                &key,
+                save_video,
+                seconds,
+                clock,
+                tel.as_ref(),
             )
         });
         let o = run_operator(operator, device, op_end, &key, seconds, clock, outputs);

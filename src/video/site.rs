@@ -166,9 +166,23 @@ pub struct RemoteSite<T: Transport> {
     applied_operator_t: f64,
     save: Option<Box<dyn Write + Send>>,
     source: Option<super::source::VideoSource>,
+    last_encoded: Option<EncodedFrame>,
     buf: Vec<u8>,
     rx_buf: Vec<u8>,
     stats: RemoteStats,
+}
+
+/// A frame as the remote site encoded and sent it.
+#[derive(Debug, Clone)]
+pub struct EncodedFrame {
+    /// Frame number.
+    pub frame_id: u32,
+    /// Loop time it was taken at, seconds.
+    pub t: f64,
+    /// The HEVC access unit (Annex B), exactly as sent.
+    pub data: Vec<u8>,
+    /// Whether it is a keyframe (IDR).
+    pub keyframe: bool,
 }
 
 impl<T: Transport> RemoteSite<T> {
@@ -208,6 +222,7 @@ impl<T: Transport> RemoteSite<T> {
             applied_operator_t: 0.0,
             save: None,
             source: None,
+            last_encoded: None,
             buf: Vec::with_capacity(MAX_DATAGRAM),
             rx_buf: Vec::with_capacity(MAX_DATAGRAM),
             stats: RemoteStats::default(),
@@ -236,6 +251,11 @@ impl<T: Transport> RemoteSite<T> {
     /// The twin.
     pub fn twin(&self) -> &Twin {
         &self.twin
+    }
+
+    /// The newest frame encoded and sent (None in state mode).
+    pub fn last_encoded(&self) -> Option<&EncodedFrame> {
+        self.last_encoded.as_ref()
     }
 
     /// The renderer's adapter, if rendering.
@@ -363,6 +383,12 @@ impl<T: Transport> RemoteSite<T> {
         self.stats.frames += 1;
         self.stats.keyframes += au.keyframe as u64;
         self.stats.video_bytes += au.data.len() as u64;
+        self.last_encoded = Some(EncodedFrame {
+            frame_id,
+            t: t_out,
+            data: au.data.clone(),
+            keyframe: au.keyframe,
+        });
         let fragments = fragment_nal_aligned(&au.data);
         let n = fragments.len() as u16;
         for (i, (flags, payload)) in fragments.into_iter().enumerate() {
@@ -388,8 +414,11 @@ pub struct OperatorConfig {
     pub filter: String,
     /// Predictor parameters.
     pub predictors: filters::PredictorConfig,
-    /// Prediction horizon, seconds (the thesis's: the latency in frames).
+    /// Prediction horizon, seconds (the thesis's: the latency in frames). With
+    /// [`HorizonSource::Measured`] it is the horizon until enough delays have been measured.
     pub horizon_s: f64,
+    /// Where the horizon comes from (default: the configured one, as in the thesis).
+    pub horizon_source: HorizonSource,
     /// Whether frames carry pixels to decode (false: state mode).
     pub video: bool,
     /// The vibration rendered on contact.
@@ -406,12 +435,36 @@ impl Default for OperatorConfig {
             filter: "hold".into(),
             predictors: Default::default(),
             horizon_s: 0.0,
+            horizon_source: HorizonSource::Configured,
             video: true,
             vibration: VibrationConfig::default(),
             charge_compute: true,
         }
     }
 }
+
+/// Where the operator site's prediction horizon comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+pub enum HorizonSource {
+    /// [`OperatorConfig::horizon_s`], fixed (the thesis: the configured latency in frames).
+    #[default]
+    #[value(name = "latency")]
+    #[serde(rename = "latency")]
+    Configured,
+    /// The delay measured from the echoed time stamps: the median glass-to-glass latency of the
+    /// last [`MEASURED_WINDOW`] displayed frames — the round trip plus the pipeline's own
+    /// latency (waiting for the remote's frame tick, render, encode, decode) — so it follows the
+    /// network's jitter and any change of delay. Until [`MEASURED_MIN`] frames have been
+    /// measured the configured horizon is used.
+    #[value(name = "measured")]
+    #[serde(rename = "measured")]
+    Measured,
+}
+
+/// Frames the measured horizon takes its median over (one second at 24 fps).
+pub const MEASURED_WINDOW: usize = 24;
+/// Frames measured before the measured horizon replaces the configured one.
+pub const MEASURED_MIN: usize = 5;
 
 /// A frame on the operator's display.
 #[derive(Debug, Clone)]
@@ -451,6 +504,8 @@ pub struct OperatorStats {
     pub rtt_ms: Vec<f64>,
     /// Wall time spent in the predictor's observe and predict calls (thesis Table 4).
     pub predictor_time: std::time::Duration,
+    /// The horizon each control was predicted with, ms.
+    pub horizon_ms: Vec<f64>,
 }
 
 /// The operator site (see the module docs).
@@ -470,6 +525,7 @@ pub struct OperatorSite<T: Transport> {
     vibration: Vibration,
     latest: Option<Displayed>,
     last_feedback: Option<Feedback>,
+    last_control: Option<Control>,
     buf: Vec<u8>,
     rx_buf: Vec<u8>,
     stats: OperatorStats,
@@ -506,6 +562,7 @@ impl<T: Transport> OperatorSite<T> {
             vibration: Vibration::new(&config.vibration).map_err(SiteError::Config)?,
             latest: None,
             last_feedback: None,
+            last_control: None,
             buf: Vec::with_capacity(MAX_DATAGRAM),
             rx_buf: Vec::with_capacity(MAX_DATAGRAM),
             stats: OperatorStats::default(),
@@ -526,6 +583,28 @@ impl<T: Transport> OperatorSite<T> {
     /// The frame on the display.
     pub fn latest(&self) -> Option<&Displayed> {
         self.latest.as_ref()
+    }
+
+    /// The newest control sent: the predicted angles, the buttons and its time stamp.
+    pub fn last_control(&self) -> Option<&Control> {
+        self.last_control.as_ref()
+    }
+
+    /// The horizon the next prediction is made with, seconds.
+    pub fn horizon_s(&self) -> f64 {
+        let g = &self.stats.glass_to_glass_ms;
+        if self.config.horizon_source == HorizonSource::Configured || g.len() < MEASURED_MIN {
+            return self.config.horizon_s;
+        }
+        let mut w = g[g.len().saturating_sub(MEASURED_WINDOW)..].to_vec();
+        w.sort_by(f64::total_cmp);
+        let n = w.len();
+        let median = if n % 2 == 1 {
+            w[n / 2]
+        } else {
+            0.5 * (w[n / 2 - 1] + w[n / 2])
+        };
+        median.max(0.0) * 1e-3
     }
 
     /// The newest feedback.
@@ -570,10 +649,12 @@ impl<T: Transport> OperatorSite<T> {
         if t + 1e-9 >= self.next_up {
             self.next_up += 1.0 / self.config.fps;
             if let Some(h) = hand {
+                let horizon = self.horizon_s();
                 let started = Instant::now();
                 self.predictor.observe(&Sample::new(t, h.joints))?;
-                let q = self.predictor.predict(self.config.horizon_s);
+                let q = self.predictor.predict(horizon);
                 self.stats.predictor_time += started.elapsed();
+                self.stats.horizon_ms.push(horizon * 1e3);
                 let c = Control {
                     joints: q,
                     buttons: h.buttons,
@@ -583,6 +664,7 @@ impl<T: Transport> OperatorSite<T> {
                 hd.sim_time = t;
                 self.send(t, hd, &c.encode())?;
                 self.stats.controls += 1;
+                self.last_control = Some(c);
             }
         }
         let mut shown = false;

@@ -206,6 +206,22 @@ impl VrView {
     }
 }
 
+/// Encode an RGBA image as JPEG at `quality` (1–100).
+pub fn encode_jpeg(image: &Image, quality: i32) -> Result<Vec<u8>, VrError> {
+    let (w, h) = (image.width, image.height);
+    if image.data.len() != w as usize * h as usize * 4 || w == 0 {
+        return Err(VrError::Frame(w, h, image.data.len()));
+    }
+    let src = Mat::from_slice(&image.data).map_err(cv("wrapping the frame"))?;
+    let src = src.reshape(4, h as i32).map_err(cv("wrapping the frame"))?;
+    let mut bgr = Mat::default();
+    imgproc::cvt_color(&src, &mut bgr, imgproc::COLOR_RGBA2BGR, 0).map_err(cv("RGBA → BGR"))?;
+    let params = Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, quality.clamp(1, 100)]);
+    let mut jpeg = Vector::<u8>::new();
+    imgcodecs::imencode(".jpg", &bgr, &mut jpeg, &params).map_err(cv("JPEG encoding"))?;
+    Ok(jpeg.to_vec())
+}
+
 /// What `teletwin bench vr` measured.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct VrBench {

@@ -1,0 +1,605 @@
+//! Rerun telemetry: a session or a trial on one timeline, saved as an `.rrd` file or streamed to a
+//! running viewer.
+//!
+//! What is logged, by entity path (all on the `time` timeline, loop time in seconds):
+//!
+//! | entity | what | when |
+//! |---|---|---|
+//! | `world` | view coordinates (right-handed, z up) | once |
+//! | `world/table`, `world/target` | boxes | once |
+//! | `world/arm/<link>` | the link's world pose (`Transform3D`) | every sample |
+//! | `world/arm/<link>/visual_<i>` | the URDF visual: box, cylinder, capsule, sphere or mesh (`Asset3D`), placed in the link frame | once |
+//! | `world/object` | the object's pose, and its box once | every sample |
+//! | `world/contacts` | the finger–object contact points | every sample |
+//! | `twin/arm_q/q<i>` | the twin's joint angles, degrees | every sample |
+//! | `twin/finger_force/<finger>`, `twin/grasped` | contact forces (N) and the grasp (0/1) | every sample |
+//! | `angles/true/q<i>` | the operator's hand (Omni joints), degrees | every sample |
+//! | `angles/predicted/q<i>` | the predicted angles sent on the uplink, degrees | every control |
+//! | `angles/displayed/q<i>` | the angles the display shows (the displayed arm mapped back to the Omni's joints), degrees | every displayed frame |
+//! | `haptics/vibration_n` | the vibration force the device renders, newtons | every sample |
+//! | `video/rendered` | the rendered frames as the HEVC stream sent (`VideoStream`, H.265) | every encoded frame |
+//! | `video/decoded` | the decoded frames on the operator's display (JPEG) | every displayed frame |
+//! | `vr/view` | the stereo, lens-corrected view (JPEG) | every VR frame |
+//! | `latency/glass_to_glass_ms`, `latency/rtt_ms`, `latency/horizon_ms` | per-frame latencies | as measured |
+//! | `latency/render_ms`, `latency/encode_ms`, `latency/decode_ms` | stage times | per frame |
+//! | `events` | operator, twin and guard events (`TextLog`) | as they happen |
+//!
+//! The remote and the operator side each log through their own probe ([`RemoteProbe`],
+//! [`OperatorProbe`]); both share one [`Telemetry`] (a clonable handle on one recording), so a
+//! session in one process, with its sites on two threads, lands in one file.
+//!
+//! Rerun's own URDF importer is not used: the project already parses the URDF
+//! ([`crate::sim::Model`]), and logging the links' geometry itself keeps the Rerun build to its
+//! SDK and the entity tree the same for every model.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use nalgebra::Isometry3;
+
+use crate::haptics::DeviceState;
+use crate::sim::scene::Mapping;
+use crate::sim::urdf::Shape;
+use crate::sim::{Model, Scene, Twin};
+use crate::video::link::Transport;
+use crate::video::site::{OperatorSite, RemoteSite};
+
+/// Errors of telemetry.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TelemetryError {
+    /// The recording could not be opened (file or viewer).
+    #[error("opening the Rerun recording ({target}): {message}")]
+    Open {
+        /// The file or the viewer's address.
+        target: String,
+        /// Why.
+        message: String,
+    },
+    /// A mesh of the arm could not be read.
+    #[error("link {link}: mesh {}: {message}", path.display())]
+    Mesh {
+        /// The link.
+        link: String,
+        /// The mesh file.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+    /// A frame could not be encoded for the log.
+    #[error("encoding a frame for Rerun: {0}")]
+    Frame(String),
+    /// Rerun refused to log or flush.
+    #[error("Rerun: {0}")]
+    Log(String),
+}
+
+fn log_err(e: impl std::fmt::Display) -> TelemetryError {
+    TelemetryError::Log(e.to_string())
+}
+
+/// Where the recording goes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Sink {
+    /// An `.rrd` file.
+    File(PathBuf),
+    /// A running Rerun viewer, at its gRPC address (None: the viewer's default on this machine,
+    /// `rerun+http://127.0.0.1:9876/proxy`).
+    Viewer(Option<String>),
+}
+
+impl std::fmt::Display for Sink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Sink::File(p) => write!(f, "{}", p.display()),
+            Sink::Viewer(Some(u)) => write!(f, "viewer at {u}"),
+            Sink::Viewer(None) => write!(f, "viewer at rerun+http://127.0.0.1:9876/proxy"),
+        }
+    }
+}
+
+/// What is logged, and how often.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TelemetryConfig {
+    /// Rate of the twin's and the hand's samples (poses, angles, forces), Hz (default 100; the
+    /// loop runs at 1 kHz).
+    pub rate_hz: f64,
+    /// Whether frames are logged (rendered, decoded, VR; default true).
+    pub frames: bool,
+    /// JPEG quality of the decoded frames (default 80).
+    pub jpeg_quality: i32,
+}
+
+impl Default for TelemetryConfig {
+    fn default() -> Self {
+        TelemetryConfig {
+            rate_hz: 100.0,
+            frames: true,
+            jpeg_quality: 80,
+        }
+    }
+}
+
+/// One recording, shared by the probes of a session (see the module docs).
+#[derive(Clone)]
+pub struct Telemetry {
+    rec: rerun::RecordingStream,
+    config: TelemetryConfig,
+    links: Arc<Vec<String>>,
+    mapping: Arc<Mapping>,
+    sink: Sink,
+}
+
+/// The timeline everything is logged on: loop time, seconds.
+pub const TIMELINE: &str = "time";
+
+fn quat(p: &Isometry3<f64>) -> rerun::Quaternion {
+    let q = p.rotation.quaternion();
+    rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32])
+}
+
+fn f32s(v: [f64; 3]) -> [f32; 3] {
+    [v[0] as f32, v[1] as f32, v[2] as f32]
+}
+
+fn transform(p: &Isometry3<f64>) -> rerun::Transform3D {
+    let t = p.translation.vector;
+    rerun::Transform3D::from_translation_rotation(f32s([t.x, t.y, t.z]), quat(p))
+}
+
+fn color(rgba: [f64; 4]) -> rerun::Color {
+    let c = |v: f64| (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+    rerun::Color::from_unmultiplied_rgba(c(rgba[0]), c(rgba[1]), c(rgba[2]), c(rgba[3]))
+}
+
+/// Entity path of a URDF link: names are kept where Rerun takes them as they are, other
+/// characters become `_`.
+fn link_path(name: &str) -> String {
+    let clean: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '_' || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("world/arm/{clean}")
+}
+
+const FINGERS: [&str; 2] = ["driving", "mimicking"];
+
+impl Telemetry {
+    /// Open a recording for `scene` (application id `teletwin`, recording `name`) and log the
+    /// static parts: the view, the table, the target, the object's box and every link's geometry.
+    pub fn open(
+        sink: &Sink,
+        name: &str,
+        scene: &Scene,
+        model: &Model,
+        config: TelemetryConfig,
+    ) -> Result<Self, TelemetryError> {
+        if !(config.rate_hz.is_finite() && config.rate_hz > 0.0) {
+            return Err(TelemetryError::Open {
+                target: sink.to_string(),
+                message: format!("sample rate {} Hz must be positive", config.rate_hz),
+            });
+        }
+        let builder = rerun::RecordingStreamBuilder::new("teletwin").recording_name(name);
+        let open_err = |e: rerun::RecordingStreamError| TelemetryError::Open {
+            target: sink.to_string(),
+            message: e.to_string(),
+        };
+        let rec = match sink {
+            Sink::File(p) => {
+                if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(dir).map_err(|e| TelemetryError::Open {
+                        target: sink.to_string(),
+                        message: e.to_string(),
+                    })?;
+                }
+                builder.save(p).map_err(open_err)?
+            }
+            Sink::Viewer(None) => builder.connect_grpc().map_err(open_err)?,
+            Sink::Viewer(Some(url)) => builder.connect_grpc_opts(url.clone()).map_err(open_err)?,
+        };
+        let t = Telemetry {
+            rec,
+            config,
+            links: Arc::new(model.links.iter().map(|l| link_path(&l.name)).collect()),
+            mapping: Arc::new(scene.mapping.clone()),
+            sink: sink.clone(),
+        };
+        t.log_static_scene(scene, model)?;
+        Ok(t)
+    }
+
+    /// Where it goes.
+    pub fn sink(&self) -> &Sink {
+        &self.sink
+    }
+
+    /// Its settings.
+    pub fn config(&self) -> &TelemetryConfig {
+        &self.config
+    }
+
+    fn log_static_scene(&self, scene: &Scene, model: &Model) -> Result<(), TelemetryError> {
+        let r = &self.rec;
+        r.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
+            .map_err(log_err)?;
+        let tb = &scene.table;
+        r.log_static(
+            "world/table",
+            &rerun::Boxes3D::from_centers_and_sizes(
+                [f32s([
+                    tb.centre_xy_m[0],
+                    tb.centre_xy_m[1],
+                    tb.top_z_m - 0.5 * tb.size_m[2],
+                ])],
+                [f32s(tb.size_m)],
+            )
+            .with_colors([color([0.55, 0.42, 0.3, 1.0])]),
+        )
+        .map_err(log_err)?;
+        let tg = &scene.target;
+        r.log_static(
+            "world/target",
+            &rerun::Boxes3D::from_centers_and_sizes(
+                [f32s([
+                    tg.centre_xy_m[0],
+                    tg.centre_xy_m[1],
+                    tb.top_z_m + 0.0005,
+                ])],
+                [f32s([tg.size_xy_m[0], tg.size_xy_m[1], 0.001])],
+            )
+            .with_colors([color([0.2, 0.75, 0.3, 1.0])]),
+        )
+        .map_err(log_err)?;
+        r.log_static(
+            "world/object/box",
+            &rerun::Boxes3D::from_sizes([f32s(scene.object.size_m)])
+                .with_colors([color([0.85, 0.2, 0.2, 1.0])]),
+        )
+        .map_err(log_err)?;
+        for (link, path) in model.links.iter().zip(self.links.iter()) {
+            for (i, v) in link.visuals.iter().enumerate() {
+                let vp = format!("{path}/visual_{i}");
+                let col = color(v.rgba.unwrap_or([0.7, 0.7, 0.75, 1.0]));
+                match &v.shape {
+                    Shape::Box(size) => r.log_static(
+                        vp.as_str(),
+                        &rerun::Boxes3D::from_sizes([f32s(*size)]).with_colors([col]),
+                    ),
+                    Shape::Cylinder { radius, length } => r.log_static(
+                        vp.as_str(),
+                        &rerun::Cylinders3D::from_lengths_and_radii(
+                            [*length as f32],
+                            [*radius as f32],
+                        )
+                        .with_colors([col]),
+                    ),
+                    Shape::Capsule { radius, length } => r.log_static(
+                        vp.as_str(),
+                        // Rerun's capsule runs from the origin along +z; the URDF's is centred.
+                        &rerun::Capsules3D::from_lengths_and_radii(
+                            [*length as f32],
+                            [*radius as f32],
+                        )
+                        .with_translations([[0.0, 0.0, -0.5 * *length as f32]])
+                        .with_colors([col]),
+                    ),
+                    Shape::Sphere(radius) => r.log_static(
+                        vp.as_str(),
+                        &rerun::Ellipsoids3D::from_radii([*radius as f32]).with_colors([col]),
+                    ),
+                    Shape::Mesh { path: file, .. } => {
+                        let asset = rerun::Asset3D::from_file_path(file).map_err(|e| {
+                            TelemetryError::Mesh {
+                                link: link.name.clone(),
+                                path: file.clone(),
+                                message: e.to_string(),
+                            }
+                        })?;
+                        r.log_static(vp.as_str(), &asset.with_albedo_factor(col.0))
+                    }
+                }
+                .map_err(log_err)?;
+                let scale = match &v.shape {
+                    Shape::Mesh { scale, .. } => f32s(*scale),
+                    _ => [1.0; 3],
+                };
+                let t = v.pose.translation.vector;
+                r.log_static(
+                    vp.as_str(),
+                    &rerun::Transform3D::from_translation_rotation_scale(
+                        f32s([t.x, t.y, t.z]),
+                        quat(&v.pose),
+                        scale,
+                    ),
+                )
+                .map_err(log_err)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn at(&self, t: f64) {
+        self.rec.set_duration_secs(TIMELINE, t);
+    }
+
+    fn scalar(&self, path: &str, v: f64) -> Result<(), TelemetryError> {
+        self.rec
+            .log(path, &rerun::Scalars::new([v]))
+            .map_err(log_err)
+    }
+
+    fn angles(&self, kind: &str, q: &[f64; 3]) -> Result<(), TelemetryError> {
+        for (i, v) in q.iter().enumerate() {
+            self.scalar(&format!("angles/{kind}/q{}", i + 1), v.to_degrees())?;
+        }
+        Ok(())
+    }
+
+    /// Log an event at loop time `t`.
+    pub fn event(&self, t: f64, text: &str) -> Result<(), TelemetryError> {
+        self.at(t);
+        self.rec
+            .log("events", &rerun::TextLog::new(text))
+            .map_err(log_err)
+    }
+
+    /// The twin at loop time `t`: link and object poses, contacts, joint angles, forces, grasp.
+    pub fn twin(&self, t: f64, twin: &Twin) -> Result<(), TelemetryError> {
+        self.at(t);
+        let r = &self.rec;
+        for (l, path) in self.links.iter().enumerate() {
+            r.log(path.as_str(), &transform(&twin.link_pose(l)))
+                .map_err(log_err)?;
+        }
+        r.log("world/object", &transform(&twin.object_pose()))
+            .map_err(log_err)?;
+        let points: Vec<[f32; 3]> = twin.contact_points().into_iter().map(f32s).collect();
+        r.log(
+            "world/contacts",
+            &rerun::Points3D::new(points)
+                .with_radii([0.003])
+                .with_colors([color([1.0, 0.9, 0.1, 1.0])]),
+        )
+        .map_err(log_err)?;
+        for (i, s) in twin.arm_state().iter().enumerate() {
+            self.scalar(&format!("twin/arm_q/q{}", i + 1), s.q.to_degrees())?;
+        }
+        for (name, f) in FINGERS.iter().zip(twin.finger_forces()) {
+            self.scalar(&format!("twin/finger_force/{name}"), f)?;
+        }
+        self.scalar("twin/grasped", twin.grasped() as u8 as f64)
+    }
+
+    /// The HEVC stream's codec, logged once before the first encoded frame.
+    fn video_codec(&self) -> Result<(), TelemetryError> {
+        self.rec
+            .log_static(
+                "video/rendered",
+                &rerun::VideoStream::new(rerun::components::VideoCodec::H265),
+            )
+            .map_err(log_err)
+    }
+}
+
+/// Says when a sample is due at a fixed rate of loop time.
+struct Every {
+    period: f64,
+    next: f64,
+}
+
+impl Every {
+    fn new(rate_hz: f64) -> Self {
+        Every {
+            period: 1.0 / rate_hz,
+            next: 0.0,
+        }
+    }
+
+    /// Whether a sample is due at `t`; a loop that fell behind resumes from `t`.
+    fn due(&mut self, t: f64) -> bool {
+        if t + 1e-9 < self.next {
+            return false;
+        }
+        self.next += self.period;
+        if self.next <= t {
+            self.next = t + self.period;
+        }
+        true
+    }
+}
+
+/// The remote site's side of the log: the twin at the sample rate and every encoded frame.
+pub struct RemoteProbe {
+    tel: Telemetry,
+    every: Every,
+    frame: Option<u32>,
+    codec_logged: bool,
+    stage_times: usize,
+}
+
+impl RemoteProbe {
+    /// A probe logging to `tel`.
+    pub fn new(tel: &Telemetry) -> Self {
+        RemoteProbe {
+            tel: tel.clone(),
+            every: Every::new(tel.config.rate_hz),
+            frame: None,
+            codec_logged: false,
+            stage_times: 0,
+        }
+    }
+
+    /// Log what is new at the remote site at loop time `t` (call after each step).
+    pub fn record<T: Transport>(
+        &mut self,
+        t: f64,
+        site: &RemoteSite<T>,
+    ) -> Result<(), TelemetryError> {
+        if self.every.due(t) {
+            self.tel.twin(t, site.twin())?;
+        }
+        let s = site.stats();
+        if s.render_ms.len() > self.stage_times {
+            self.tel.at(t);
+            for (r, e) in s.render_ms[self.stage_times..]
+                .iter()
+                .zip(&s.encode_ms[self.stage_times..])
+            {
+                self.tel.scalar("latency/render_ms", *r)?;
+                self.tel.scalar("latency/encode_ms", *e)?;
+            }
+            self.stage_times = s.render_ms.len();
+        }
+        let Some(f) = site.last_encoded().filter(|_| self.tel.config.frames) else {
+            return Ok(());
+        };
+        if self.frame == Some(f.frame_id) {
+            return Ok(());
+        }
+        // The viewer's decoder starts at a keyframe.
+        if !self.codec_logged && !f.keyframe {
+            return Ok(());
+        }
+        if !self.codec_logged {
+            self.tel.video_codec()?;
+            self.codec_logged = true;
+        }
+        self.frame = Some(f.frame_id);
+        self.tel.at(f.t);
+        self.tel
+            .rec
+            .log(
+                "video/rendered",
+                &rerun::VideoStream::update_fields()
+                    .with_sample(f.data.clone())
+                    .with_is_keyframe(f.keyframe),
+            )
+            .map_err(log_err)
+    }
+}
+
+/// The operator site's side of the log: the hand, the predictions, the displayed frames, the
+/// vibration and the latencies.
+pub struct OperatorProbe {
+    tel: Telemetry,
+    every: Every,
+    controls: u64,
+    shown: u64,
+    rtt: usize,
+}
+
+impl OperatorProbe {
+    /// A probe logging to `tel`.
+    pub fn new(tel: &Telemetry) -> Self {
+        OperatorProbe {
+            tel: tel.clone(),
+            every: Every::new(tel.config.rate_hz),
+            controls: 0,
+            shown: 0,
+            rtt: 0,
+        }
+    }
+
+    /// Log what is new at the operator site at loop time `t` (call after each step), with the
+    /// hand as read and the VR frame made from the newest displayed frame, if one was.
+    pub fn record<T: Transport>(
+        &mut self,
+        t: f64,
+        site: &OperatorSite<T>,
+        hand: Option<&DeviceState>,
+        vr_jpeg: Option<&[u8]>,
+    ) -> Result<(), TelemetryError> {
+        let tel = &self.tel;
+        if self.every.due(t) {
+            tel.at(t);
+            if let Some(h) = hand {
+                tel.angles("true", &h.joints)?;
+            }
+            let f = site.vibration_force(t);
+            tel.scalar(
+                "haptics/vibration_n",
+                (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt(),
+            )?;
+        }
+        let s = site.stats();
+        if s.controls != self.controls {
+            self.controls = s.controls;
+            if let Some(c) = site.last_control() {
+                tel.at(c.operator_t);
+                tel.angles("predicted", &c.joints)?;
+                if let Some(h) = s.horizon_ms.last() {
+                    tel.scalar("latency/horizon_ms", *h)?;
+                }
+            }
+        }
+        if s.rtt_ms.len() > self.rtt {
+            tel.at(t);
+            for r in &s.rtt_ms[self.rtt..] {
+                tel.scalar("latency/rtt_ms", *r)?;
+            }
+            self.rtt = s.rtt_ms.len();
+        }
+        if s.shown == self.shown {
+            return Ok(());
+        }
+        self.shown = s.shown;
+        let Some(d) = site.latest() else {
+            return Ok(());
+        };
+        tel.at(d.shown_at);
+        if let Some(st) = &d.state {
+            tel.angles("displayed", &tel.mapping.hand_for(&st.arm_q))?;
+        }
+        if let Some(g) = d.glass_to_glass_s {
+            tel.scalar("latency/glass_to_glass_ms", g * 1e3)?;
+        }
+        if d.image.is_some() {
+            if let Some(ms) = s.decode_ms.last() {
+                tel.scalar("latency/decode_ms", *ms)?;
+            }
+        }
+        if !tel.config.frames {
+            return Ok(());
+        }
+        if let Some(img) = &d.image {
+            let jpeg = crate::vr::encode_jpeg(img, tel.config.jpeg_quality)
+                .map_err(|e| TelemetryError::Frame(e.to_string()))?;
+            tel.rec
+                .log(
+                    "video/decoded",
+                    &rerun::EncodedImage::from_file_contents(jpeg)
+                        .with_media_type(rerun::MediaType::jpeg()),
+                )
+                .map_err(log_err)?;
+        }
+        if let Some(j) = vr_jpeg {
+            tel.rec
+                .log(
+                    "vr/view",
+                    &rerun::EncodedImage::from_file_contents(j.to_vec())
+                        .with_media_type(rerun::MediaType::jpeg()),
+                )
+                .map_err(log_err)?;
+        }
+        Ok(())
+    }
+}
+
+impl Telemetry {
+    /// Flush everything to the file or the viewer (also done when the last handle is dropped).
+    pub fn finish(&self) -> Result<(), TelemetryError> {
+        self.rec.flush_blocking().map_err(log_err)
+    }
+}
+
+/// A recording file's name for a trial.
+pub fn trial_file(dir: &Path, filter: &str, latency_ms: f64, seed: u64) -> PathBuf {
+    dir.join(format!("trial_{filter}_{latency_ms}ms_seed{seed}.rrd"))
+}

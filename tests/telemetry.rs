@@ -1,0 +1,321 @@
+//! Rerun telemetry read back with the Rerun SDK for Python of the crate's version
+//! (`scripts/setup_rerun_sdk.sh` puts it in `target/rerun-sdk`): `rerun rrd verify` accepts the
+//! files, and every entity is there with the number of rows the loop logged.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use serde_json::Value;
+
+fn sdk() -> PathBuf {
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/rerun-sdk/bin");
+    assert!(
+        venv.join("python").exists(),
+        "the Rerun SDK for Python is not installed: run `bash scripts/setup_rerun_sdk.sh` \
+         (scripts/test.sh does)"
+    );
+    venv
+}
+
+fn rerun_cli() -> Command {
+    let mut c = Command::new(sdk().join("rerun"));
+    c.env("RERUN_ANALYTICS", "disabled");
+    c
+}
+
+fn verify(rrd: &Path) {
+    let out = rerun_cli()
+        .args(["rrd", "verify"])
+        .arg(rrd)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "rerun rrd verify {}: {}{}",
+        rrd.display(),
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Entity path (without the leading slash) → its summary (rows, static_rows, fields).
+fn summary(rrd: &Path) -> BTreeMap<String, Value> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/rrd_summary.py");
+    let out = Command::new(sdk().join("python"))
+        .env("RERUN_ANALYTICS", "disabled")
+        .arg(script)
+        .arg(rrd)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "reading {} back: {}",
+        rrd.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["rerun"], "0.36.3", "the SDK must be the crate's version");
+    assert_eq!(v["recordings"], 1);
+    v["entities"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.trim_start_matches('/').to_string(), v.clone()))
+        .collect()
+}
+
+fn rows(s: &BTreeMap<String, Value>, entity: &str) -> u64 {
+    s.get(entity)
+        .unwrap_or_else(|| panic!("no entity {entity} in {:?}", s.keys().collect::<Vec<_>>()))
+        ["rows"]
+        .as_u64()
+        .unwrap()
+}
+
+fn static_rows(s: &BTreeMap<String, Value>, entity: &str) -> u64 {
+    s.get(entity)
+        .unwrap_or_else(|| panic!("no entity {entity} in {:?}", s.keys().collect::<Vec<_>>()))
+        ["static_rows"]
+        .as_u64()
+        .unwrap()
+}
+
+fn has_field(s: &BTreeMap<String, Value>, entity: &str, field: &str) -> bool {
+    s[entity]["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f.as_str().unwrap().contains(field))
+}
+
+#[test]
+fn a_full_trial_logs_every_entity_with_the_counts_the_loop_made() {
+    use teletwin::trial::{run_trial, TrialConfig, VideoMode};
+    let (scene, model) = common::default_scene();
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("trial.rrd");
+    let cfg = TrialConfig {
+        latency_ms: 200.0,
+        filter: "sg-lkf".into(),
+        video: VideoMode::Full,
+        rrd: Some(rrd.clone()),
+        ..Default::default()
+    };
+    let r = run_trial(&scene, &model, &cfg).unwrap();
+    let done = r.metrics.completion_s.expect("the trial finishes");
+    verify(&rrd);
+    let s = summary(&rrd);
+
+    // The twin, sampled at 100 Hz of loop time until the operator saw the task done.
+    let samples = rows(&s, "twin/grasped");
+    let expected = (done * 100.0).round() as u64;
+    assert!(
+        samples.abs_diff(expected) <= 2,
+        "{samples} twin samples for {done} s at 100 Hz"
+    );
+    for link in &model.links {
+        let e = format!("world/arm/{}", link.name);
+        assert_eq!(rows(&s, &e), samples, "{e}");
+        assert!(has_field(&s, &e, "Transform3D"), "{e}: {:?}", s[&e]);
+        for i in 0..link.visuals.len() {
+            let v = format!("{e}/visual_{i}");
+            assert!(static_rows(&s, &v) >= 1, "{v} has its geometry");
+        }
+    }
+    for e in ["world/object", "world/contacts", "twin/arm_q/q1"] {
+        assert_eq!(rows(&s, e), samples, "{e}");
+    }
+    for e in ["world", "world/table", "world/target", "world/object/box"] {
+        assert!(static_rows(&s, e) >= 1, "{e} is logged once");
+    }
+    // The fingers held the cube for a while, not always: some samples have contact points.
+    let touching = s["world/contacts"]["nonempty_rows"]["Points3D:positions"]
+        .as_u64()
+        .unwrap();
+    assert!(
+        (20..samples / 2).contains(&touching),
+        "{touching} of {samples} samples with contacts"
+    );
+    // One displayed-angle row per displayed frame that carried its state (Table 3's frames).
+    assert_eq!(rows(&s, "angles/displayed/q1"), r.metrics.frames as u64);
+    // Glass-to-glass from the first frame that shows a control applied.
+    let g2g = rows(&s, "latency/glass_to_glass_ms");
+    assert!(g2g <= r.metrics.frames as u64 && g2g + 8 >= r.metrics.frames as u64);
+    // The hand at 100 Hz, the predictions at the 24 Hz control rate.
+    assert!(rows(&s, "angles/true/q3").abs_diff(samples) <= 1);
+    let controls = rows(&s, "angles/predicted/q2");
+    assert!(
+        controls.abs_diff((done * 24.0).round() as u64) <= 2,
+        "{controls} predictions in {done} s"
+    );
+    assert!(rows(&s, "haptics/vibration_n") > 0);
+    // Frames: the HEVC stream as sent, the decoded ones, and the VR view of each decoded one.
+    let sent = rows(&s, "video/rendered");
+    assert!(has_field(&s, "video/rendered", "VideoStream"));
+    assert!(static_rows(&s, "video/rendered") >= 1, "the codec");
+    let decoded = rows(&s, "video/decoded");
+    assert!(
+        sent + 2 >= decoded && decoded > 0,
+        "{sent} sent, {decoded} decoded"
+    );
+    assert_eq!(rows(&s, "vr/view"), decoded);
+    assert_eq!(rows(&s, "latency/decode_ms"), decoded);
+    assert!(rows(&s, "latency/render_ms") >= sent);
+    // Every event the trial reports is in the log.
+    assert_eq!(rows(&s, "events"), r.events.len() as u64);
+}
+
+#[test]
+fn trials_rrd_records_the_first_repeat_of_each_cell() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "trials",
+            "--latency-ms",
+            "0,400",
+            "--filter",
+            "hold",
+            "--repeats",
+            "2",
+            "--rrd",
+        ])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut files: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    assert_eq!(
+        files,
+        ["trial_hold_0ms_seed1.rrd", "trial_hold_400ms_seed1.rrd"]
+    );
+    let s = summary(&dir.path().join(&files[1]));
+    // State mode: poses and angles, no pixels.
+    assert!(rows(&s, "world/object") > 100);
+    assert!(!s.contains_key("video/decoded"));
+    // The printed tables carry the thesis's numbers beside ours.
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("| ↳ thesis | 2850 (dt 0) |"), "{text}");
+    assert!(text.contains("| ↳ thesis | 3351 (dt 501) |"), "{text}");
+}
+
+#[test]
+fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
+    // A headless Rerun server that writes what it receives (`rerun --save`), the viewer's end
+    // of `teletwin run --rerun URL`.
+    let dir = tempfile::tempdir().unwrap();
+    let saved = dir.path().join("received.rrd");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut server = rerun_cli()
+        .args(["--port", &port.to_string(), "--save"])
+        .arg(&saved)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until it listens.
+    let started = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            started.elapsed().as_secs() < 30,
+            "the Rerun server did not start"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "run",
+            "--operator",
+            "scripted",
+            "--latency-ms",
+            "200",
+            "--filter",
+            "sg-lkf",
+            "--duration",
+            "3",
+            "--vr",
+            "127.0.0.1:0",
+            "--rerun",
+            &format!("rerun+http://127.0.0.1:{port}/proxy"),
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("Cardboard view on http://127.0.0.1:"),
+        "{text}"
+    );
+    assert!(
+        text.contains("Rerun: logging to viewer at rerun+http://127.0.0.1:"),
+        "{text}"
+    );
+    // Stop the server; it closes its file.
+    let ok = Command::new("kill")
+        .args(["-INT", &server.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    let status = server.wait().unwrap();
+    let mut err = String::new();
+    if let Some(mut e) = server.stderr.take() {
+        std::io::Read::read_to_string(&mut e, &mut err).unwrap();
+    }
+    assert!(saved.exists(), "the server saved nothing ({status}): {err}");
+    let s = summary(&saved);
+    for e in [
+        "world/arm/base_link",
+        "world/object",
+        "angles/true/q1",
+        "angles/predicted/q1",
+        "angles/displayed/q1",
+        "video/rendered",
+        "video/decoded",
+        "vr/view",
+        "latency/glass_to_glass_ms",
+    ] {
+        assert!(rows(&s, e) > 0, "{e} streamed");
+    }
+    // Three seconds at 24 fps: most frames came through.
+    assert!(rows(&s, "vr/view") >= 40, "{:?}", s["vr/view"]);
+}
+
+#[test]
+fn a_bad_recording_path_is_refused_before_the_session_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let blocker = dir.path().join("file");
+    std::fs::write(&blocker, "not a folder").unwrap();
+    let started = std::time::Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "--duration", "30", "--rrd"])
+        .arg(blocker.join("session.rrd"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("opening the Rerun recording"), "{err}");
+    assert!(err.contains("session.rrd"), "{err}");
+    // Refused at once, not after the 30 s session.
+    assert!(started.elapsed().as_secs() < 20);
+}
