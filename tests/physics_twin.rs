@@ -1,6 +1,8 @@
 //! The physics twin: servo step response, grasping by friction, placing, pushing, the table,
 //! determinism.
 
+mod common;
+
 use std::path::Path;
 
 use teletwin::sim::script::{self, Script};
@@ -280,44 +282,6 @@ fn the_gripper_obeys_a_command_with_the_arm_at_rest() {
     );
 }
 
-/// A binary STL of an axis-aligned box with the given full size, centred on `c`.
-fn box_stl(size: [f64; 3], c: [f64; 3]) -> Vec<u8> {
-    let corner = |i: usize| {
-        [
-            c[0] + if i & 1 == 1 { 0.5 } else { -0.5 } * size[0],
-            c[1] + if i & 2 == 2 { 0.5 } else { -0.5 } * size[1],
-            c[2] + if i & 4 == 4 { 0.5 } else { -0.5 } * size[2],
-        ]
-    };
-    // Twelve triangles over the box's corners (orientation does not matter for a hull).
-    let faces = [
-        [0, 1, 3],
-        [0, 3, 2],
-        [4, 5, 7],
-        [4, 7, 6],
-        [0, 1, 5],
-        [0, 5, 4],
-        [2, 3, 7],
-        [2, 7, 6],
-        [0, 2, 6],
-        [0, 6, 4],
-        [1, 3, 7],
-        [1, 7, 5],
-    ];
-    let mut b = vec![0u8; 80];
-    b.extend_from_slice(&(faces.len() as u32).to_le_bytes());
-    for f in faces {
-        b.extend_from_slice(&[0u8; 12]);
-        for i in f {
-            for v in corner(i) {
-                b.extend_from_slice(&(v as f32).to_le_bytes());
-            }
-        }
-        b.extend_from_slice(&[0u8; 2]);
-    }
-    b
-}
-
 #[test]
 fn mesh_collision_geometry_grasps_like_the_primitive() {
     // The same arm, its fingers' collision boxes given as STL meshes instead.
@@ -326,7 +290,7 @@ fn mesh_collision_geometry_grasps_like_the_primitive() {
     let urdf = std::fs::read_to_string(root.join("robots/arm.urdf")).unwrap();
     std::fs::write(
         dir.path().join("finger.stl"),
-        box_stl([0.05, 0.01, 0.03], [0.0; 3]),
+        common::box_stl([0.05, 0.01, 0.03], [0.0; 3]),
     )
     .unwrap();
     let box_geom = r#"<collision>

@@ -80,3 +80,41 @@ pub fn default_scene() -> (teletwin::sim::Scene, teletwin::sim::Model) {
     let model = teletwin::sim::Model::from_file(&scene.urdf_path()).unwrap();
     (scene, model)
 }
+
+/// A binary STL of an axis-aligned box with the given full size, centred on `c`.
+pub fn box_stl(size: [f64; 3], c: [f64; 3]) -> Vec<u8> {
+    let corner = |i: usize| {
+        [
+            c[0] + if i & 1 == 1 { 0.5 } else { -0.5 } * size[0],
+            c[1] + if i & 2 == 2 { 0.5 } else { -0.5 } * size[1],
+            c[2] + if i & 4 == 4 { 0.5 } else { -0.5 } * size[2],
+        ]
+    };
+    // Twelve triangles over the box's corners (orientation does not matter for a hull).
+    let faces = [
+        [0, 1, 3],
+        [0, 3, 2],
+        [4, 5, 7],
+        [4, 7, 6],
+        [0, 1, 5],
+        [0, 5, 4],
+        [2, 3, 7],
+        [2, 7, 6],
+        [0, 2, 6],
+        [0, 6, 4],
+        [1, 3, 7],
+        [1, 7, 5],
+    ];
+    let mut b = vec![0u8; 80];
+    b.extend_from_slice(&(faces.len() as u32).to_le_bytes());
+    for f in faces {
+        b.extend_from_slice(&[0u8; 12]);
+        for i in f {
+            for v in corner(i) {
+                b.extend_from_slice(&(v as f32).to_le_bytes());
+            }
+        }
+        b.extend_from_slice(&[0u8; 2]);
+    }
+    b
+}
