@@ -284,28 +284,11 @@ fn the_gripper_obeys_a_command_with_the_arm_at_rest() {
 
 #[test]
 fn mesh_collision_geometry_grasps_like_the_primitive() {
-    // The same arm, its fingers' collision boxes given as STL meshes instead.
+    // The same arm, its first finger's collision box given as an STL mesh instead.
     let dir = tempfile::tempdir().unwrap();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let urdf = std::fs::read_to_string(root.join("robots/arm.urdf")).unwrap();
-    std::fs::write(
-        dir.path().join("finger.stl"),
-        common::box_stl([0.05, 0.01, 0.03], [0.0; 3]),
-    )
-    .unwrap();
-    let box_geom = r#"<collision>
-      <origin xyz="0.025 0.005 0"/>
-      <geometry><box size="0.05 0.01 0.03"/></geometry>"#;
-    assert!(urdf.contains(box_geom));
-    let meshed = urdf.replace(
-        box_geom,
-        r#"<collision>
-      <origin xyz="0.025 0.005 0"/>
-      <geometry><mesh filename="finger.stl"/></geometry>"#,
-    );
-    std::fs::write(dir.path().join("arm.urdf"), &meshed).unwrap();
+    let urdf = common::arm_with_finger_mesh(dir.path(), "collision", "");
     let mut s = scene();
-    s.arm.urdf = dir.path().join("arm.urdf");
+    s.arm.urdf = urdf;
     let model = Model::from_file(&s.urdf_path()).unwrap();
     let mut t = Twin::new(&s, &model).unwrap();
     let report = script::run(&mut t, &s, &pick_place(), 1.0);

@@ -67,20 +67,20 @@ fn summary(rrd: &Path) -> BTreeMap<String, Value> {
         .collect()
 }
 
-fn rows(s: &BTreeMap<String, Value>, entity: &str) -> u64 {
+/// A count of `entity`'s summary (`rows` or `static_rows`).
+fn count(s: &BTreeMap<String, Value>, entity: &str, key: &str) -> u64 {
     s.get(entity)
-        .unwrap_or_else(|| panic!("no entity {entity} in {:?}", s.keys().collect::<Vec<_>>()))
-        ["rows"]
+        .unwrap_or_else(|| panic!("no entity {entity} in {:?}", s.keys().collect::<Vec<_>>()))[key]
         .as_u64()
         .unwrap()
 }
 
+fn rows(s: &BTreeMap<String, Value>, entity: &str) -> u64 {
+    count(s, entity, "rows")
+}
+
 fn static_rows(s: &BTreeMap<String, Value>, entity: &str) -> u64 {
-    s.get(entity)
-        .unwrap_or_else(|| panic!("no entity {entity} in {:?}", s.keys().collect::<Vec<_>>()))
-        ["static_rows"]
-        .as_u64()
-        .unwrap()
+    count(s, entity, "static_rows")
 }
 
 fn has_field(s: &BTreeMap<String, Value>, entity: &str, field: &str) -> bool {
@@ -323,29 +323,11 @@ fn a_bad_recording_path_is_refused_before_the_session_starts() {
 
 #[test]
 fn mesh_visuals_are_logged_as_assets_with_their_scale() {
-    // The default arm with its left finger's visual given as an STL mesh, scaled.
+    // The default arm with its first finger's visual given as an STL mesh, scaled.
     let dir = tempfile::tempdir().unwrap();
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let urdf = std::fs::read_to_string(root.join("robots/arm.urdf")).unwrap();
-    std::fs::write(
-        dir.path().join("finger.stl"),
-        common::box_stl([0.05, 0.01, 0.03], [0.0; 3]),
-    )
-    .unwrap();
-    let visual = r#"<visual>
-      <origin xyz="0.025 0.005 0"/>
-      <geometry><box size="0.05 0.01 0.03"/></geometry>"#;
-    assert!(urdf.contains(visual));
-    let meshed = urdf.replacen(
-        visual,
-        r#"<visual>
-      <origin xyz="0.025 0.005 0"/>
-      <geometry><mesh filename="finger.stl" scale="2 1 1"/></geometry>"#,
-        1,
-    );
-    std::fs::write(dir.path().join("arm.urdf"), &meshed).unwrap();
+    let urdf = common::arm_with_finger_mesh(dir.path(), "visual", " scale=\"2 1 1\"");
     let (mut scene, _) = common::default_scene();
-    scene.arm.urdf = dir.path().join("arm.urdf");
+    scene.arm.urdf = urdf;
     let model = teletwin::sim::Model::from_file(&scene.urdf_path()).unwrap();
     let meshed_link = model
         .links

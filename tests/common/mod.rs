@@ -118,3 +118,31 @@ pub fn box_stl(size: [f64; 3], c: [f64; 3]) -> Vec<u8> {
     }
     b
 }
+
+/// Write into `dir` the default arm with the first finger's `element` (`visual` or `collision`)
+/// box given as an STL mesh of the same box (`mesh_attrs` added to the `<mesh>` tag, e.g. a
+/// scale), and the mesh; returns the URDF's path.
+pub fn arm_with_finger_mesh(
+    dir: &std::path::Path,
+    element: &str,
+    mesh_attrs: &str,
+) -> std::path::PathBuf {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let urdf = std::fs::read_to_string(root.join("robots/arm.urdf")).unwrap();
+    std::fs::write(
+        dir.join("finger.stl"),
+        box_stl([0.05, 0.01, 0.03], [0.0; 3]),
+    )
+    .unwrap();
+    let head = format!("<{element}>\n      <origin xyz=\"0.025 0.005 0\"/>\n      ");
+    let boxed = format!("{head}<geometry><box size=\"0.05 0.01 0.03\"/></geometry>");
+    assert!(urdf.contains(&boxed), "the arm's finger {element} box");
+    let meshed = urdf.replacen(
+        &boxed,
+        &format!("{head}<geometry><mesh filename=\"finger.stl\"{mesh_attrs}/></geometry>"),
+        1,
+    );
+    let path = dir.join("arm.urdf");
+    std::fs::write(&path, meshed).unwrap();
+    path
+}
