@@ -1087,7 +1087,13 @@ fn stream(a: StreamArgs) -> Result<()> {
     )?;
     println!("{r}\n{o}");
     if let Some(t) = &telemetry {
-        t.finish()?;
+        // A file that cannot be completed is an error; a viewer that went away during the
+        // session is told about, and the session's results stand.
+        match (t.finish(), t.sink()) {
+            (Err(e), teletwin::telemetry::Sink::File(_)) => return Err(e.into()),
+            (Err(e), _) => eprintln!("warning: {e}"),
+            (Ok(()), _) => {}
+        }
         match t.sink() {
             teletwin::telemetry::Sink::File(p) => {
                 println!(

@@ -93,7 +93,7 @@ impl std::fmt::Display for Sink {
         match self {
             Sink::File(p) => write!(f, "{}", p.display()),
             Sink::Viewer(Some(u)) => write!(f, "viewer at {u}"),
-            Sink::Viewer(None) => write!(f, "viewer at rerun+http://127.0.0.1:9876/proxy"),
+            Sink::Viewer(None) => write!(f, "viewer at {DEFAULT_VIEWER}"),
         }
     }
 }
@@ -129,6 +129,9 @@ pub struct Telemetry {
     mapping: Arc<Mapping>,
     sink: Sink,
 }
+
+/// A Rerun viewer's default address on this machine.
+pub const DEFAULT_VIEWER: &str = "rerun+http://127.0.0.1:9876/proxy";
 
 /// The timeline everything is logged on: loop time, seconds.
 pub const TIMELINE: &str = "time";
@@ -201,8 +204,14 @@ impl Telemetry {
                 }
                 builder.save(p).map_err(open_err)?
             }
-            Sink::Viewer(None) => builder.connect_grpc().map_err(open_err)?,
-            Sink::Viewer(Some(url)) => builder.connect_grpc_opts(url.clone()).map_err(open_err)?,
+            Sink::Viewer(url) => {
+                let url = url.clone().unwrap_or_else(|| DEFAULT_VIEWER.to_string());
+                viewer_listening(&url).map_err(|message| TelemetryError::Open {
+                    target: sink.to_string(),
+                    message,
+                })?;
+                builder.connect_grpc_opts(url).map_err(open_err)?
+            }
         };
         let t = Telemetry {
             rec,
@@ -592,14 +601,91 @@ impl OperatorProbe {
     }
 }
 
+/// How long [`Telemetry::finish`] waits for a viewer to take what is still queued.
+pub const FLUSH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
+
 impl Telemetry {
-    /// Flush everything to the file or the viewer (also done when the last handle is dropped).
+    /// Flush everything to the file or the viewer. A viewer that does not take it within
+    /// [`FLUSH_TIMEOUT`] (gone, or stalled) is disconnected and the rest dropped, with an error
+    /// that says so, rather than holding the session open.
     pub fn finish(&self) -> Result<(), TelemetryError> {
-        self.rec.flush_blocking().map_err(log_err)
+        match self.rec.flush_with_timeout(FLUSH_TIMEOUT) {
+            Ok(()) => Ok(()),
+            Err(e) => {
+                self.rec.disconnect();
+                Err(TelemetryError::Log(format!(
+                    "the end of the recording did not reach the {} (waited up to {} s: {e}); \
+                     the rest is dropped",
+                    self.sink,
+                    FLUSH_TIMEOUT.as_secs()
+                )))
+            }
+        }
     }
+}
+
+/// The `host:port` of a Rerun gRPC URL (`rerun+http://127.0.0.1:9876/proxy`).
+fn grpc_authority(url: &str) -> Option<&str> {
+    let rest = url.split_once("://")?.1;
+    let authority = rest.split('/').next()?;
+    (!authority.is_empty()).then_some(authority)
+}
+
+/// Whether something listens at the viewer's address (checked before a session starts, so that
+/// a viewer that is not running is a clear error, not a session logging into the void).
+fn viewer_listening(url: &str) -> Result<(), String> {
+    use std::net::ToSocketAddrs;
+    let Some(authority) = grpc_authority(url) else {
+        return Err(format!(
+            "`{url}` is not a Rerun gRPC URL (rerun+http://HOST:PORT/proxy)"
+        ));
+    };
+    let addrs: Vec<_> = authority
+        .to_socket_addrs()
+        .map_err(|e| format!("`{authority}`: {e}"))?
+        .collect();
+    for a in &addrs {
+        if std::net::TcpStream::connect_timeout(a, std::time::Duration::from_secs(2)).is_ok() {
+            return Ok(());
+        }
+    }
+    Err(format!(
+        "no Rerun viewer is listening at {authority}: start one with `rerun`, or save the \
+         session with --rrd FILE"
+    ))
 }
 
 /// A recording file's name for a trial.
 pub fn trial_file(dir: &Path, filter: &str, latency_ms: f64, seed: u64) -> PathBuf {
     dir.join(format!("trial_{filter}_{latency_ms}ms_seed{seed}.rrd"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn viewer_urls_give_their_address() {
+        assert_eq!(grpc_authority(DEFAULT_VIEWER), Some("127.0.0.1:9876"));
+        assert_eq!(
+            grpc_authority("rerun+https://example.org:443/proxy"),
+            Some("example.org:443")
+        );
+        assert_eq!(grpc_authority("127.0.0.1:9876"), None);
+        assert!(viewer_listening("nonsense").is_err());
+    }
+
+    #[test]
+    fn a_viewer_that_is_not_running_is_a_clear_error() {
+        // A port nothing listens on: bind one, note it, close it.
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .map(|a| a.port())
+            .unwrap();
+        let e = viewer_listening(&format!("rerun+http://127.0.0.1:{port}/proxy")).unwrap_err();
+        assert!(e.contains("no Rerun viewer is listening"), "{e}");
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let url = format!("rerun+http://{}/proxy", l.local_addr().unwrap());
+        assert_eq!(viewer_listening(&url), Ok(()));
+    }
 }

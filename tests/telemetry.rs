@@ -20,10 +20,34 @@ fn sdk() -> PathBuf {
     venv
 }
 
+/// The Rerun CLI itself (not the Python shim in the venv's bin/, which runs it as a child: a
+/// signal to the shim would leave the server running).
 fn rerun_cli() -> Command {
-    let mut c = Command::new(sdk().join("rerun"));
+    let out = Command::new(sdk().join("python"))
+        .args([
+            "-c",
+            "import os, rerun_cli; print(os.path.join(os.path.dirname(rerun_cli.__file__), 'rerun'))",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut c = Command::new(String::from_utf8(out.stdout).unwrap().trim());
     c.env("RERUN_ANALYTICS", "disabled");
     c
+}
+
+/// A server process, killed when the test ends, however it ends.
+struct Server(std::process::Child);
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        self.0.kill().ok();
+        self.0.wait().ok();
+    }
 }
 
 fn verify(rrd: &Path) {
@@ -210,20 +234,11 @@ fn trials_rrd_records_the_first_repeat_of_each_cell() {
     assert!(text.contains("| ↳ thesis | 3351 (dt 501) |"), "{text}");
 }
 
-#[test]
-fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
-    // A headless Rerun server that writes what it receives (`rerun --save`), the viewer's end
-    // of `teletwin run --rerun URL`.
-    let dir = tempfile::tempdir().unwrap();
-    let saved = dir.path().join("received.rrd");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let mut server = rerun_cli()
+/// A headless Rerun server on loopback that writes what it receives to `saved`, once it listens.
+fn rerun_server(port: u16, saved: &Path) -> Server {
+    let server = rerun_cli()
         .args(["--bind", "127.0.0.1", "--port", &port.to_string(), "--save"])
-        .arg(&saved)
+        .arg(saved)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -237,6 +252,25 @@ fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
         );
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
+    Server(server)
+}
+
+fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
+    // A headless Rerun server that writes what it receives (`rerun --save`), the viewer's end
+    // of `teletwin run --rerun URL`.
+    let dir = tempfile::tempdir().unwrap();
+    let saved = dir.path().join("received.rrd");
+    let port = free_tcp_port();
+    let mut server = rerun_server(port, &saved);
     let out = Command::new(env!("CARGO_BIN_EXE_teletwin"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .args([
@@ -272,13 +306,13 @@ fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
     );
     // Stop the server; it closes its file.
     let ok = Command::new("kill")
-        .args(["-INT", &server.id().to_string()])
+        .args(["-INT", &server.0.id().to_string()])
         .status()
         .unwrap();
     assert!(ok.success());
-    let status = server.wait().unwrap();
+    let status = server.0.wait().unwrap();
     let mut err = String::new();
-    if let Some(mut e) = server.stderr.take() {
+    if let Some(mut e) = server.0.stderr.take() {
         std::io::Read::read_to_string(&mut e, &mut err).unwrap();
     }
     assert!(saved.exists(), "the server saved nothing ({status}): {err}");
@@ -364,4 +398,52 @@ fn mesh_visuals_are_logged_as_assets_with_their_scale() {
             || has_field(&s, "world/arm/forearm/visual_0", "Cylinders3D")
     );
     assert_eq!(rows(&s, "world/object"), 1);
+}
+
+#[test]
+fn a_session_outlives_a_viewer_that_goes_away_and_refuses_one_that_is_not_there() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_tcp_port();
+    let server = rerun_server(port, &dir.path().join("r.rrd"));
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let session = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "run",
+            "--duration",
+            "4",
+            "--latency-ms",
+            "200",
+            "--rerun",
+            &url,
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    drop(server);
+    let out = session.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("operator:"));
+    // What could not be delivered is reported, not fatal.
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !err.contains("warning:") || err.contains("did not reach the viewer"),
+        "{err}"
+    );
+    // Now nothing listens there: refused before the session starts.
+    let out = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "--duration", "30", "--rerun", &url])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no Rerun viewer is listening"), "{err}");
 }
