@@ -448,7 +448,10 @@ impl Default for OperatorConfig {
 pub enum HorizonSource {
     /// [`OperatorConfig::horizon_s`], fixed (the thesis: the configured latency in frames).
     #[default]
-    #[value(name = "latency")]
+    #[value(
+        name = "latency",
+        help = "the configured latency in frames (the thesis)"
+    )]
     #[serde(rename = "latency")]
     Configured,
     /// The delay measured from the echoed time stamps: the median glass-to-glass latency of the
@@ -456,7 +459,10 @@ pub enum HorizonSource {
     /// latency (waiting for the remote's frame tick, render, encode, decode) — so it follows the
     /// network's jitter and any change of delay. Until [`MEASURED_MIN`] frames have been
     /// measured the configured horizon is used.
-    #[value(name = "measured")]
+    #[value(
+        name = "measured",
+        help = "the median glass-to-glass delay of the last second, measured"
+    )]
     #[serde(rename = "measured")]
     Measured,
 }
