@@ -4,7 +4,15 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use teletwin::video::wire::{
+
+// The wire format's own source, the very code teletwin's sites run: it depends on nothing else
+// in the crate (only chacha20poly1305 and thiserror), so the fuzzer builds in seconds instead of
+// building the renderer, the codecs and Rerun under coverage instrumentation.
+#[path = "../../src/video/wire.rs"]
+#[allow(dead_code)]
+mod wire;
+
+use wire::{
     fragment_nal_aligned, parse_header, Control, Feedback, Header, Kind, Reassembler, Receiver,
     Sender, StateFrame, MAX_PAYLOAD,
 };

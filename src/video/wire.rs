@@ -23,7 +23,8 @@
 //! A receiver checks, in this order: length, magic, version, kind, fragment fields, then the tag,
 //! then the sequence against a 64-entry replay window; a datagram failing any check is dropped and
 //! counted by reason ([`Receiver::rejected`]), and its payload is never parsed. Parsing never
-//! panics on any input (property-tested).
+//! panics on any input (property-tested, and fuzzed: `fuzz/` compiles this file on its own, so
+//! it must use nothing from the rest of the crate).
 
 use chacha20poly1305::aead::{AeadInPlace, KeyInit};
 use chacha20poly1305::{ChaCha20Poly1305, Key, Nonce, Tag};
