@@ -1044,22 +1044,23 @@ fn stream(a: StreamArgs) -> Result<()> {
         (None, Some(p)) => Some(teletwin::telemetry::Sink::File(p.clone())),
         (None, None) => None,
     };
-    let telemetry = match &sink {
-        Some(sink) => Some(teletwin::telemetry::Telemetry::open(
-            sink,
-            &format!(
-                "{} {} ms {}",
-                a.side.operator, a.side.latency_ms, a.side.filter
-            ),
-            &scene,
-            &model,
-            teletwin::telemetry::TelemetryConfig {
-                rate_hz: a.rerun_rate_hz,
-                ..Default::default()
-            },
-        )?),
-        None => None,
-    };
+    let telemetry = sink
+        .map(|sink| {
+            teletwin::telemetry::Telemetry::open(
+                &sink,
+                &format!(
+                    "{} {} ms {}",
+                    a.side.operator, a.side.latency_ms, a.side.filter
+                ),
+                &scene,
+                &model,
+                teletwin::telemetry::TelemetryConfig {
+                    rate_hz: a.rerun_rate_hz,
+                    ..Default::default()
+                },
+            )
+        })
+        .transpose()?;
     run::stop_on_ctrl_c()?;
     println!(
         "both sites in one process, {} ms round trip emulated (jitter {} ms, loss {}), for {} s",

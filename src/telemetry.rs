@@ -229,43 +229,36 @@ impl Telemetry {
         &self.sink
     }
 
-    /// Its settings.
-    pub fn config(&self) -> &TelemetryConfig {
-        &self.config
-    }
-
     fn log_static_scene(&self, scene: &Scene, model: &Model) -> Result<(), TelemetryError> {
         let r = &self.rec;
         r.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
             .map_err(log_err)?;
-        let tb = &scene.table;
-        r.log_static(
+        let fixed_box = |path: &str, centre: [f64; 3], size: [f64; 3], rgba: [f64; 4]| {
+            r.log_static(
+                path,
+                &rerun::Boxes3D::from_centers_and_sizes([f32s(centre)], [f32s(size)])
+                    .with_colors([color(rgba)]),
+            )
+            .map_err(log_err)
+        };
+        let (tb, tg) = (&scene.table, &scene.target);
+        fixed_box(
             "world/table",
-            &rerun::Boxes3D::from_centers_and_sizes(
-                [f32s([
-                    tb.centre_xy_m[0],
-                    tb.centre_xy_m[1],
-                    tb.top_z_m - 0.5 * tb.size_m[2],
-                ])],
-                [f32s(tb.size_m)],
-            )
-            .with_colors([color([0.55, 0.42, 0.3, 1.0])]),
-        )
-        .map_err(log_err)?;
-        let tg = &scene.target;
-        r.log_static(
+            [
+                tb.centre_xy_m[0],
+                tb.centre_xy_m[1],
+                tb.top_z_m - 0.5 * tb.size_m[2],
+            ],
+            tb.size_m,
+            [0.55, 0.42, 0.3, 1.0],
+        )?;
+        // The target: a thin slab on the table top.
+        fixed_box(
             "world/target",
-            &rerun::Boxes3D::from_centers_and_sizes(
-                [f32s([
-                    tg.centre_xy_m[0],
-                    tg.centre_xy_m[1],
-                    tb.top_z_m + 0.0005,
-                ])],
-                [f32s([tg.size_xy_m[0], tg.size_xy_m[1], 0.001])],
-            )
-            .with_colors([color([0.2, 0.75, 0.3, 1.0])]),
-        )
-        .map_err(log_err)?;
+            [tg.centre_xy_m[0], tg.centre_xy_m[1], tb.top_z_m + 0.0005],
+            [tg.size_xy_m[0], tg.size_xy_m[1], 0.001],
+            [0.2, 0.75, 0.3, 1.0],
+        )?;
         r.log_static(
             "world/object/box",
             &rerun::Boxes3D::from_sizes([f32s(scene.object.size_m)])

@@ -20,22 +20,29 @@ fn sdk() -> PathBuf {
     venv
 }
 
+/// The SDK's Python, analytics off.
+fn python() -> Command {
+    let mut c = Command::new(sdk().join("python"));
+    c.env("RERUN_ANALYTICS", "disabled");
+    c
+}
+
 /// The Rerun CLI itself (not the Python shim in the venv's bin/, which runs it as a child: a
-/// signal to the shim would leave the server running).
+/// signal to the shim would leave the server running); its path is asked of Python once.
 fn rerun_cli() -> Command {
-    let out = Command::new(sdk().join("python"))
-        .args([
-            "-c",
-            "import os, rerun_cli; print(os.path.join(os.path.dirname(rerun_cli.__file__), 'rerun'))",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let mut c = Command::new(String::from_utf8(out.stdout).unwrap().trim());
+    static CLI: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    let cli = CLI.get_or_init(|| {
+        let out = python()
+            .args([
+                "-c",
+                "import os, rerun_cli; print(os.path.join(os.path.dirname(rerun_cli.__file__), 'rerun'))",
+            ])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        PathBuf::from(String::from_utf8(out.stdout).unwrap().trim())
+    });
+    let mut c = Command::new(cli);
     c.env("RERUN_ANALYTICS", "disabled");
     c
 }
@@ -68,12 +75,7 @@ fn verify(rrd: &Path) {
 /// Entity path (without the leading slash) → its summary (rows, static_rows, fields).
 fn summary(rrd: &Path) -> BTreeMap<String, Value> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/rrd_summary.py");
-    let out = Command::new(sdk().join("python"))
-        .env("RERUN_ANALYTICS", "disabled")
-        .arg(script)
-        .arg(rrd)
-        .output()
-        .unwrap();
+    let out = python().arg(script).arg(rrd).output().unwrap();
     assert!(
         out.status.success(),
         "reading {} back: {}",
@@ -255,21 +257,13 @@ fn rerun_server(port: u16, saved: &Path) -> Server {
     Server(server)
 }
 
-fn free_tcp_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 #[test]
 fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
     // A headless Rerun server that writes what it receives (`rerun --save`), the viewer's end
     // of `teletwin run --rerun URL`.
     let dir = tempfile::tempdir().unwrap();
     let saved = dir.path().join("received.rrd");
-    let port = free_tcp_port();
+    let port = common::free_tcp_port();
     let mut server = rerun_server(port, &saved);
     let out = Command::new(env!("CARGO_BIN_EXE_teletwin"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
@@ -403,7 +397,7 @@ fn mesh_visuals_are_logged_as_assets_with_their_scale() {
 #[test]
 fn a_session_outlives_a_viewer_that_goes_away_and_refuses_one_that_is_not_there() {
     let dir = tempfile::tempdir().unwrap();
-    let port = free_tcp_port();
+    let port = common::free_tcp_port();
     let server = rerun_server(port, &dir.path().join("r.rrd"));
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
     let session = Command::new(env!("CARGO_BIN_EXE_teletwin"))

@@ -2,15 +2,9 @@
 //! shows the rendered twin, the remote applies the operator's control, and the saved stream is
 //! standard HEVC that FFmpeg's own tools read.
 
-use std::process::{Command, Stdio};
+mod common;
 
-fn free_port() -> u16 {
-    std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
+use std::process::{Command, Stdio};
 
 fn number_after(text: &str, before: &str) -> f64 {
     let i = text
@@ -30,7 +24,7 @@ fn remote_and_operator_stream_to_each_other_over_loopback() {
     let key = dir.path().join("session.key");
     let video = dir.path().join("remote.hevc");
     let frame = dir.path().join("last.png");
-    let addr = format!("127.0.0.1:{}", free_port());
+    let addr = format!("127.0.0.1:{}", common::free_udp_port());
     let bin = env!("CARGO_BIN_EXE_teletwin");
     let remote = Command::new(bin)
         .current_dir(env!("CARGO_MANIFEST_DIR"))

@@ -57,20 +57,21 @@ pub fn table2(filter: &str, latency_ms: f64) -> Option<(f64, f64)> {
         .map(|(_, _, m, d)| (*m, *d))
 }
 
-/// Thesis Table 3's SSE over 340 frames, degree².
-pub fn table3(filter: &str, latency_ms: f64) -> Option<f64> {
-    TABLE3
+fn cell(table: &[(&str, f64, f64)], filter: &str, latency_ms: f64) -> Option<f64> {
+    table
         .iter()
         .find(|(f, l, _)| *f == filter && *l == latency_ms)
         .map(|(_, _, v)| *v)
 }
 
+/// Thesis Table 3's SSE over 340 frames, degree².
+pub fn table3(filter: &str, latency_ms: f64) -> Option<f64> {
+    cell(&TABLE3, filter, latency_ms)
+}
+
 /// Thesis Table 4's compute time over 340 frames, ms.
 pub fn table4(filter: &str, latency_ms: f64) -> Option<f64> {
-    TABLE4
-        .iter()
-        .find(|(f, l, _)| *f == filter && *l == latency_ms)
-        .map(|(_, _, v)| *v)
+    cell(&TABLE4, filter, latency_ms)
 }
 
 #[cfg(test)]

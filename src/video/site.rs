@@ -383,12 +383,6 @@ impl<T: Transport> RemoteSite<T> {
         self.stats.frames += 1;
         self.stats.keyframes += au.keyframe as u64;
         self.stats.video_bytes += au.data.len() as u64;
-        self.last_encoded = Some(EncodedFrame {
-            frame_id,
-            t: t_out,
-            data: au.data.clone(),
-            keyframe: au.keyframe,
-        });
         let fragments = fragment_nal_aligned(&au.data);
         let n = fragments.len() as u16;
         for (i, (flags, payload)) in fragments.into_iter().enumerate() {
@@ -401,6 +395,13 @@ impl<T: Transport> RemoteSite<T> {
             vh.state_id = h.state_id;
             self.send(t_out, vh, &payload)?;
         }
+        // Kept (moved, not copied) as the newest frame sent, for whoever logs the stream.
+        self.last_encoded = Some(EncodedFrame {
+            frame_id,
+            t: t_out,
+            data: au.data,
+            keyframe: au.keyframe,
+        });
         Ok(())
     }
 }

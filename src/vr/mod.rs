@@ -141,15 +141,8 @@ impl VrView {
     }
 
     fn remap(&mut self, frame: &Image) -> Result<(), VrError> {
-        let (w, h) = (frame.width, frame.height);
-        if frame.data.len() != w as usize * h as usize * 4 || w == 0 {
-            return Err(VrError::Frame(w, h, frame.data.len()));
-        }
-        let src = Mat::from_slice(&frame.data).map_err(cv("wrapping the frame"))?;
-        let src = src.reshape(4, h as i32).map_err(cv("wrapping the frame"))?;
-        imgproc::cvt_color(&src, &mut self.bgr, imgproc::COLOR_RGBA2BGR, 0)
-            .map_err(cv("RGBA → BGR"))?;
-        self.prepare(w, h)?;
+        to_bgr(frame, &mut self.bgr)?;
+        self.prepare(frame.width, frame.height)?;
         let Some(p) = &self.prepared else {
             return Err(VrError::Config("no tables".into()));
         };
@@ -195,9 +188,7 @@ impl VrView {
     /// Make the VR pair of `frame` and encode it as JPEG.
     pub fn process(&mut self, frame: &Image) -> Result<VrFrame, VrError> {
         self.remap(frame)?;
-        let params = Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, self.quality]);
-        imgcodecs::imencode(".jpg", &self.out, &mut self.jpeg, &params)
-            .map_err(cv("JPEG encoding"))?;
+        jpeg(&self.out, self.quality, &mut self.jpeg)?;
         Ok(VrFrame {
             jpeg: self.jpeg.to_vec(),
             width: self.out.cols() as u32,
@@ -206,20 +197,32 @@ impl VrView {
     }
 }
 
+/// An RGBA frame into `bgr` (OpenCV's channel order), its size checked.
+fn to_bgr(frame: &Image, bgr: &mut Mat) -> Result<(), VrError> {
+    let (w, h) = (frame.width, frame.height);
+    if frame.data.len() != w as usize * h as usize * 4 || w == 0 {
+        return Err(VrError::Frame(w, h, frame.data.len()));
+    }
+    let src = Mat::from_slice(&frame.data).map_err(cv("wrapping the frame"))?;
+    let src = src.reshape(4, h as i32).map_err(cv("wrapping the frame"))?;
+    imgproc::cvt_color(&src, bgr, imgproc::COLOR_RGBA2BGR, 0).map_err(cv("RGBA → BGR"))
+}
+
+/// A BGR image as JPEG at `quality` into `out`.
+fn jpeg(bgr: &Mat, quality: i32, out: &mut Vector<u8>) -> Result<(), VrError> {
+    let params = Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, quality]);
+    imgcodecs::imencode(".jpg", bgr, out, &params)
+        .map(|_| ())
+        .map_err(cv("JPEG encoding"))
+}
+
 /// Encode an RGBA image as JPEG at `quality` (1–100).
 pub fn encode_jpeg(image: &Image, quality: i32) -> Result<Vec<u8>, VrError> {
-    let (w, h) = (image.width, image.height);
-    if image.data.len() != w as usize * h as usize * 4 || w == 0 {
-        return Err(VrError::Frame(w, h, image.data.len()));
-    }
-    let src = Mat::from_slice(&image.data).map_err(cv("wrapping the frame"))?;
-    let src = src.reshape(4, h as i32).map_err(cv("wrapping the frame"))?;
     let mut bgr = Mat::default();
-    imgproc::cvt_color(&src, &mut bgr, imgproc::COLOR_RGBA2BGR, 0).map_err(cv("RGBA → BGR"))?;
-    let params = Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, quality.clamp(1, 100)]);
-    let mut jpeg = Vector::<u8>::new();
-    imgcodecs::imencode(".jpg", &bgr, &mut jpeg, &params).map_err(cv("JPEG encoding"))?;
-    Ok(jpeg.to_vec())
+    to_bgr(image, &mut bgr)?;
+    let mut out = Vector::<u8>::new();
+    jpeg(&bgr, quality.clamp(1, 100), &mut out)?;
+    Ok(out.to_vec())
 }
 
 /// What `teletwin bench vr` measured.
