@@ -105,7 +105,7 @@ fn remote_and_operator_stream_to_each_other_over_loopback() {
     let p = String::from_utf8_lossy(&probe.stdout);
     let fields: Vec<&str> = p.trim().split(',').collect();
     assert_eq!(&fields[..3], ["hevc", "640", "480"], "{p}");
-    let sent = number_after(&remote_out, "s, ");
+    let sent = number_after(&remote_out, "), ");
     let read: f64 = fields[3].parse().unwrap();
     assert_eq!(read, sent, "ffprobe read {read} frames of {sent}");
 }
@@ -141,11 +141,43 @@ fn an_operator_with_another_key_is_told_so_and_the_remote_counts_it() {
     let remote = remote.wait_with_output().unwrap();
     let out = String::from_utf8_lossy(&remote.stdout).to_string();
     assert!(remote.status.success(), "{out}");
-    // Every datagram the operator sent failed authentication, counted by reason and source, and
-    // the remote never took the operator as its peer.
-    assert!(number_after(&out, "controls applied, ") > 50.0, "{out}");
+    // Every hello the operator sent (one each 250 ms for 5 s) failed authentication, counted by
+    // reason and source; the remote answered none and never took the operator as its peer.
+    assert!(number_after(&out, "controls applied, ") >= 15.0, "{out}");
     assert!(out.contains("by reason: auth "), "{out}");
     assert!(out.contains(" 0 controls applied"), "{out}");
+    assert!(
+        out.contains("sessions established 0 (hellos answered 0)"),
+        "{out}"
+    );
+}
+
+#[test]
+fn an_operator_whose_remote_is_not_running_is_told_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = dir.path().join("k");
+    std::fs::write(&key, format!("{}\n", "cd".repeat(32))).unwrap();
+    let addr = format!("127.0.0.1:{}", common::free_udp_port());
+    let op = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "operator",
+            "--connect",
+            &addr,
+            "--duration",
+            "7",
+            "--state-only",
+        ])
+        .arg("--key-file")
+        .arg(&key)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&op.stderr).to_string();
+    assert!(!op.status.success());
+    assert!(
+        err.contains("nothing listens at the remote's address"),
+        "{err}"
+    );
 }
 
 #[test]

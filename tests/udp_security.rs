@@ -1,13 +1,14 @@
-//! The UDP session against unauthenticated traffic, with real sockets on loopback: the remote
-//! site learns and follows its peer only from datagrams that authenticate, the operator takes
-//! datagrams only from the address it connected to, and what either rejects is counted by reason
-//! and by source.
+//! The UDP session against unauthenticated traffic, with real sockets on loopback: the sites shake
+//! hands before anything flows, the remote site learns and follows its peer only from datagrams
+//! that authenticate under the session's key, the operator takes datagrams only from the address
+//! it connected to, and what either rejects is counted by reason and by source.
 
 use std::net::UdpSocket;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use teletwin::haptics::DeviceState;
+use teletwin::net::handshake::{Keying, Link, Opened, Role};
 use teletwin::net::transport::{Transport, UdpTransport};
 use teletwin::net::wire::{Control, Header, Kind, Sender};
 use teletwin::session::{OperatorSite, OperatorSiteConfig, RemoteSite, RemoteSiteConfig};
@@ -17,6 +18,7 @@ mod common;
 use common::default_scene as scene;
 
 const KEY: [u8; 32] = [7; 32];
+const PSK: Keying = Keying::PreShared(KEY);
 
 fn hand(scene: &Scene, t: f64) -> DeviceState {
     let mut q = scene.mapping.hand_for(&scene.arm.home_rad);
@@ -49,18 +51,26 @@ fn session(
     ticks: u64,
     around: impl FnOnce(&str, &mut dyn FnMut()),
 ) -> (RemoteSite<UdpTransport>, OperatorSite<UdpTransport>) {
+    session_keyed(&PSK, ticks, around)
+}
+
+fn session_keyed(
+    operator_key: &Keying,
+    ticks: u64,
+    around: impl FnOnce(&str, &mut dyn FnMut()),
+) -> (RemoteSite<UdpTransport>, OperatorSite<UdpTransport>) {
     let (scene, model) = scene();
     let (rc, oc) = state_mode();
     let listen = UdpTransport::listen("127.0.0.1:0").unwrap();
     let addr = listen.local_addr().unwrap().to_string();
-    let mut remote = RemoteSite::new(&scene, &model, &rc, listen, &KEY).unwrap();
+    let mut remote = RemoteSite::new(&scene, &model, &rc, listen, &PSK).unwrap();
     let mut op = None;
     around(&addr, &mut || {
         // Let whatever was sent arrive, and the remote see it, before the operator starts.
         std::thread::sleep(std::time::Duration::from_millis(20));
         remote.step(0.0).unwrap();
-        let o =
-            op.insert(OperatorSite::new(&oc, UdpTransport::connect(&addr).unwrap(), &KEY).unwrap());
+        let transport = UdpTransport::connect(&addr).unwrap();
+        let o = op.insert(OperatorSite::new(&oc, transport, operator_key).unwrap());
         for k in 1..=ticks {
             let t = k as f64 * 1e-3;
             o.step(t, Some(&hand(&scene, t))).unwrap();
@@ -172,7 +182,7 @@ fn a_peer_that_moves_is_followed_once_it_authenticates() {
     let (rc, _) = state_mode();
     let listen = UdpTransport::listen("127.0.0.1:0").unwrap();
     let addr = listen.local_addr().unwrap();
-    let mut remote = RemoteSite::new(&scene, &model, &rc, listen, &KEY).unwrap();
+    let mut remote = RemoteSite::new(&scene, &model, &rc, listen, &PSK).unwrap();
     let (a, b, c) = (
         UdpSocket::bind("127.0.0.1:0").unwrap(),
         UdpSocket::bind("127.0.0.1:0").unwrap(),
@@ -181,9 +191,25 @@ fn a_peer_that_moves_is_followed_once_it_authenticates() {
     for s in [&a, &b] {
         s.set_nonblocking(true).unwrap();
     }
-    let mut op = Sender::new(&KEY, 0);
-    let mut forger = Sender::new(&[1; 32], 0);
+    // The operator's end of the session, shaken hands by hand from socket a.
+    let mut op = Link::new(&PSK, Role::Operator).unwrap();
     let mut buf = Vec::new();
+    assert!(op.hello(0.0, &mut buf).unwrap());
+    a.send_to(&buf, addr).unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(5));
+    remote.step(0.0).unwrap();
+    assert!(!remote.established(), "a hello alone establishes nothing");
+    assert_eq!(
+        remote.transport().peer(),
+        None,
+        "nor makes its sender the peer"
+    );
+    std::thread::sleep(std::time::Duration::from_millis(5));
+    let mut b2 = [0u8; 2048];
+    let n = a
+        .recv(&mut b2)
+        .expect("the welcome comes back to the hello's source");
+    assert!(matches!(op.open(0.0, &b2[..n]), Opened::Established));
     let control = |t: f64| Control {
         joints: hand(&scene, t).joints,
         buttons: 0,
@@ -197,39 +223,77 @@ fn a_peer_that_moves_is_followed_once_it_authenticates() {
         }
         n
     };
-    let mut k = 0u64;
-    let mut run = |from: &UdpSocket,
-                   sender: &mut Sender,
-                   ticks: u64,
-                   remote: &mut RemoteSite<UdpTransport>| {
-        for _ in 0..ticks {
-            let t = k as f64 * 1e-3;
-            if k % 40 == 0 {
-                sender
-                    .seal(Header::new(Kind::Control), &control(t).encode(), &mut buf)
-                    .unwrap();
-                from.send_to(&buf, addr).unwrap();
-                std::thread::sleep(std::time::Duration::from_millis(1));
+    let mut forger = Sender::new(&[1; 32], 0);
+    let mut k = 1u64;
+    let mut run =
+        |from: &UdpSocket, forged: bool, ticks: u64, remote: &mut RemoteSite<UdpTransport>| {
+            for _ in 0..ticks {
+                let t = k as f64 * 1e-3;
+                if k % 40 == 0 {
+                    let h = Header::new(Kind::Control);
+                    let p = control(t).encode();
+                    if forged {
+                        forger.seal(h, &p, &mut buf).unwrap();
+                    } else {
+                        assert!(op.seal(h, &p, &mut buf).unwrap());
+                    }
+                    from.send_to(&buf, addr).unwrap();
+                    std::thread::sleep(std::time::Duration::from_millis(1));
+                }
+                remote.step(t).unwrap();
+                k += 1;
             }
-            remote.step(t).unwrap();
-            k += 1;
-        }
-    };
-    run(&a, &mut op, 500, &mut remote);
+        };
+    run(&a, false, 500, &mut remote);
+    assert!(remote.established());
     assert_eq!(remote.transport().peer(), Some(a.local_addr().unwrap()));
     assert!(received(&a) > 5);
     // A datagram under another key from a third address moves nothing.
-    run(&c, &mut forger, 100, &mut remote);
+    run(&c, true, 100, &mut remote);
     assert_eq!(remote.transport().peer(), Some(a.local_addr().unwrap()));
     // The operator's traffic now comes from b (a new port, as after a NAT rebinding).
-    run(&b, &mut op, 500, &mut remote);
+    run(&b, false, 500, &mut remote);
     assert_eq!(remote.transport().peer(), Some(b.local_addr().unwrap()));
     assert_eq!(remote.transport().peer_changes(), 1);
     let _ = received(&a);
-    run(&b, &mut op, 300, &mut remote);
+    run(&b, false, 300, &mut remote);
     assert!(received(&b) > 5, "the remote sends to the new address");
     assert_eq!(received(&a), 0, "and no longer to the old one");
     assert!(remote.rejected() >= 1);
+    assert_eq!(remote.sessions(), 1);
+}
+
+#[test]
+fn a_wrong_key_gets_silence_and_a_dead_address_is_told_apart() {
+    // A remote with another key: the hellos are rejected and counted, nothing comes back.
+    let (remote, op) = session_keyed(&Keying::PreShared([8; 32]), 1500, |_, run| run());
+    assert!(!op.established() && !remote.established());
+    assert!(op.stats().hellos >= 5, "{}", op.stats().hellos);
+    assert_eq!(
+        remote.rejected_by_reason().get("auth").copied(),
+        Some(op.stats().hellos),
+        "{:?}",
+        remote.rejected_by_reason()
+    );
+    assert_eq!(remote.stats().datagrams + remote.stats().welcomes, 0);
+    assert_eq!((op.stats().shown, op.stats().authenticated), (0, 0));
+    assert_eq!(remote.transport().peer(), None);
+    // Something listens there: not "unreachable".
+    let (remote, mut op) = session_keyed(&Keying::PreShared([8; 32]), 300, |_, run| run());
+    assert!(!op.unreachable());
+    drop(remote);
+    // Nothing listens at the address any more: the ICMP port unreachable says so.
+    assert!(op.unreachable());
+}
+
+#[test]
+fn the_handshake_ends_within_a_round_trip_and_video_follows() {
+    let (remote, op) = session(400, |_, run| run());
+    let at = op.stats().established_at.expect("established");
+    assert!(at < 0.05, "established at {at} s");
+    assert_eq!(remote.sessions(), 1);
+    assert!(op.stats().hellos <= 2, "{}", op.stats().hellos);
+    assert!(op.stats().shown >= 5, "{}", op.stats().shown);
 }
 
 #[test]

@@ -4,11 +4,15 @@
 use teletwin::haptics::DeviceState;
 use teletwin::media::codec::{psnr, CodecConfig, Decoder, Encoder};
 use teletwin::media::render::{Poses, Renderer};
+use teletwin::net::handshake::Keying;
 use teletwin::net::transport::{emulated_pair, Emulated, NetemConfig, Transport, UdpTransport};
 use teletwin::session::{OperatorSite, OperatorSiteConfig, RemoteSite, RemoteSiteConfig};
 use teletwin::sim::{Model, Scene, Twin};
 
-const KEY: [u8; 32] = [42; 32];
+/// Over UDP the sites shake hands; over the emulated link (one process) they start with the
+/// session key shared, as trials do, so that frame timing is the link's alone.
+const KEY: Keying = Keying::PreShared([42; 32]);
+const SHARED: Keying = Keying::Session([42; 32]);
 
 mod common;
 use common::default_scene as scene;
@@ -58,6 +62,7 @@ fn small_remote<T: Transport>(
     model: &Model,
     transport: T,
     charge_compute: bool,
+    keying: &Keying,
 ) -> RemoteSite<T> {
     let config = RemoteSiteConfig {
         video: Some(CodecConfig {
@@ -69,7 +74,7 @@ fn small_remote<T: Transport>(
         charge_compute,
         ..Default::default()
     };
-    RemoteSite::new(scene, model, &config, transport, &KEY).unwrap()
+    RemoteSite::new(scene, model, &config, transport, keying).unwrap()
 }
 
 /// Run both sites over an emulated link on a virtual clock for `secs`; `during(t, up, down)`
@@ -86,12 +91,12 @@ fn run_emulated(
     )
     .unwrap();
     let (up_ctl, down_ctl) = (op_end.clone(), remote_end.clone());
-    let mut remote = small_remote(&scene, &model, remote_end, false);
+    let mut remote = small_remote(&scene, &model, remote_end, false, &SHARED);
     let op_config = OperatorSiteConfig {
         charge_compute: false,
         ..Default::default()
     };
-    let mut op = OperatorSite::new(&op_config, op_end, &KEY).unwrap();
+    let mut op = OperatorSite::new(&op_config, op_end, &SHARED).unwrap();
     let mut shown = Vec::new();
     let mut k = 0u64;
     loop {
@@ -211,7 +216,7 @@ fn frames_and_control_round_trip_over_udp_between_threads() {
     let remote = std::thread::spawn({
         let (scene, model) = (scene.clone(), model.clone());
         move || {
-            let mut remote = small_remote(&scene, &model, remote_sock, true);
+            let mut remote = small_remote(&scene, &model, remote_sock, true, &KEY);
             pace(start, secs + 0.3, |t| remote.step(t).unwrap());
             remote.stats().controls
         }

@@ -13,8 +13,8 @@ use libfuzzer_sys::fuzz_target;
 mod wire;
 
 use wire::{
-    fragment_nal_aligned, parse_header, Control, Feedback, Header, Kind, Reassembler, Receiver,
-    Sender, StateFrame, MAX_PAYLOAD,
+    fragment_nal_aligned, parse_header, Control, Feedback, Header, Hello, Kind, Reassembler,
+    Receiver, Sender, StateFrame, Welcome, MAX_PAYLOAD,
 };
 
 const KEY: [u8; 32] = [0x42; 32];
@@ -25,6 +25,10 @@ fuzz_target!(|data: &[u8]| {
     let _ = Control::decode(data);
     let _ = Feedback::decode(data);
     let _ = StateFrame::decode(data);
+    let _ = Hello::decode(data);
+    let _ = Welcome::decode(data);
+    let mut hs = Receiver::unwindowed(&KEY, 0);
+    let _ = hs.try_open(data);
     let mut reasm = Reassembler::new();
     if let Ok(h) = parse_header(data) {
         let _ = reasm.push(&h, data.to_vec());

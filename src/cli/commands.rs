@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 
 use super::args::*;
 use teletwin::filters::{self, PredictorConfig};
+use teletwin::net::handshake::Keying;
 use teletwin::net::transport::{NetemConfig, UdpTransport};
 use teletwin::session::live::{self, Outputs};
 use teletwin::session::station::OperatorDevice;
@@ -341,7 +342,7 @@ fn vr_output(
 
 pub(crate) fn remote(a: RemoteArgs) -> Result<()> {
     let (scene, model, config) = video_setup(&a.video)?;
-    let key = teletwin::net::key::session_key(&a.key_file, true)?;
+    let key = Keying::PreShared(teletwin::net::key::session_key(&a.key_file, true)?);
     let transport = UdpTransport::listen(&a.listen)?;
     live::stop_on_ctrl_c()?;
     let (addr, key_file, secs) = (
@@ -377,7 +378,7 @@ pub(crate) fn operator(a: OperatorArgs) -> Result<()> {
     }
     let (scene, model, _) = video_setup(&a.video)?;
     let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
-    let key = teletwin::net::key::session_key(&a.key_file, false)?;
+    let key = Keying::PreShared(teletwin::net::key::session_key(&a.key_file, false)?);
     let transport = UdpTransport::connect(&a.connect)?;
     live::stop_on_ctrl_c()?;
     println!(

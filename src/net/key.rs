@@ -23,9 +23,7 @@ pub fn session_key(path: &Path, create: bool) -> Result<[u8; 32], KeyError> {
     };
     if create && !path.exists() {
         let mut k = [0u8; 32];
-        std::fs::File::open("/dev/urandom")
-            .and_then(|mut f| f.read_exact(&mut k))
-            .map_err(|e| err(format!("no randomness for a new key: {e}")))?;
+        random_bytes(&mut k).map_err(|e| err(format!("no randomness for a new key: {e}")))?;
         let hex: String = k.iter().map(|b| format!("{b:02x}")).collect();
         let mut opts = std::fs::OpenOptions::new();
         opts.write(true).create_new(true);
@@ -51,6 +49,11 @@ pub fn session_key(path: &Path, create: bool) -> Result<[u8; 32], KeyError> {
         *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|e| err(e.to_string()))?;
     }
     Ok(k)
+}
+
+/// Fill `buf` from the operating system's random source.
+pub fn random_bytes(buf: &mut [u8]) -> std::io::Result<()> {
+    std::fs::File::open("/dev/urandom").and_then(|mut f| f.read_exact(buf))
 }
 
 #[cfg(test)]

@@ -6,10 +6,13 @@
 //! - [`transport`]: the [`transport::Transport`] trait, real UDP, and an emulated link (netem's
 //!   model: delay, jitter, random and Gilbert–Elliott loss, reordering, duplication, a bandwidth
 //!   cap);
-//! - [`key`]: the pre-shared session key both sites seal and open datagrams with.
+//! - [`key`]: the pre-shared key, kept in a file both sites are given;
+//! - [`handshake`]: the session-start handshake that proves both sites hold it and derives each
+//!   session's own key, and the [`handshake::Link`] a site seals and opens datagrams with.
 //!
 //! A leaf of the loop: it carries bytes and knows nothing of the sites that send them.
 
+pub mod handshake;
 pub mod key;
 pub mod transport;
 pub mod wire;

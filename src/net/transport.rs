@@ -52,6 +52,17 @@ pub trait Transport: Send {
     fn send(&mut self, now: f64, datagram: &[u8]) -> Result<(), TransportError>;
     /// Take the next datagram that has arrived by `now` into `buf`; false when there is none.
     fn recv(&mut self, now: f64, buf: &mut Vec<u8>) -> Result<bool, TransportError>;
+    /// Send one datagram back to the source of the datagram last received (a transport with one
+    /// fixed peer sends it there).
+    fn reply(&mut self, now: f64, datagram: &[u8]) -> Result<(), TransportError> {
+        self.send(now, datagram)
+    }
+    /// Whether nothing listens at the peer's address: `probe` sent once more from a connected
+    /// socket draws an ICMP port unreachable within `wait`. False where that cannot be told (no
+    /// ICMP comes back: something listens, or a firewall drops it; an emulated link).
+    fn unreachable(&mut self, _probe: &[u8], _wait: std::time::Duration) -> bool {
+        false
+    }
     /// The datagram last received authenticated (the wire format's tag and replay window
     /// passed): a transport that learns its peer takes its source as the peer.
     fn authenticated(&mut self) {}
@@ -511,12 +522,12 @@ impl UdpTransport {
     }
 }
 
-impl Transport for UdpTransport {
-    fn send(&mut self, _now: f64, datagram: &[u8]) -> Result<(), TransportError> {
+impl UdpTransport {
+    fn send_to(&mut self, datagram: &[u8], to: Option<SocketAddr>) -> Result<(), TransportError> {
         if datagram.len() > MAX_DATAGRAM {
             return Err(TransportError::TooLong(datagram.len()));
         }
-        let Some(peer) = self.peer else {
+        let Some(peer) = to else {
             // No peer yet: nobody to send to (the remote site before the operator's first
             // datagram). Like a network with nobody listening, the datagram is gone.
             return Ok(());
@@ -539,6 +550,38 @@ impl Transport for UdpTransport {
                 source,
             }),
         }
+    }
+}
+
+impl Transport for UdpTransport {
+    fn send(&mut self, _now: f64, datagram: &[u8]) -> Result<(), TransportError> {
+        self.send_to(datagram, self.peer)
+    }
+
+    fn reply(&mut self, _now: f64, datagram: &[u8]) -> Result<(), TransportError> {
+        self.send_to(datagram, self.last_from)
+    }
+
+    fn unreachable(&mut self, probe: &[u8], wait: std::time::Duration) -> bool {
+        // The site's own socket is not connected (so that it sees, and counts, datagrams from
+        // strangers), and Linux reports ICMP errors to connected sockets only.
+        let Some(peer) = self.peer else { return false };
+        let local = if peer.is_ipv4() {
+            "0.0.0.0:0"
+        } else {
+            "[::]:0"
+        };
+        let Ok(s) = UdpSocket::bind(local) else {
+            return false;
+        };
+        if s.connect(peer).is_err() || s.set_read_timeout(Some(wait)).is_err() {
+            return false;
+        }
+        if let Err(e) = s.send(probe) {
+            return e.kind() == std::io::ErrorKind::ConnectionRefused;
+        }
+        let mut b = [0u8; 64];
+        matches!(s.recv(&mut b), Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused)
     }
 
     fn recv(&mut self, _now: f64, buf: &mut Vec<u8>) -> Result<bool, TransportError> {

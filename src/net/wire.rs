@@ -10,7 +10,7 @@
 //! |-------:|-----:|------------|----------------------------------------------------------------|
 //! | 0      | 2    | magic      | 0x5754 ("TW")                                                   |
 //! | 2      | 1    | version    | 1                                                               |
-//! | 3      | 1    | kind       | 1 video fragment, 2 control (uplink), 3 feedback (downlink), 4 keyframe request, 5 twin state (downlink) |
+//! | 3      | 1    | kind       | 1 video fragment, 2 control (uplink), 3 feedback (downlink), 4 keyframe request, 5 twin state (downlink), 6 hello (uplink), 7 welcome (downlink) |
 //! | 4      | 2    | stream     | stream id (several cameras or operators)                        |
 //! | 6      | 2    | flags      | bit 0 keyframe, bit 1 the fragment continues a NAL unit         |
 //! | 8      | 8    | sequence   | per sender, kind and stream, strictly increasing                |
@@ -19,6 +19,12 @@
 //! | 22     | 2    | fragments  | number of fragments of the frame (≥ 1)                          |
 //! | 24     | 8    | sim time   | the sim time of the state the datagram shows or commands, s (f64) |
 //! | 32     | 8    | state id   | id of that state (sim step)                                     |
+//!
+//! Hello and welcome are the session-start handshake (see `handshake.rs`): sealed under a key
+//! derived from the pre-shared key, their sequence numbers start at a random value per process
+//! (so that no nonce repeats across sessions under that key), and they are opened without the
+//! replay window (their freshness comes from the random values they carry). Every other kind is
+//! sealed under the session key the handshake derives.
 //!
 //! A receiver checks, in this order: length, magic, version, kind, fragment fields, then the tag,
 //! then the sequence against a 64-entry replay window; a datagram failing any check is dropped and
@@ -61,6 +67,11 @@ pub enum Kind {
     /// numbers (the whole display in state mode; telemetry and the scripted operator's view in
     /// full mode).
     State = 5,
+    /// The operator starts a session: its random value ([`Hello`]) (uplink).
+    Hello = 6,
+    /// The remote answers a hello: the operator's random value echoed and its own ([`Welcome`])
+    /// (downlink).
+    Welcome = 7,
 }
 
 impl Kind {
@@ -71,6 +82,8 @@ impl Kind {
             3 => Kind::Feedback,
             4 => Kind::KeyframeRequest,
             5 => Kind::State,
+            6 => Kind::Hello,
+            7 => Kind::Welcome,
             _ => return None,
         })
     }
@@ -161,6 +174,10 @@ pub enum WireError {
     /// A payload's own fields are malformed.
     #[error("payload of kind {0:?}: {1}")]
     Payload(Kind, &'static str),
+    /// A handshake datagram that authenticates but does not belong (a welcome answering no hello
+    /// of ours, a hello sent to the operator).
+    #[error("handshake: {0}")]
+    Handshake(&'static str),
 }
 
 fn nonce(direction: u8, kind: Kind, stream: u16, sequence: u64) -> Nonce {
@@ -177,16 +194,24 @@ pub struct Sender {
     cipher: ChaCha20Poly1305,
     direction: u8,
     next: std::collections::HashMap<(Kind, u16), u64>,
+    first: u64,
 }
 
 impl Sender {
     /// A sender with the 32-byte session `key`; `direction` (0 uplink, 1 downlink) keeps the two
     /// directions' nonces apart.
     pub fn new(key: &[u8; 32], direction: u8) -> Self {
+        Self::starting_at(key, direction, 1)
+    }
+
+    /// A sender whose sequence numbers start at `first` (≥ 1) for every kind and stream: a random
+    /// start keeps the nonces of many processes apart under one long-lived key (the handshake's).
+    pub fn starting_at(key: &[u8; 32], direction: u8, first: u64) -> Self {
         Sender {
             cipher: ChaCha20Poly1305::new(Key::from_slice(key)),
             direction,
             next: Default::default(),
+            first: first.max(1),
         }
     }
 
@@ -200,9 +225,12 @@ impl Sender {
         if payload.len() > MAX_PAYLOAD {
             return Err(WireError::PayloadTooLong(payload.len()));
         }
-        let seq = self.next.entry((header.kind, header.stream)).or_insert(1);
+        let seq = self
+            .next
+            .entry((header.kind, header.stream))
+            .or_insert(self.first);
         header.sequence = *seq;
-        *seq += 1;
+        *seq = seq.wrapping_add(1).max(1);
         out.clear();
         out.resize(HEADER, 0);
         header.write(out);
@@ -229,7 +257,8 @@ pub struct Rejected {
 }
 
 impl Rejected {
-    fn count(&mut self, e: &WireError) {
+    /// Count one datagram rejected with `e`.
+    pub fn count(&mut self, e: &WireError) {
         let key = match e {
             WireError::Length(_) => "length",
             WireError::Magic(_) => "magic",
@@ -240,6 +269,7 @@ impl Rejected {
             WireError::Replay(_) => "replay",
             WireError::PayloadTooLong(_) => "payload",
             WireError::Payload(..) => "payload",
+            WireError::Handshake(_) => "handshake",
         };
         *self.by_reason.entry(key).or_insert(0) += 1;
     }
@@ -286,6 +316,7 @@ pub struct Receiver {
     cipher: ChaCha20Poly1305,
     direction: u8,
     windows: std::collections::HashMap<(Kind, u16), Window>,
+    windowed: bool,
     rejected: Rejected,
 }
 
@@ -296,14 +327,24 @@ impl Receiver {
             cipher: ChaCha20Poly1305::new(Key::from_slice(key)),
             direction,
             windows: Default::default(),
+            windowed: true,
             rejected: Rejected::default(),
+        }
+    }
+
+    /// A receiver without the replay window, for the handshake's datagrams: their sequence
+    /// numbers start at random, and their freshness is the handshake's to check.
+    pub fn unwindowed(key: &[u8; 32], direction: u8) -> Self {
+        Receiver {
+            windowed: false,
+            ..Self::new(key, direction)
         }
     }
 
     /// Check and open `datagram`; returns its header and decrypted payload. A rejected datagram
     /// is counted and its error returned.
     pub fn open(&mut self, datagram: &[u8]) -> Result<(Header, Vec<u8>), WireError> {
-        let r = self.open_inner(datagram);
+        let r = self.try_open(datagram);
         if let Err(e) = &r {
             self.rejected.count(e);
         }
@@ -315,7 +356,9 @@ impl Receiver {
         &self.rejected
     }
 
-    fn open_inner(&mut self, d: &[u8]) -> Result<(Header, Vec<u8>), WireError> {
+    /// As [`Receiver::open`], without counting a rejection (for a caller that tries several
+    /// keys and counts once).
+    pub fn try_open(&mut self, d: &[u8]) -> Result<(Header, Vec<u8>), WireError> {
         let header = parse_header(d)?;
         let (head, rest) = d.split_at(HEADER);
         let (body, tag) = rest.split_at(rest.len() - TAG);
@@ -328,11 +371,12 @@ impl Receiver {
                 Tag::from_slice(tag),
             )
             .map_err(|_| WireError::Auth)?;
-        if !self
-            .windows
-            .entry((header.kind, header.stream))
-            .or_default()
-            .accept(header.sequence)
+        if self.windowed
+            && !self
+                .windows
+                .entry((header.kind, header.stream))
+                .or_default()
+                .accept(header.sequence)
         {
             return Err(WireError::Replay(header.sequence));
         }
@@ -558,6 +602,79 @@ impl StateFrame {
     }
 }
 
+/// Bytes of a handshake random value.
+pub const RANDOM_LEN: usize = 16;
+
+/// The operator's hello: a fresh random value, padded so that the welcome answering it is never
+/// larger (the remote cannot be used to amplify traffic towards a forged source).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Hello {
+    /// The operator's random value for this session.
+    pub operator_random: [u8; RANDOM_LEN],
+}
+
+impl Hello {
+    /// Encoded length, bytes: the random value and zero padding.
+    pub const LEN: usize = 64;
+
+    /// Encode.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut b = vec![0u8; Self::LEN];
+        b[..RANDOM_LEN].copy_from_slice(&self.operator_random);
+        b
+    }
+
+    /// Decode, rejecting a wrong length or padding that is not zero.
+    pub fn decode(b: &[u8]) -> Result<Self, WireError> {
+        if b.len() != Self::LEN {
+            return Err(WireError::Payload(Kind::Hello, "length is not 64 bytes"));
+        }
+        if b[RANDOM_LEN..].iter().any(|&x| x != 0) {
+            return Err(WireError::Payload(Kind::Hello, "padding is not zero"));
+        }
+        let mut operator_random = [0u8; RANDOM_LEN];
+        operator_random.copy_from_slice(&b[..RANDOM_LEN]);
+        Ok(Hello { operator_random })
+    }
+}
+
+/// The remote's welcome: the hello's random value echoed (so a replayed welcome answers no hello
+/// of a new operator) and the remote's own.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Welcome {
+    /// The random value of the hello answered.
+    pub operator_random: [u8; RANDOM_LEN],
+    /// The remote's random value for this session.
+    pub remote_random: [u8; RANDOM_LEN],
+}
+
+impl Welcome {
+    /// Encoded length, bytes.
+    pub const LEN: usize = 2 * RANDOM_LEN;
+
+    /// Encode.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut b = Vec::with_capacity(Self::LEN);
+        b.extend_from_slice(&self.operator_random);
+        b.extend_from_slice(&self.remote_random);
+        b
+    }
+
+    /// Decode, rejecting a wrong length.
+    pub fn decode(b: &[u8]) -> Result<Self, WireError> {
+        if b.len() != Self::LEN {
+            return Err(WireError::Payload(Kind::Welcome, "length is not 32 bytes"));
+        }
+        let mut w = Welcome {
+            operator_random: [0; RANDOM_LEN],
+            remote_random: [0; RANDOM_LEN],
+        };
+        w.operator_random.copy_from_slice(&b[..RANDOM_LEN]);
+        w.remote_random.copy_from_slice(&b[RANDOM_LEN..]);
+        Ok(w)
+    }
+}
+
 /// Split an HEVC access unit (Annex B byte stream) into datagram payloads of at most
 /// `MAX_PAYLOAD` bytes, cutting only at NAL-unit boundaries (start codes) where the units fit; a
 /// NAL unit longer than a payload is carried in consecutive fragments flagged
@@ -771,6 +888,40 @@ mod tests {
         let mut w = Window::default();
         assert!(w.accept(10) && w.accept(5) && !w.accept(5) && w.accept(100));
         assert!(!w.accept(36) && w.accept(37) && !w.accept(37));
+    }
+
+    #[test]
+    fn handshake_payloads_round_trip_and_open_without_the_window() {
+        let h = Hello {
+            operator_random: [3; RANDOM_LEN],
+        };
+        assert_eq!(Hello::decode(&h.encode()).unwrap(), h);
+        let mut padded = h.encode();
+        padded[40] = 1;
+        assert!(Hello::decode(&padded).is_err());
+        assert!(Hello::decode(&padded[..32]).is_err());
+        let w = Welcome {
+            operator_random: [3; RANDOM_LEN],
+            remote_random: [4; RANDOM_LEN],
+        };
+        assert_eq!(Welcome::decode(&w.encode()).unwrap(), w);
+        assert!(Welcome::decode(&[0; 31]).is_err());
+        // A welcome never amplifies: sealed, it is shorter than the hello it answers.
+        const { assert!(Welcome::LEN < Hello::LEN) };
+        // Two processes under one key with random starts: any order opens, a repeat too.
+        let key = [5u8; 32];
+        let mut rx = Receiver::unwindowed(&key, 0);
+        let mut d = Vec::new();
+        for first in [1u64 << 40, 7, 1 << 20] {
+            let mut tx = Sender::starting_at(&key, 0, first);
+            let sealed = tx
+                .seal(Header::new(Kind::Hello), &h.encode(), &mut d)
+                .unwrap();
+            assert_eq!(sealed.sequence, first);
+            assert!(rx.try_open(&d).is_ok());
+            assert!(rx.try_open(&d).is_ok());
+        }
+        assert_eq!(rx.rejected().total(), 0);
     }
 
     #[test]

@@ -18,6 +18,7 @@ use super::station::{OperatorDevice, Recording, Station};
 use super::{RemoteObserver, SessionError, StationObserver};
 use crate::haptics::servo::Served;
 use crate::media::source::save_png;
+use crate::net::handshake::Keying;
 use crate::net::transport::{emulated_pair, Emulated, NetemConfig, Transport};
 use crate::sim::{Model, Scene};
 use crate::stats::Percentiles;
@@ -67,8 +68,8 @@ fn rejections(
     )
 }
 
-/// How long the operator waits for the remote's first authenticated datagram before it gives
-/// up, seconds.
+/// How long the operator waits for the remote to answer the handshake before it gives up,
+/// seconds.
 pub const ANSWER_TIMEOUT_S: f64 = 5.0;
 
 /// Rate of a real device's servo loop in live sessions, Hz.
@@ -87,6 +88,10 @@ pub struct RemoteReport {
     pub keyframe_requests: u64,
     /// Control datagrams applied.
     pub controls: u64,
+    /// Sessions established (operators that proved they hold the key; a restart counts again).
+    pub sessions: u64,
+    /// Hellos answered.
+    pub welcomes: u64,
     /// Datagrams rejected.
     pub rejected: u64,
     /// Of which, by reason (the wire format's checks).
@@ -109,8 +114,8 @@ impl std::fmt::Display for RemoteReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
             f,
-            "remote: {:.1} s, {} frames ({} keyframes, {} requested), {:.0} kbit/s, {} controls applied, {} datagrams rejected{}, {} ticks skipped",
-            self.seconds, self.frames, self.keyframes, self.keyframe_requests, self.video_kbps, self.controls, self.rejected,
+            "remote: {:.1} s, sessions established {} (hellos answered {}), {} frames ({} keyframes, {} requested), {:.0} kbit/s, {} controls applied, {} datagrams rejected{}, {} ticks skipped",
+            self.seconds, self.sessions, self.welcomes, self.frames, self.keyframes, self.keyframe_requests, self.video_kbps, self.controls, self.rejected,
             rejections(&self.rejected_by_reason, &self.rejected_sources), self.skipped_ticks
         )?;
         write!(
@@ -133,6 +138,8 @@ fn remote_report<T: Transport>(site: &RemoteSite<T>, seconds: f64, skipped: u64)
         keyframes: s.keyframes,
         keyframe_requests: s.keyframe_requests,
         controls: s.controls,
+        sessions: site.sessions(),
+        welcomes: s.welcomes,
         rejected: site.rejected(),
         rejected_by_reason: site.rejected_by_reason().clone(),
         rejected_sources: site.transport().rejected_sources(),
@@ -149,6 +156,10 @@ fn remote_report<T: Transport>(site: &RemoteSite<T>, seconds: f64, skipped: u64)
 pub struct OperatorReport {
     /// Seconds run.
     pub seconds: f64,
+    /// When the handshake ended (the remote's welcome arrived), seconds.
+    pub established_s: Option<f64>,
+    /// Hellos sent.
+    pub hellos: u64,
     /// Frames displayed.
     pub shown: u64,
     /// Frames skipped (lost, undecodable, waiting for a keyframe).
@@ -179,6 +190,14 @@ pub struct OperatorReport {
 
 impl std::fmt::Display for OperatorReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if let Some(e) = self.established_s {
+            writeln!(
+                f,
+                "operator: session established at {:.0} ms ({} hellos)",
+                e * 1e3,
+                self.hellos
+            )?;
+        }
         writeln!(
             f,
             "operator: {:.1} s, {} frames shown, {} skipped, {} keyframe requests, {} datagrams rejected{}, {} device samples refused",
@@ -216,13 +235,13 @@ pub fn run_remote<T: Transport>(
     model: &Model,
     config: &RemoteSiteConfig,
     transport: T,
-    key: &[u8; 32],
+    keying: &Keying,
     save_video: Option<&Path>,
     seconds: f64,
     start: impl FnOnce() -> Instant,
     mut observer: Option<Box<dyn RemoteObserver<T> + Send + '_>>,
 ) -> Result<RemoteReport, SessionError> {
-    let site = RemoteSite::new(scene, model, config, transport, key).and_then(|mut site| {
+    let site = RemoteSite::new(scene, model, config, transport, keying).and_then(|mut site| {
         if let Some(p) = save_video {
             site.save_video(p)?;
         }
@@ -274,12 +293,12 @@ pub fn run_operator<T: Transport>(
     config: &OperatorSiteConfig,
     device: OperatorDevice,
     transport: T,
-    key: &[u8; 32],
+    keying: &Keying,
     seconds: f64,
     start: impl FnOnce() -> Instant,
     outputs: Outputs<'_, T>,
 ) -> Result<OperatorReport, SessionError> {
-    let site = OperatorSite::new(config, transport, key);
+    let site = OperatorSite::new(config, transport, keying);
     let mut clock = WallClock::from(start());
     let site = site?;
     let device = match device {
@@ -303,9 +322,13 @@ pub fn run_operator<T: Transport>(
             break;
         }
         let tick = station.tick(t)?;
-        if t > ANSWER_TIMEOUT_S && station.site().stats().authenticated == 0 {
+        if t > ANSWER_TIMEOUT_S && !station.site().established() {
             station.finish()?;
-            return Err(SessionError::NoAnswer(ANSWER_TIMEOUT_S));
+            return Err(if station.site_mut().unreachable() {
+                SessionError::Unreachable
+            } else {
+                SessionError::NoAnswer(ANSWER_TIMEOUT_S)
+            });
         }
         if let Some(o) = &mut observer {
             o.station(t, &station, &tick)
@@ -336,6 +359,8 @@ pub fn run_operator<T: Transport>(
     let s = site.stats();
     Ok(OperatorReport {
         seconds: clock.now(),
+        established_s: s.established_at,
+        hellos: s.hellos,
         shown: s.shown,
         skipped: s.skipped,
         keyframe_requests: s.keyframe_requests,
@@ -369,7 +394,9 @@ pub fn run_session(
     remote_observer: Option<Box<dyn RemoteObserver<Emulated> + Send + '_>>,
 ) -> Result<(RemoteReport, OperatorReport), SessionError> {
     let (op_end, remote_end) = emulated_pair(uplink, downlink)?;
-    let key = [0x5Au8; 32];
+    // A key that never leaves the process; the sites still shake hands over the emulated link,
+    // as two processes do.
+    let keying = Keying::PreShared([0x5Au8; 32]);
     // One clock for both ends of the emulated link, started when both sites are ready.
     let ready = std::sync::Barrier::new(2);
     let start = std::sync::OnceLock::new();
@@ -384,14 +411,14 @@ pub fn run_session(
                 model,
                 remote,
                 remote_end,
-                &key,
+                &keying,
                 save_video,
                 seconds,
                 clock,
                 remote_observer,
             )
         });
-        let o = run_operator(operator, device, op_end, &key, seconds, clock, outputs);
+        let o = run_operator(operator, device, op_end, &keying, seconds, clock, outputs);
         let r = r
             .join()
             .map_err(|_| SessionError::Panicked("remote site"))?;

@@ -104,12 +104,18 @@ pub enum SessionError {
     /// The Ctrl-C handler could not be installed.
     #[error("installing the Ctrl-C handler")]
     Signal(#[from] ctrlc::Error),
-    /// The remote never answered with a datagram that authenticates under the session key.
+    /// The remote never answered the handshake with a welcome that authenticates under the key.
     #[error(
-        "operator: the remote did not answer with this session key within {0} s (is it running, \
-         and does it have the same key file?)"
+        "operator: the remote did not answer with this session key within {0} s (does it have the \
+         same key file?)"
     )]
     NoAnswer(f64),
+    /// Nothing listens at the remote's address (an ICMP port unreachable came back).
+    #[error("operator: nothing listens at the remote's address (is `teletwin remote` running?)")]
+    Unreachable,
+    /// The system gave no randomness for the handshake.
+    #[error("no randomness for the session handshake")]
+    Random(#[source] std::io::Error),
     /// A site's thread panicked.
     #[error("the {0} thread panicked")]
     Panicked(&'static str),

@@ -1,8 +1,9 @@
 //! The operator site: the predictor, the HEVC decoder and the display, stepped on a clock over
 //! any [`Transport`].
 //!
-//! Each `step(t, hand)` does one 1 ms tick at loop time `t`: once per frame predict the hand one
-//! horizon ahead and send it up; receive: reassemble and decode video frames in order, match each
+//! Each `step(t, hand)` does one 1 ms tick at loop time `t`: until the session is established,
+//! say hello (the handshake, [`crate::net::handshake`]); once per frame predict the hand one
+//! horizon ahead and send it up (once the session is established); receive: reassemble and decode video frames in order, match each
 //! with its state, and display it; after a lost frame or a decoding error ask for a keyframe
 //! (again every 250 ms until one comes) and show nothing undecodable meanwhile; render the
 //! feedback as vibration. Every displayed frame's glass-to-glass latency — from the operator
@@ -17,10 +18,10 @@ use crate::haptics::vibration::{Vibration, VibrationConfig};
 use crate::haptics::DeviceState;
 use crate::media::codec::Decoder;
 use crate::media::Image;
+use crate::net::handshake::{Keying, Link, Opened, Role};
 use crate::net::transport::Transport;
 use crate::net::wire::{
-    Control, Feedback, Header, Kind, Reassembler, Receiver, Sender, StateFrame, FLAG_KEYFRAME,
-    MAX_DATAGRAM,
+    Control, Feedback, Header, Kind, Reassembler, StateFrame, FLAG_KEYFRAME, MAX_DATAGRAM,
 };
 
 /// What the operator site sends and how.
@@ -104,6 +105,10 @@ pub struct Displayed {
 pub struct OperatorStats {
     /// Datagrams received that authenticated under the session key.
     pub authenticated: u64,
+    /// Hellos sent (the handshake).
+    pub hellos: u64,
+    /// When the session was established (the welcome arrived), loop time, seconds.
+    pub established_at: Option<f64>,
     /// Frames displayed.
     pub shown: u64,
     /// Frames skipped: lost, undecodable, or waiting for a keyframe.
@@ -112,7 +117,7 @@ pub struct OperatorStats {
     pub keyframe_requests: u64,
     /// Decoding errors.
     pub decode_errors: u64,
-    /// Control datagrams sent.
+    /// Control datagrams sent (none before the session is established).
     pub controls: u64,
     /// Decode time per frame, ms.
     pub decode_ms: Vec<f64>,
@@ -129,8 +134,8 @@ pub struct OperatorStats {
 /// The operator site (see the module docs).
 pub struct OperatorSite<T: Transport> {
     transport: T,
-    tx: Sender,
-    rx: Receiver,
+    link: Link,
+    hello_sent: Vec<u8>,
     config: OperatorSiteConfig,
     predictor: Box<dyn Predictor>,
     reassembler: Reassembler,
@@ -153,11 +158,11 @@ pub struct OperatorSite<T: Transport> {
 const KEYFRAME_RETRY_S: f64 = 0.25;
 
 impl<T: Transport> OperatorSite<T> {
-    /// An operator site talking through `transport` under the session `key`.
+    /// An operator site talking through `transport`, keyed by `keying`.
     pub fn new(
         config: &OperatorSiteConfig,
         transport: T,
-        key: &[u8; 32],
+        keying: &Keying,
     ) -> Result<Self, SessionError> {
         if !(config.fps > 0.0 && config.horizon_s.is_finite() && config.horizon_s >= 0.0) {
             return Err(SessionError::Config(format!(
@@ -167,8 +172,8 @@ impl<T: Transport> OperatorSite<T> {
         }
         Ok(OperatorSite {
             transport,
-            tx: Sender::new(key, 0),
-            rx: Receiver::new(key, 1),
+            link: Link::new(keying, Role::Operator).map_err(SessionError::Random)?,
+            hello_sent: Vec::new(),
             predictor: filters::build(&config.filter, &config.predictors)?,
             reassembler: Reassembler::new(),
             decoder: if config.video {
@@ -199,12 +204,26 @@ impl<T: Transport> OperatorSite<T> {
 
     /// Datagrams it rejected.
     pub fn rejected(&self) -> u64 {
-        self.rx.rejected().total()
+        self.link.rejected().total()
     }
 
     /// Datagrams it rejected, by reason (the wire format's checks).
     pub fn rejected_by_reason(&self) -> &std::collections::BTreeMap<&'static str, u64> {
-        &self.rx.rejected().by_reason
+        &self.link.rejected().by_reason
+    }
+
+    /// Whether the session is established (the remote answered the handshake under the key).
+    pub fn established(&self) -> bool {
+        self.link.established()
+    }
+
+    /// Whether nothing listens at the remote's address (asked of the transport with the last
+    /// hello; see [`Transport::unreachable`]).
+    pub fn unreachable(&mut self) -> bool {
+        !self.hello_sent.is_empty()
+            && self
+                .transport
+                .unreachable(&self.hello_sent, std::time::Duration::from_millis(300))
     }
 
     /// The frame on the display.
@@ -247,18 +266,21 @@ impl<T: Transport> OperatorSite<T> {
         &self.transport
     }
 
-    fn send(&mut self, t: f64, header: Header, payload: &[u8]) -> Result<(), SessionError> {
-        self.tx.seal(header, payload, &mut self.buf)?;
+    /// Seal and send; false (nothing sent) before the session.
+    fn send(&mut self, t: f64, header: Header, payload: &[u8]) -> Result<bool, SessionError> {
+        if !self.link.seal(header, payload, &mut self.buf)? {
+            return Ok(false);
+        }
         self.transport.send(t, &self.buf)?;
-        Ok(())
+        Ok(true)
     }
 
     fn request_keyframe(&mut self, t: f64) -> Result<(), SessionError> {
         self.need_keyframe = true;
         if t - self.last_request >= KEYFRAME_RETRY_S {
             self.last_request = t;
-            self.stats.keyframe_requests += 1;
-            self.send(t, Header::new(Kind::KeyframeRequest), &[])?;
+            self.stats.keyframe_requests +=
+                self.send(t, Header::new(Kind::KeyframeRequest), &[])? as u64;
         }
         Ok(())
     }
@@ -266,6 +288,11 @@ impl<T: Transport> OperatorSite<T> {
     /// One 1 ms tick at loop time `t` with the hand's latest sound sample (None: hold, send
     /// nothing). Returns whether a new frame was displayed.
     pub fn step(&mut self, t: f64, hand: Option<&DeviceState>) -> Result<bool, SessionError> {
+        if self.link.hello(t, &mut self.buf)? {
+            self.transport.send(t, &self.buf)?;
+            self.hello_sent.clone_from(&self.buf);
+            self.stats.hellos += 1;
+        }
         if t + 1e-9 >= self.next_up {
             self.next_up += 1.0 / self.config.fps;
             if let Some(h) = hand {
@@ -282,16 +309,27 @@ impl<T: Transport> OperatorSite<T> {
                 };
                 let mut hd = Header::new(Kind::Control);
                 hd.sim_time = t;
-                self.send(t, hd, &c.encode())?;
-                self.stats.controls += 1;
-                self.last_control = Some(c);
+                if self.send(t, hd, &c.encode())? {
+                    self.stats.controls += 1;
+                    self.last_control = Some(c);
+                }
             }
         }
         let mut shown = false;
         while self.transport.recv(t, &mut self.rx_buf)? {
-            let Ok((h, payload)) = self.rx.open(&self.rx_buf) else {
-                self.transport.rejected();
-                continue;
+            let (h, payload) = match self.link.open(t, &self.rx_buf) {
+                Opened::Data {
+                    header, payload, ..
+                } => (header, payload),
+                Opened::Established => {
+                    self.stats.established_at = Some(t);
+                    continue;
+                }
+                Opened::Reply | Opened::Ignored => continue,
+                Opened::Rejected(_) => {
+                    self.transport.rejected();
+                    continue;
+                }
             };
             self.transport.authenticated();
             self.stats.authenticated += 1;

@@ -1,11 +1,14 @@
 //! The remote site: the twin, its renderer and HEVC encoder, stepped on a clock over any
 //! [`Transport`].
 //!
-//! Each `step(t)` does one 1 ms tick at loop time `t` (seconds): apply arriving control datagrams
-//! (and keyframe requests), step the twin; once per frame (24 fps) send a state datagram (what the
+//! Each `step(t)` does one 1 ms tick at loop time `t` (seconds): answer hellos (the handshake,
+//! [`crate::net::handshake`]), apply arriving control datagrams (and keyframe requests), step the
+//! twin; once per frame (24 fps) send a state datagram (what the
 //! frame shows, with the operator time stamp of the newest control applied) and then, with video,
 //! render the twin over the background, encode it and send it as NAL-aligned fragments; at the
-//! feedback rate send the contacts and the echo. Time comes from the caller; the site reads no
+//! feedback rate send the contacts and the echo. Nothing is sent, rendered or encoded before a
+//! session is established; a new session (an operator that joins or restarts) starts with a
+//! keyframe. Time comes from the caller; the site reads no
 //! clock except to measure its own compute time, which is added to the time its output leaves
 //! when [`RemoteSiteConfig::charge_compute`] is set (the wall clock's truth).
 
@@ -17,10 +20,10 @@ use crate::media::codec::{CodecConfig, Encoder};
 use crate::media::render::{Poses, Renderer};
 use crate::media::source::VideoSource;
 use crate::media::Image;
+use crate::net::handshake::{Keying, Link, Opened, Role};
 use crate::net::transport::Transport;
 use crate::net::wire::{
-    fragment_nal_aligned, Control, Feedback, Header, Kind, Receiver, Sender, StateFrame,
-    FLAG_KEYFRAME, MAX_DATAGRAM,
+    fragment_nal_aligned, Control, Feedback, Header, Kind, StateFrame, FLAG_KEYFRAME, MAX_DATAGRAM,
 };
 use crate::sim::{Model, Scene, Twin};
 
@@ -64,6 +67,8 @@ pub struct RemoteStats {
     pub video_bytes: u64,
     /// Datagrams sent.
     pub datagrams: u64,
+    /// Hellos answered with a welcome.
+    pub welcomes: u64,
     /// Render time per frame, ms.
     pub render_ms: Vec<f64>,
     /// Encode time per frame, ms.
@@ -82,8 +87,7 @@ pub struct RemoteSite<T: Transport> {
     twin: Twin,
     video: Option<VideoOut>,
     transport: T,
-    tx: Sender,
-    rx: Receiver,
+    link: Link,
     config: RemoteSiteConfig,
     next_frame: f64,
     next_feedback: f64,
@@ -111,13 +115,13 @@ pub struct EncodedFrame {
 }
 
 impl<T: Transport> RemoteSite<T> {
-    /// A remote site for `scene` talking through `transport` under the session `key`.
+    /// A remote site for `scene` talking through `transport`, keyed by `keying`.
     pub fn new(
         scene: &Scene,
         model: &Model,
         config: &RemoteSiteConfig,
         transport: T,
-        key: &[u8; 32],
+        keying: &Keying,
     ) -> Result<Self, SessionError> {
         if !(config.fps > 0.0 && config.fps <= 240.0 && config.feedback_hz > 0.0) {
             return Err(SessionError::Config(format!(
@@ -144,8 +148,7 @@ impl<T: Transport> RemoteSite<T> {
             twin: Twin::new(scene, model)?,
             video,
             transport,
-            tx: Sender::new(key, 1),
-            rx: Receiver::new(key, 0),
+            link: Link::new(keying, Role::Remote).map_err(SessionError::Random)?,
             config: config.clone(),
             next_frame: 0.0,
             next_feedback: 0.0,
@@ -208,12 +211,22 @@ impl<T: Transport> RemoteSite<T> {
 
     /// Datagrams it rejected.
     pub fn rejected(&self) -> u64 {
-        self.rx.rejected().total()
+        self.link.rejected().total()
     }
 
     /// Datagrams it rejected, by reason (the wire format's checks).
     pub fn rejected_by_reason(&self) -> &std::collections::BTreeMap<&'static str, u64> {
-        &self.rx.rejected().by_reason
+        &self.link.rejected().by_reason
+    }
+
+    /// Whether a session is established (an operator proved it holds the key).
+    pub fn established(&self) -> bool {
+        self.link.established()
+    }
+
+    /// Sessions established so far: operators that joined (a restart counts again).
+    pub fn sessions(&self) -> u64 {
+        self.link.sessions()
     }
 
     /// The transport.
@@ -233,18 +246,41 @@ impl<T: Transport> RemoteSite<T> {
     }
 
     fn send(&mut self, t: f64, header: Header, payload: &[u8]) -> Result<(), SessionError> {
-        self.tx.seal(header, payload, &mut self.buf)?;
-        self.transport.send(t, &self.buf)?;
-        self.stats.datagrams += 1;
+        if self.link.seal(header, payload, &mut self.buf)? {
+            self.transport.send(t, &self.buf)?;
+            self.stats.datagrams += 1;
+        }
         Ok(())
     }
 
     /// One 1 ms tick at loop time `t`.
     pub fn step(&mut self, t: f64) -> Result<(), SessionError> {
         while self.transport.recv(t, &mut self.rx_buf)? {
-            let Ok((h, payload)) = self.rx.open(&self.rx_buf) else {
-                self.transport.rejected();
-                continue;
+            let (h, payload) = match self.link.open(t, &self.rx_buf) {
+                Opened::Data {
+                    header,
+                    payload,
+                    new_session,
+                } => {
+                    if new_session {
+                        // A new operator: its clock and its decoder start afresh.
+                        self.applied_operator_t = 0.0;
+                        if let Some(v) = &mut self.video {
+                            v.encoder.request_keyframe();
+                        }
+                    }
+                    (header, payload)
+                }
+                Opened::Reply => {
+                    self.transport.reply(t, self.link.reply())?;
+                    self.stats.welcomes += 1;
+                    continue;
+                }
+                Opened::Established | Opened::Ignored => continue,
+                Opened::Rejected(_) => {
+                    self.transport.rejected();
+                    continue;
+                }
             };
             self.transport.authenticated();
             match h.kind {
@@ -268,8 +304,11 @@ impl<T: Transport> RemoteSite<T> {
         self.twin.step();
         if t + 1e-9 >= self.next_frame {
             self.next_frame += 1.0 / self.config.fps;
-            self.send_frame(t)?;
+            if self.link.established() {
+                self.send_frame(t)?;
+            }
         }
+        // Before a session, send() seals nothing.
         if t + 1e-9 >= self.next_feedback {
             self.next_feedback += 1.0 / self.config.feedback_hz;
             let fb = Feedback {

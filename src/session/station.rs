@@ -178,6 +178,11 @@ impl<T: Transport> Station<T> {
         &self.events
     }
 
+    /// The operator site, to change.
+    pub fn site_mut(&mut self) -> &mut OperatorSite<T> {
+        &mut self.site
+    }
+
     /// The operator site.
     pub fn site(&self) -> &OperatorSite<T> {
         &self.site

@@ -29,6 +29,7 @@ use crate::filters::{self, Horizon, PredictorConfig};
 use crate::haptics::operator::OperatorConfig;
 use crate::haptics::vibration::VibrationConfig;
 use crate::media::codec::CodecConfig;
+use crate::net::handshake::Keying;
 use crate::net::transport::{emulated_pair, NetemConfig, TransportError};
 use crate::session::clock::{Clock, VirtualClock};
 use crate::session::station::OperatorDevice;
@@ -252,7 +253,7 @@ pub fn run_trial(
             charge_compute: clock.is_real(),
         },
         remote_end,
-        &key,
+        &Keying::Session(key),
     )?;
     let site = OperatorSite::new(
         &OperatorSiteConfig {
@@ -266,7 +267,7 @@ pub fn run_trial(
             charge_compute: clock.is_real(),
         },
         op_end,
-        &key,
+        &Keying::Session(key),
     )?;
     let vr = match (full, cfg.vr) {
         (true, true) => Some(VrView::new(&Default::default(), 80).map_err(SessionError::from)?),
