@@ -28,3 +28,14 @@ target/release/teletwin operator check \
 echo
 target/release/teletwin trials --scene scenes/pick_place.toml \
   --latency-ms 0,200,400,800 --filter hold,lkf,sg-lkf,sg-ukf,adaptive --repeats 10 --out "$out/trials"
+echo
+# The predictive display: the operator-side twin drawn over the video (--display ghost), beside
+# the video alone, without and with prediction; then a push on the remote cube that the ghost
+# cannot foresee (2.5 s into the trial, 0.03 N·s along x), at 800 ms.
+target/release/teletwin trials --scene scenes/pick_place.toml \
+  --latency-ms 0,200,400,800 --filter hold,sg-lkf --display video,ghost --repeats 10 \
+  --out "$out/trials-ghost"
+echo
+target/release/teletwin trials --scene scenes/pick_place.toml \
+  --latency-ms 0,800 --filter hold --display video,ghost --repeats 10 --push 2.5:0.03,0,0 \
+  --out "$out/trials-ghost-push"

@@ -20,6 +20,9 @@
 //! | `video/rendered` | the rendered frames as the HEVC stream sent (`VideoStream`, H.265) | every encoded frame |
 //! | `video/decoded` | the decoded frames on the operator's display (JPEG) | every displayed frame |
 //! | `vr/view` | the stereo, lens-corrected view (JPEG) | every VR frame |
+//! | `world/ghost/<link>`, `world/ghost/object` | with the predictive display: the operator-side twin's poses, its geometry once, translucent | every sample |
+//! | `video/ghost` | with the predictive display: the decoded frame with the ghost drawn over it (JPEG) | every displayed frame |
+//! | `ghost/divergence_arm_deg`, `ghost/divergence_object_mm` | the ghost's divergence from the remote twin | every remote state compared |
 //! | `latency/glass_to_glass_ms`, `latency/rtt_ms`, `latency/horizon_ms` | per-frame latencies | as measured |
 //! | `latency/render_ms`, `latency/encode_ms`, `latency/decode_ms` | stage times | per frame |
 //! | `net/remote_rejected`, `net/operator_rejected` | datagrams each site has rejected so far (the wire format's checks) | when it changes |
@@ -130,6 +133,8 @@ pub struct Telemetry {
     config: TelemetryConfig,
     links: Arc<Vec<String>>,
     mapping: Arc<Mapping>,
+    model: Arc<Model>,
+    object_size: [f64; 3],
     sink: Sink,
 }
 
@@ -161,6 +166,18 @@ fn color(rgba: [f64; 4]) -> rerun::Color {
 /// Entity path of a URDF link: names are kept where Rerun takes them as they are, other
 /// characters become `_`.
 fn link_path(name: &str) -> String {
+    format!("world/arm/{}", entity_name(name))
+}
+
+/// The ghost's (the operator-side twin's) entity path of a URDF link.
+fn ghost_path(name: &str) -> String {
+    format!("world/ghost/{}", entity_name(name))
+}
+
+/// The ghost's colour in the 3-D view (translucent cyan).
+const GHOST_RGBA: [f64; 4] = [0.3, 0.9, 1.0, 0.35];
+
+fn entity_name(name: &str) -> String {
     let clean: String = name
         .chars()
         .map(|c| {
@@ -171,7 +188,7 @@ fn link_path(name: &str) -> String {
             }
         })
         .collect();
-    format!("world/arm/{clean}")
+    clean
 }
 
 const FINGERS: [&str; 2] = ["driving", "mimicking"];
@@ -221,6 +238,8 @@ impl Telemetry {
             config,
             links: Arc::new(model.links.iter().map(|l| link_path(&l.name)).collect()),
             mapping: Arc::new(scene.mapping.clone()),
+            model: Arc::new(model.clone()),
+            object_size: scene.object.size_m,
             sink: sink.clone(),
         };
         t.log_static_scene(scene, model)?;
@@ -268,10 +287,21 @@ impl Telemetry {
                 .with_colors([color([0.85, 0.2, 0.2, 1.0])]),
         )
         .map_err(log_err)?;
-        for (link, path) in model.links.iter().zip(self.links.iter()) {
+        self.log_links(model, &self.links, None)
+    }
+
+    /// Every link's visuals under `paths` (one per link), in their URDF colours or all in `tint`.
+    fn log_links(
+        &self,
+        model: &Model,
+        paths: &[String],
+        tint: Option<[f64; 4]>,
+    ) -> Result<(), TelemetryError> {
+        let r = &self.rec;
+        for (link, path) in model.links.iter().zip(paths.iter()) {
             for (i, v) in link.visuals.iter().enumerate() {
                 let vp = format!("{path}/visual_{i}");
-                let col = color(v.rgba.unwrap_or([0.7, 0.7, 0.75, 1.0]));
+                let col = color(tint.unwrap_or(v.rgba.unwrap_or([0.7, 0.7, 0.75, 1.0])));
                 match &v.shape {
                     Shape::Box(size) => r.log_static(
                         vp.as_str(),
@@ -332,6 +362,41 @@ impl Telemetry {
 
     fn at(&self, t: f64) {
         self.rec.set_duration_secs(TIMELINE, t);
+    }
+
+    /// The ghost's static parts: its links' geometry and its object's box, translucent.
+    fn log_ghost_static(&self) -> Result<(), TelemetryError> {
+        let paths: Vec<String> = self
+            .model
+            .links
+            .iter()
+            .map(|l| ghost_path(&l.name))
+            .collect();
+        self.log_links(&self.model, &paths, Some(GHOST_RGBA))?;
+        self.rec
+            .log_static(
+                "world/ghost/object/box",
+                &rerun::Boxes3D::from_sizes([f32s(self.object_size)])
+                    .with_colors([color(GHOST_RGBA)]),
+            )
+            .map_err(log_err)
+    }
+
+    /// The ghost at loop time `t`: its links' and object's poses.
+    fn ghost(&self, t: f64, ghost: &crate::session::ghost::Ghost) -> Result<(), TelemetryError> {
+        self.at(t);
+        let twin = ghost.twin();
+        for (l, link) in self.model.links.iter().enumerate() {
+            self.rec
+                .log(
+                    ghost_path(&link.name).as_str(),
+                    &transform(&twin.link_pose(l)),
+                )
+                .map_err(log_err)?;
+        }
+        self.rec
+            .log("world/ghost/object", &transform(&twin.object_pose()))
+            .map_err(log_err)
     }
 
     fn scalar(&self, path: &str, v: f64) -> Result<(), TelemetryError> {
@@ -513,6 +578,8 @@ pub struct OperatorProbe {
     shown: u64,
     rtt: usize,
     rejected: u64,
+    ghost_static: bool,
+    divergence: usize,
 }
 
 impl OperatorProbe {
@@ -525,20 +592,40 @@ impl OperatorProbe {
             shown: 0,
             rtt: 0,
             rejected: 0,
+            ghost_static: false,
+            divergence: 0,
         }
     }
 
     /// Log what is new at the operator site at loop time `t` (call after each step), with the
-    /// hand as read and the VR frame made from the newest displayed frame, if one was.
+    /// hand as read, the VR frame made from the newest displayed frame, if one was, and that
+    /// frame with the ghost drawn over it, if it is.
     pub fn record<T: Transport>(
         &mut self,
         t: f64,
         site: &OperatorSite<T>,
         hand: Option<&DeviceState>,
         vr_jpeg: Option<&[u8]>,
+        ghosted: Option<&crate::media::Image>,
     ) -> Result<(), TelemetryError> {
         let tel = &self.tel;
+        if let Some(g) = site.ghost() {
+            if !self.ghost_static {
+                self.ghost_static = true;
+                tel.log_ghost_static()?;
+            }
+            let new = &g.divergence()[self.divergence.min(g.divergence().len())..];
+            for d in new {
+                tel.at(d.t);
+                tel.scalar("ghost/divergence_arm_deg", d.arm_deg)?;
+                tel.scalar("ghost/divergence_object_mm", d.object_mm)?;
+            }
+            self.divergence = g.divergence().len();
+        }
         if self.every.due(t) {
+            if let Some(g) = site.ghost() {
+                tel.ghost(t, g)?;
+            }
             tel.at(t);
             if let Some(h) = hand {
                 tel.angles("true", &h.joints)?;
@@ -605,6 +692,17 @@ impl OperatorProbe {
                 )
                 .map_err(log_err)?;
         }
+        if let Some(img) = ghosted {
+            let jpeg = crate::vr::encode_jpeg(img, tel.config.jpeg_quality)
+                .map_err(|e| TelemetryError::Frame(e.to_string()))?;
+            tel.rec
+                .log(
+                    "video/ghost",
+                    &rerun::EncodedImage::from_file_contents(jpeg)
+                        .with_media_type(rerun::MediaType::jpeg()),
+                )
+                .map_err(log_err)?;
+        }
         if let Some(j) = vr_jpeg {
             tel.rec
                 .log(
@@ -621,7 +719,8 @@ impl OperatorProbe {
 impl<T: Transport> StationObserver<T> for OperatorProbe {
     fn station(&mut self, t: f64, station: &Station<T>, tick: &Tick) -> Result<(), ObserverError> {
         let vr = tick.vr.as_ref().map(|f| f.jpeg.as_slice());
-        Ok(self.record(t, station.site(), tick.hand.as_ref(), vr)?)
+        let ghosted = station.ghosted().filter(|_| tick.shown);
+        Ok(self.record(t, station.site(), tick.hand.as_ref(), vr, ghosted)?)
     }
 
     fn event(&mut self, t: f64, event: &Event) -> Result<(), ObserverError> {

@@ -195,6 +195,45 @@ fn a_full_trial_logs_every_entity_with_the_counts_the_loop_made() {
 }
 
 #[test]
+fn a_full_trial_with_the_ghost_logs_it_over_the_video_and_in_the_world() {
+    use teletwin::session::ghost::Display;
+    use teletwin::trial::{run_trial, TrialConfig, VideoMode};
+    let (scene, model) = common::default_scene();
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("ghost.rrd");
+    let cfg = TrialConfig {
+        latency_ms: 400.0,
+        video: VideoMode::Full,
+        display: Display::Ghost,
+        rrd: Some(rrd.clone()),
+        ..Default::default()
+    };
+    let r = run_trial(&scene, &model, &cfg).unwrap();
+    assert!(r.metrics.success);
+    verify(&rrd);
+    let s = summary(&rrd);
+    let samples = rows(&s, "twin/grasped");
+    for link in &model.links {
+        let e = format!("world/ghost/{}", link.name);
+        assert_eq!(rows(&s, &e), samples, "{e}");
+        for i in 0..link.visuals.len() {
+            assert!(static_rows(&s, &format!("{e}/visual_{i}")) >= 1);
+        }
+    }
+    assert_eq!(rows(&s, "world/ghost/object"), samples);
+    assert!(static_rows(&s, "world/ghost/object/box") >= 1);
+    // Every decoded frame also with the ghost drawn over it, and the VR view made of that.
+    let decoded = rows(&s, "video/decoded");
+    assert!(decoded > 0);
+    assert_eq!(rows(&s, "video/ghost"), decoded);
+    assert_eq!(rows(&s, "vr/view"), decoded);
+    // The divergence at every remote state compared.
+    let compared = rows(&s, "ghost/divergence_arm_deg");
+    assert!(compared > 100, "{compared}");
+    assert_eq!(rows(&s, "ghost/divergence_object_mm"), compared);
+}
+
+#[test]
 fn rejected_datagrams_are_logged_as_they_are_counted() {
     use teletwin::trial::{run_trial, TrialConfig};
     let (scene, model) = common::default_scene();

@@ -141,9 +141,10 @@ fn an_operator_with_another_key_is_told_so_and_the_remote_counts_it() {
     let remote = remote.wait_with_output().unwrap();
     let out = String::from_utf8_lossy(&remote.stdout).to_string();
     assert!(remote.status.success(), "{out}");
-    // Every hello the operator sent (one each 250 ms for 5 s) failed authentication, counted by
-    // reason and source; the remote answered none and never took the operator as its peer.
-    assert!(number_after(&out, "controls applied, ") >= 15.0, "{out}");
+    // Every hello the operator sent (7 in 5 s: after 0.25, 0.5, then every 1 s) failed
+    // authentication, counted by reason and source; the remote answered none and never took the
+    // operator as its peer.
+    assert!(number_after(&out, "controls applied, ") >= 6.0, "{out}");
     assert!(out.contains("by reason: auth "), "{out}");
     assert!(out.contains(" 0 controls applied"), "{out}");
     assert!(

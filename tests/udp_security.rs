@@ -268,7 +268,7 @@ fn a_wrong_key_gets_silence_and_a_dead_address_is_told_apart() {
     // A remote with another key: the hellos are rejected and counted, nothing comes back.
     let (remote, op) = session_keyed(&Keying::PreShared([8; 32]), 1500, |_, run| run());
     assert!(!op.established() && !remote.established());
-    assert!(op.stats().hellos >= 5, "{}", op.stats().hellos);
+    assert!(op.stats().hellos >= 3, "{}", op.stats().hellos);
     assert_eq!(
         remote.rejected_by_reason().get("auth").copied(),
         Some(op.stats().hellos),

@@ -10,6 +10,8 @@ use teletwin::vr::lens::{Direction, LensConfig, Shift};
 use teletwin::vr::server::MjpegServer;
 use teletwin::vr::VrView;
 
+mod common;
+
 const W: u32 = 640;
 const H: u32 = 480;
 
@@ -463,4 +465,85 @@ fn a_real_browser_shows_two_eye_images_side_by_side() {
         "left {left:.2}, right {right:.2}"
     );
     assert!(server.stats().frames_served > 0);
+}
+
+/// `teletwin run` at 800 ms with the VR page, and a headless Chromium's screenshot of the page a
+/// few seconds in: the share of each eye's pixels in the ghost's cyan (green and blue well above
+/// red).
+fn cyan_in_each_eye(display: &str) -> (f64, f64) {
+    let port = common::free_tcp_port();
+    let mut run = std::process::Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "--latency-ms", "800", "--duration", "10"])
+        .args(["--display", display, "--vr", &format!("127.0.0.1:{port}")])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            started.elapsed().as_secs() < 60,
+            "the VR page did not start"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let shot = dir.path().join("page.png");
+    let o = std::process::Command::new("chromium")
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--hide-scrollbars",
+            "--window-size=1200,480",
+            "--timeout=5000",
+        ])
+        .arg(format!(
+            "--user-data-dir={}",
+            dir.path().join("profile").display()
+        ))
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(format!("http://127.0.0.1:{port}/"))
+        .output()
+        .expect("chromium (scripts/setup.sh installs it)");
+    assert!(run.wait().unwrap().success());
+    assert!(
+        shot.exists(),
+        "no screenshot: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let img = image::open(&shot).unwrap().to_rgb8();
+    let (w, h) = img.dimensions();
+    let cyan = |x0: u32, x1: u32| {
+        let mut n = 0;
+        for y in 0..h {
+            for x in x0..x1 {
+                let p = img.get_pixel(x, y);
+                let (r, g, b) = (p[0] as i32, p[1] as i32, p[2] as i32);
+                if g > r + 25 && b > r + 15 {
+                    n += 1;
+                }
+            }
+        }
+        n as f64 / ((x1 - x0) * h) as f64
+    };
+    (cyan(0, w / 2), cyan(w / 2, w))
+}
+
+#[test]
+fn a_real_browser_shows_the_ghost_in_both_eyes() {
+    let (vl, vr) = cyan_in_each_eye("video");
+    let (gl, gr) = cyan_in_each_eye("ghost");
+    println!("cyan share: video {vl:.4} / {vr:.4}, ghost {gl:.4} / {gr:.4}");
+    assert!(gl > 0.005 && gr > 0.005, "ghost: {gl:.4} / {gr:.4}");
+    assert!(
+        gl > 3.0 * vl && gr > 3.0 * vr,
+        "video {vl:.4} / {vr:.4}, ghost {gl:.4} / {gr:.4}"
+    );
 }

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use teletwin::haptics::DeviceSpec;
+use teletwin::session::ghost::Display;
 use teletwin::session::HorizonSource;
 use teletwin::trace::TraceFormat;
 use teletwin::trial::VideoMode;
@@ -68,6 +69,24 @@ pub(crate) enum Frames {
     State,
     /// Rendered, HEVC-encoded, carried, decoded and made into the VR view.
     Full,
+}
+
+/// What the operator's display shows.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum DisplayArg {
+    /// The delayed video alone (the thesis).
+    Video,
+    /// The video with the operator-side twin (the ghost) over it: a predictive display.
+    Ghost,
+}
+
+impl From<DisplayArg> for Display {
+    fn from(d: DisplayArg) -> Self {
+        match d {
+            DisplayArg::Video => Display::Video,
+            DisplayArg::Ghost => Display::Ghost,
+        }
+    }
 }
 
 /// What `teletwin bench` measures.
@@ -240,6 +259,10 @@ pub(crate) struct OperatorSide {
     /// Also serve the Cardboard view of the displayed frames here (e.g. 127.0.0.1:8080).
     #[arg(long)]
     pub(crate) vr: Option<String>,
+    /// What the display shows: `video` (the thesis) or `ghost` (the operator-side twin drawn
+    /// over the video: a predictive display).
+    #[arg(long, value_enum, default_value_t = DisplayArg::Video)]
+    pub(crate) display: DisplayArg,
     #[command(flatten)]
     pub(crate) access: AccessArgs,
 }
@@ -345,6 +368,9 @@ pub(crate) struct RunArgs {
     /// Also write the encoded stream to this Annex-B file (.hevc).
     #[arg(long)]
     pub(crate) save_video: Option<PathBuf>,
+    /// Write the last displayed frame here (PNG; with `--display ghost`, with the ghost on it).
+    #[arg(long)]
+    pub(crate) save_frame: Option<PathBuf>,
     /// Record the operator's device to this CSV trace (replay it with `--operator replay:FILE`).
     #[arg(long)]
     pub(crate) record: Option<PathBuf>,
@@ -378,6 +404,14 @@ pub(crate) struct TrialsArgs {
     /// Trials per predictor × latency (thesis: 10).
     #[arg(long, default_value_t = 10)]
     pub(crate) repeats: usize,
+    /// Displays, comma-separated: `video` (the thesis) and `ghost` (the predictive display: the
+    /// operator-side twin over the video, trusted by the scripted operator).
+    #[arg(long, value_enum, default_value = "video", value_delimiter = ',')]
+    pub(crate) display: Vec<DisplayArg>,
+    /// Push the remote twin's object at a sim time: `T:IX,IY,IZ` (seconds; impulse in N·s, world
+    /// frame), a disturbance the operator-side twin cannot foresee.
+    #[arg(long, value_name = "T:IX,IY,IZ")]
+    pub(crate) push: Option<String>,
     /// Seed of the first repeat.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,

@@ -10,6 +10,7 @@ use super::args::*;
 use teletwin::filters::{self, PredictorConfig};
 use teletwin::net::handshake::Keying;
 use teletwin::net::transport::{NetemConfig, UdpTransport};
+use teletwin::session::ghost::{Ghost, GhostConfig, Overlay};
 use teletwin::session::live::{self, Outputs};
 use teletwin::session::station::OperatorDevice;
 use teletwin::session::{OperatorSiteConfig, RemoteSiteConfig};
@@ -66,6 +67,7 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         operator: a.operator_model.config(a.seed),
         video,
         horizon_source: a.horizon.into(),
+        push: a.push.as_deref().map(parse_push).transpose()?,
         ..TrialConfig::default()
     };
     let threads = a
@@ -73,6 +75,7 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let started = std::time::Instant::now();
     let spec = trial::SweepSpec {
+        displays: a.display.iter().map(|&d| d.into()).collect(),
         filters: filters::parse_names(&a.filter)?,
         latencies_ms: a.latency_ms.clone(),
         repeats: a.repeats,
@@ -105,6 +108,27 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         println!("\nwrote {}", out.display());
     }
     Ok(())
+}
+
+/// `T:IX,IY,IZ` → a push at T s with that impulse.
+fn parse_push(s: &str) -> Result<trial::Push> {
+    let bad =
+        || anyhow::anyhow!("--push `{s}`: expected T:IX,IY,IZ (seconds, N·s), e.g. 1.0:0,0.004,0");
+    let (t, i) = s.split_once(':').ok_or_else(bad)?;
+    let at_s: f64 = t.trim().parse().map_err(|_| bad())?;
+    let v: Vec<f64> = i
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| bad())?;
+    let ok = at_s.is_finite() && at_s >= 0.0 && v.len() == 3 && v.iter().all(|x| x.is_finite());
+    if !ok {
+        return Err(bad());
+    }
+    Ok(trial::Push {
+        at_s,
+        impulse_ns: [v[0], v[1], v[2]],
+    })
 }
 
 pub(crate) fn haptics(a: HapticsArgs) -> Result<()> {
@@ -328,6 +352,30 @@ fn operator_setup(
     Ok((config, device))
 }
 
+/// The predictive display's ghost and, with video, its overlay, when `--display ghost`.
+fn ghost_output(
+    side: &OperatorSide,
+    video: &VideoArgs,
+    scene: &Scene,
+    model: &Model,
+) -> Result<Option<(Ghost, Option<Overlay>)>> {
+    if side.display != DisplayArg::Ghost {
+        return Ok(None);
+    }
+    let ghost = Ghost::new(scene, model, &GhostConfig::default())?;
+    let overlay = if video.state_only {
+        None
+    } else {
+        Some(Overlay::new(
+            scene,
+            model,
+            scene.camera.width,
+            scene.camera.height,
+        )?)
+    };
+    Ok(Some((ghost, overlay)))
+}
+
 fn vr_output(
     side: &OperatorSide,
 ) -> Result<Option<(teletwin::vr::VrView, teletwin::vr::server::MjpegServer)>> {
@@ -392,6 +440,7 @@ pub(crate) fn operator(a: OperatorArgs) -> Result<()> {
     let outputs = Outputs {
         save_frame: a.save_frame.clone(),
         vr: vr_output(&a.side)?,
+        ghost: ghost_output(&a.side, &a.video, &scene, &model)?,
         ..Default::default()
     };
     let report = live::run_operator(
@@ -456,12 +505,13 @@ pub(crate) fn session(a: RunArgs) -> Result<()> {
         println!("Rerun: logging to {}", t.sink());
     }
     let outputs = Outputs {
+        save_frame: a.save_frame.clone(),
         vr: vr_output(&a.side)?,
+        ghost: ghost_output(&a.side, &a.video, &scene, &model)?,
         record,
         observer: telemetry
             .as_ref()
             .map(|t| Box::new(OperatorProbe::new(t)) as _),
-        ..Default::default()
     };
     let remote_probe = telemetry
         .as_ref()

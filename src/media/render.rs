@@ -207,6 +207,8 @@ pub struct Renderer {
     readback: wgpu::Buffer,
     padded_row: u32,
     items: Vec<Item>,
+    /// Whether the table and the target are drawn (false: the twin alone, for an overlay).
+    world_visible: bool,
     view_proj: Matrix4<f64>,
     scratch: Vec<Instance>,
 }
@@ -728,6 +730,7 @@ impl Renderer {
             readback,
             padded_row,
             items,
+            world_visible: true,
             view_proj,
             scratch: Vec::new(),
         };
@@ -788,6 +791,12 @@ impl Renderer {
     /// The adapter in use, for the log.
     pub fn adapter(&self) -> &str {
         &self.adapter_info
+    }
+
+    /// Draw the table and the target (default), or only the arm and the object: an overlay drawn
+    /// over another picture of the same scene (the predictive display's ghost).
+    pub fn set_world_visible(&mut self, visible: bool) {
+        self.world_visible = visible;
     }
 
     /// Output size.
@@ -920,6 +929,9 @@ impl Renderer {
             pass.set_vertex_buffer(1, self.instances.slice(..));
             pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
             for (k, it) in self.items.iter().enumerate() {
+                if !self.world_visible && it.carrier == Carrier::World {
+                    continue;
+                }
                 let m = it.mesh;
                 pass.draw_indexed(m.first..m.first + m.count, m.base, k as u32..k as u32 + 1);
             }

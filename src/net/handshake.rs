@@ -7,8 +7,9 @@
 //! they hold it and agree on a fresh session key, in one round trip, before any video flows:
 //!
 //! 1. The operator picks a 16-byte random value `r_o` and sends a **hello** ([`Kind::Hello`])
-//!    sealed under the handshake key `K_h = HKDF-SHA256(salt, PSK, "hello")`, again every
-//!    [`HELLO_RETRY_S`] until it is answered. Its sequence numbers start at a random value, so
+//!    sealed under the handshake key `K_h = HKDF-SHA256(salt, PSK, "hello")`, again after
+//!    [`HELLO_RETRY_S`], doubling up to [`HELLO_RETRY_MAX_S`], until it is answered (a long
+//!    round trip is not flooded with hellos). Its sequence numbers start at a random value, so
 //!    hellos of different operator processes never share a nonce under `K_h`.
 //! 2. The remote opens it (the tag proves the sender holds the PSK; the hello itself may be a
 //!    replay, so nothing is decided on it), picks its own `r_r`, derives the session key
@@ -39,8 +40,10 @@ use super::wire::{
     Header, Hello, Kind, Receiver, Rejected, Sender, Welcome, WireError, RANDOM_LEN,
 };
 
-/// How often the operator repeats an unanswered hello, seconds.
+/// How long the operator waits before it repeats an unanswered hello the first time, seconds.
 pub const HELLO_RETRY_S: f64 = 0.25;
+/// The longest wait between hellos, seconds.
+pub const HELLO_RETRY_MAX_S: f64 = 1.0;
 /// Offers (answered hellos not yet followed by a session datagram) the remote keeps; an
 /// unauthenticated datagram costs at most this many tag checks more than one.
 pub const MAX_PENDING: usize = 4;
@@ -146,6 +149,7 @@ struct Handshake {
     /// The operator's random value.
     random: [u8; RANDOM_LEN],
     next_hello: f64,
+    retry_s: f64,
     /// The remote's offers, oldest first.
     offers: Vec<Offer>,
 }
@@ -198,6 +202,7 @@ impl Link {
                     rx: Receiver::unwindowed(&kh, 1 - role.sends()),
                     random: random()?,
                     next_hello: f64::NEG_INFINITY,
+                    retry_s: HELLO_RETRY_S,
                     offers: Vec::new(),
                 };
                 (Some(hs), None)
@@ -246,7 +251,8 @@ impl Link {
         if t < hs.next_hello {
             return Ok(false);
         }
-        hs.next_hello = t + HELLO_RETRY_S;
+        hs.next_hello = t + hs.retry_s;
+        hs.retry_s = (2.0 * hs.retry_s).min(HELLO_RETRY_MAX_S);
         let hello = Hello {
             operator_random: hs.random,
         };
@@ -418,6 +424,18 @@ mod tests {
         let mut hello = Vec::new();
         assert!(op.hello(0.0, &mut hello).unwrap());
         assert!(!op.hello(0.1, &mut hello).unwrap(), "not due yet");
+        // Unanswered, the hellos space out: 0.25 s, then 0.5 s, then at most 1 s.
+        let mut t = Link::new(&Keying::PreShared(*psk_op), Role::Operator).unwrap();
+        let sent: Vec<f64> = (0..5000)
+            .map(|k| k as f64 * 1e-3)
+            .filter(|&s| t.hello(s, &mut Vec::new()).unwrap())
+            .collect();
+        let want = [0.0, 0.25, 0.75, 1.75, 2.75, 3.75, 4.75];
+        assert_eq!(sent.len(), want.len(), "{sent:?}");
+        assert!(
+            sent.iter().zip(want).all(|(s, w)| (s - w).abs() < 1.5e-3),
+            "{sent:?}"
+        );
         match remote.open(0.0, &hello) {
             Opened::Reply => {}
             Opened::Rejected(_) => return (op, remote, false),

@@ -550,14 +550,18 @@ pub struct StateFrame {
     /// The operator time stamp of the newest control applied to this state, seconds: the
     /// operator subtracts it from the display time to get the glass-to-glass latency.
     pub applied_operator_t: f64,
+    /// Sim time from when that control was applied to this state, seconds (≥ 0): the state is
+    /// what that control had done after this long, which the operator's own twin can be
+    /// compared with (its state that long after it applied the same control).
+    pub since_applied_s: f64,
 }
 
 impl StateFrame {
     /// Encoded length, bytes.
-    pub const LEN: usize = 1 + 8 * 8;
+    pub const LEN: usize = 1 + 9 * 8;
 
     /// Encode: a flag byte (bit 0 grasped), the arm angles, the gripper, the object position,
-    /// the applied control's time stamp.
+    /// the applied control's time stamp, the time since it was applied.
     pub fn encode(&self) -> Vec<u8> {
         let mut b = Vec::with_capacity(Self::LEN);
         b.push(self.grasped as u8);
@@ -566,7 +570,7 @@ impl StateFrame {
             .iter()
             .chain([&self.gripper_q])
             .chain(&self.object_m)
-            .chain([&self.applied_operator_t])
+            .chain([&self.applied_operator_t, &self.since_applied_s])
         {
             b.extend_from_slice(&v.to_le_bytes());
         }
@@ -576,7 +580,7 @@ impl StateFrame {
     /// Decode, rejecting a wrong length, unknown flag bits or non-finite values.
     pub fn decode(b: &[u8]) -> Result<Self, WireError> {
         if b.len() != Self::LEN {
-            return Err(WireError::Payload(Kind::State, "length is not 65 bytes"));
+            return Err(WireError::Payload(Kind::State, "length is not 73 bytes"));
         }
         if b[0] & !1 != 0 {
             return Err(WireError::Payload(Kind::State, "unknown flag bits"));
@@ -588,15 +592,22 @@ impl StateFrame {
             gripper_q: f(25),
             object_m: [f(33), f(41), f(49)],
             applied_operator_t: f(57),
+            since_applied_s: f(65),
         };
         if s.arm_q
             .iter()
             .chain([&s.gripper_q])
             .chain(&s.object_m)
-            .chain([&s.applied_operator_t])
+            .chain([&s.applied_operator_t, &s.since_applied_s])
             .any(|v| !v.is_finite())
         {
             return Err(WireError::Payload(Kind::State, "non-finite value"));
+        }
+        if s.since_applied_s < 0.0 {
+            return Err(WireError::Payload(
+                Kind::State,
+                "negative time since applied",
+            ));
         }
         Ok(s)
     }
@@ -870,8 +881,14 @@ mod tests {
             grasped: true,
             object_m: [0.25, 0.0, 0.02],
             applied_operator_t: 3.5,
+            since_applied_s: 0.02,
         };
         assert_eq!(StateFrame::decode(&s.encode()).unwrap(), s);
+        let back = StateFrame {
+            since_applied_s: -0.001,
+            ..s
+        };
+        assert!(StateFrame::decode(&back.encode()).is_err());
         let mut bad = s.encode();
         bad[0] = 2;
         assert!(StateFrame::decode(&bad).is_err());

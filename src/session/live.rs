@@ -12,6 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use super::clock::{Clock, WallClock};
+use super::ghost::{Ghost, Overlay};
 use super::operator::{OperatorSite, OperatorSiteConfig};
 use super::remote::{RemoteSite, RemoteSiteConfig};
 use super::station::{OperatorDevice, Recording, Station};
@@ -186,6 +187,10 @@ pub struct OperatorReport {
     pub vr_ms: Percentiles,
     /// JPEG parts the VR page's clients were sent.
     pub vr_served: u64,
+    /// With the ghost: its arm's divergence from the remote twin, degrees.
+    pub ghost_arm_deg: Percentiles,
+    /// With the ghost: its object's divergence, millimetres.
+    pub ghost_object_mm: Percentiles,
 }
 
 impl std::fmt::Display for OperatorReport {
@@ -214,6 +219,17 @@ impl std::fmt::Display for OperatorReport {
                 f,
                 "\noperator: VR stage median {:.2} ms (p95 {:.2}), {} JPEG parts served",
                 self.vr_ms.median, self.vr_ms.p95, self.vr_served
+            )?;
+        }
+        if self.ghost_arm_deg.n > 0 {
+            write!(
+                f,
+                "\noperator: ghost divergence from the remote twin: arm median {:.2}° (p95 {:.2}°), object median {:.1} mm (p95 {:.1} mm), {} states compared",
+                self.ghost_arm_deg.median,
+                self.ghost_arm_deg.p95,
+                self.ghost_object_mm.median,
+                self.ghost_object_mm.p95,
+                self.ghost_arm_deg.n
             )?;
         }
         if let Some(t) = self.task_done_s {
@@ -275,6 +291,9 @@ pub struct Outputs<'a, T: Transport> {
     pub record: Option<Recording>,
     /// Looks at the station after every tick and is told every event.
     pub observer: Option<Box<dyn StationObserver<T> + 'a>>,
+    /// The predictive display: the operator-side twin, and the overlay that draws it over the
+    /// decoded frames (with video).
+    pub ghost: Option<(Ghost, Option<Overlay>)>,
 }
 
 impl<T: Transport> Default for Outputs<'_, T> {
@@ -284,6 +303,7 @@ impl<T: Transport> Default for Outputs<'_, T> {
             vr: None,
             record: None,
             observer: None,
+            ghost: None,
         }
     }
 }
@@ -300,7 +320,12 @@ pub fn run_operator<T: Transport>(
 ) -> Result<OperatorReport, SessionError> {
     let site = OperatorSite::new(config, transport, keying);
     let mut clock = WallClock::from(start());
-    let site = site?;
+    let mut site = site?;
+    let mut overlay = None;
+    if let Some((g, o)) = outputs.ghost {
+        site = site.with_ghost(g);
+        overlay = o;
+    }
     let device = match device {
         OperatorDevice::Device(d) => OperatorDevice::Device(Box::new(
             Served::spawn(d, SERVO_HZ).map_err(SessionError::Thread)?,
@@ -312,6 +337,9 @@ pub fn run_operator<T: Transport>(
         None => (None, None),
     };
     let mut station = Station::new(site, device, view);
+    if let Some(o) = overlay {
+        station = station.with_overlay(o);
+    }
     if let Some(r) = outputs.record {
         station.record(r);
     }
@@ -350,10 +378,10 @@ pub fn run_operator<T: Transport>(
     }
     station.finish()?;
     let site = station.site();
-    if let (Some(p), Some(img)) = (
-        outputs.save_frame.as_deref(),
-        site.latest().and_then(|d| d.image.as_ref()),
-    ) {
+    let shown = station
+        .ghosted()
+        .or(site.latest().and_then(|d| d.image.as_ref()));
+    if let (Some(p), Some(img)) = (outputs.save_frame.as_deref(), shown) {
         save_png(img, p)?;
     }
     let s = site.stats();
@@ -374,7 +402,19 @@ pub fn run_operator<T: Transport>(
         refused_samples: station.refused(),
         vr_ms: Percentiles::of(station.vr_ms()),
         vr_served: server.map(|srv| srv.stats().frames_served).unwrap_or(0),
+        ghost_arm_deg: Percentiles::of(&divergence(site, |d| d.arm_deg)),
+        ghost_object_mm: Percentiles::of(&divergence(site, |d| d.object_mm)),
     })
+}
+
+/// One measure of the site's ghost's divergence, every state compared (none without a ghost).
+fn divergence<T: Transport>(
+    site: &OperatorSite<T>,
+    f: impl Fn(&super::ghost::Divergence) -> f64,
+) -> Vec<f64> {
+    site.ghost()
+        .map(|g| g.divergence().iter().map(f).collect())
+        .unwrap_or_default()
 }
 
 /// Run both sites in one process, on two threads, over an emulated link, in real time: a live

@@ -18,6 +18,7 @@
 //! above it the trials and the telemetry.
 
 pub mod clock;
+pub mod ghost;
 pub mod live;
 pub mod operator;
 pub mod remote;
@@ -153,6 +154,9 @@ pub enum Event {
         /// Normal force then, newtons.
         force_n: f64,
     },
+    /// With the ghost: the operator trusts it (true), or the video contradicts it and the
+    /// operator watches the video instead (false).
+    GhostTrusted(bool),
     /// Where the object ended, and the fingers' forces then.
     Finished {
         /// Object position, metres.
@@ -186,6 +190,11 @@ impl std::fmt::Display for Event {
                 a[0], a[1], a[2]
             ),
             Event::Grasp(on) => write!(f, "twin: grasp {}", if *on { "on" } else { "off" }),
+            Event::GhostTrusted(true) => write!(f, "operator: ghost and video agree again"),
+            Event::GhostTrusted(false) => write!(
+                f,
+                "operator: the video contradicts the ghost; watching the video"
+            ),
             Event::Contact {
                 finger,
                 started,

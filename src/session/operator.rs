@@ -149,6 +149,7 @@ pub struct OperatorSite<T: Transport> {
     latest: Option<Displayed>,
     last_feedback: Option<Feedback>,
     last_control: Option<Control>,
+    ghost: Option<super::ghost::Ghost>,
     buf: Vec<u8>,
     rx_buf: Vec<u8>,
     stats: OperatorStats,
@@ -190,11 +191,29 @@ impl<T: Transport> OperatorSite<T> {
             latest: None,
             last_feedback: None,
             last_control: None,
+            ghost: None,
             buf: Vec::with_capacity(MAX_DATAGRAM),
             rx_buf: Vec::with_capacity(MAX_DATAGRAM),
             stats: OperatorStats::default(),
             config: config.clone(),
         })
+    }
+
+    /// Run the operator-side twin (the predictive display's ghost): every control sent is
+    /// applied to it at once, every remote state that arrives corrects it.
+    pub fn with_ghost(mut self, ghost: super::ghost::Ghost) -> Self {
+        self.ghost = Some(ghost);
+        self
+    }
+
+    /// Its settings.
+    pub fn config(&self) -> &OperatorSiteConfig {
+        &self.config
+    }
+
+    /// The operator-side twin, if it runs.
+    pub fn ghost(&self) -> Option<&super::ghost::Ghost> {
+        self.ghost.as_ref()
     }
 
     /// What it has done.
@@ -312,8 +331,14 @@ impl<T: Transport> OperatorSite<T> {
                 if self.send(t, hd, &c.encode())? {
                     self.stats.controls += 1;
                     self.last_control = Some(c);
+                    if let Some(g) = &mut self.ghost {
+                        g.command(&c);
+                    }
                 }
             }
+        }
+        if let Some(g) = &mut self.ghost {
+            g.step_to(t);
         }
         let mut shown = false;
         while self.transport.recv(t, &mut self.rx_buf)? {
@@ -338,6 +363,9 @@ impl<T: Transport> OperatorSite<T> {
                     let Ok(st) = StateFrame::decode(&payload) else {
                         continue;
                     };
+                    if let Some(g) = &mut self.ghost {
+                        g.correct(t, &st);
+                    }
                     if self.decoder.is_none() {
                         // State mode: a gap in the frame numbers is frames lost on the way.
                         if let Some(l) = &self.latest {

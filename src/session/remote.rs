@@ -93,6 +93,10 @@ pub struct RemoteSite<T: Transport> {
     next_feedback: f64,
     frame_id: u32,
     applied_operator_t: f64,
+    /// Sim time at which the newest control was applied.
+    applied_sim_t: f64,
+    /// The operator time stamp of the newest control applied, if any.
+    newest_control: Option<f64>,
     save: Option<(std::path::PathBuf, Box<dyn Write + Send>)>,
     source: Option<VideoSource>,
     last_encoded: Option<EncodedFrame>,
@@ -154,6 +158,8 @@ impl<T: Transport> RemoteSite<T> {
             next_feedback: 0.0,
             frame_id: 0,
             applied_operator_t: 0.0,
+            applied_sim_t: 0.0,
+            newest_control: None,
             save: None,
             source,
             last_encoded: None,
@@ -192,6 +198,12 @@ impl<T: Transport> RemoteSite<T> {
     /// The twin.
     pub fn twin(&self) -> &Twin {
         &self.twin
+    }
+
+    /// Push the twin's object with an impulse (N·s): a disturbance no model on the operator's
+    /// side foresees (trials' `--push`).
+    pub fn push_object(&mut self, impulse_ns: [f64; 3]) {
+        self.twin.push_object(impulse_ns);
     }
 
     /// The newest frame encoded and sent (None in state mode).
@@ -265,6 +277,7 @@ impl<T: Transport> RemoteSite<T> {
                     if new_session {
                         // A new operator: its clock and its decoder start afresh.
                         self.applied_operator_t = 0.0;
+                        self.newest_control = None;
                         if let Some(v) = &mut self.video {
                             v.encoder.request_keyframe();
                         }
@@ -285,10 +298,17 @@ impl<T: Transport> RemoteSite<T> {
             self.transport.authenticated();
             match h.kind {
                 Kind::Control => {
-                    if let Ok(c) = Control::decode(&payload) {
+                    // Only a newer control than the newest applied: one overtaken on the way
+                    // (reordered) would take the arm back.
+                    let newer = |c: &Control| self.newest_control.is_none_or(|n| c.operator_t > n);
+                    if let Some(c) = Control::decode(&payload).ok().filter(newer) {
+                        self.newest_control = Some(c.operator_t);
                         self.twin.set_arm_targets(&self.mapping.targets(&c.joints));
                         self.twin.set_gripper_closed(c.buttons & 1 == 1);
-                        self.applied_operator_t = self.applied_operator_t.max(c.operator_t);
+                        self.applied_operator_t = c.operator_t;
+                        // Applied from the next step on: the state after that step is the first
+                        // this control has acted on.
+                        self.applied_sim_t = self.twin.time();
                         self.stats.controls += 1;
                     }
                 }
@@ -331,6 +351,7 @@ impl<T: Transport> RemoteSite<T> {
             grasped: self.twin.grasped(),
             object_m: [o.x, o.y, o.z],
             applied_operator_t: self.applied_operator_t,
+            since_applied_s: (self.twin.time() - self.applied_sim_t).max(0.0),
         };
         let frame_id = self.frame_id;
         self.frame_id = self.frame_id.wrapping_add(1);

@@ -9,7 +9,13 @@
 //! 3. step the operator site with the sound sample: predict and send the control, receive,
 //!    decode and display;
 //! 4. on a newly displayed frame: show the scripted operator the state it carries (a person sees
-//!    the picture), and make the Cardboard view of its picture;
+//!    the picture), and make the Cardboard view of its picture; with the predictive display's
+//!    ghost ([`super::ghost`]), the scripted operator is shown the ghost instead, at the frame
+//!    rate, as soon as each frame is due: it trusts the ghost — until the video contradicts it
+//!    (the newest divergence has the grasp disagreeing, the object more than
+//!    [`DISTRUST_OBJECT_MM`] or the arm more than [`DISTRUST_ARM_DEG`] apart); then it watches
+//!    the video, as without a ghost, paying the delay, until the two agree again; with an
+//!    [`super::ghost::Overlay`] the ghost is drawn over the frame before the VR stage;
 //! 5. render the vibration on the device, clamped to its continuous force; a device that refuses
 //!    the command has its force zeroed and the loop goes on.
 //!
@@ -26,6 +32,12 @@ use crate::haptics::{clamp_force, DeviceState, HapticDevice, TraceWriter};
 use crate::net::transport::Transport;
 use crate::sim::{Model, Scene};
 use crate::vr::{VrFrame, VrView};
+
+/// Object divergence beyond which the video contradicts the ghost, millimetres (a quarter of
+/// the cube: a person sees the cube is not where the ghost has it).
+pub const DISTRUST_OBJECT_MM: f64 = 10.0;
+/// Arm divergence beyond which the video contradicts the ghost, degrees.
+pub const DISTRUST_ARM_DEG: f64 = 3.0;
 
 /// The device the station reads.
 pub enum OperatorDevice {
@@ -85,6 +97,10 @@ pub struct Station<T: Transport> {
     vibrating: bool,
     events: Vec<(f64, Event)>,
     vr_ms: Vec<f64>,
+    next_ghost_frame: f64,
+    trusting_ghost: bool,
+    overlay: Option<super::ghost::Overlay>,
+    ghosted: Option<crate::media::Image>,
 }
 
 impl<T: Transport> Station<T> {
@@ -104,7 +120,23 @@ impl<T: Transport> Station<T> {
             vibrating: false,
             events: Vec::new(),
             vr_ms: Vec::new(),
+            next_ghost_frame: 0.0,
+            trusting_ghost: true,
+            overlay: None,
+            ghosted: None,
         }
+    }
+
+    /// Draw the site's ghost over every displayed frame with `overlay` (the predictive display):
+    /// the VR stage, the VR page and the log get the frame with the ghost on it.
+    pub fn with_overlay(mut self, overlay: super::ghost::Overlay) -> Self {
+        self.overlay = Some(overlay);
+        self
+    }
+
+    /// The newest displayed frame with the ghost drawn over it, with an overlay.
+    pub fn ghosted(&self) -> Option<&crate::media::Image> {
+        self.ghosted.as_ref()
     }
 
     /// Also record every sample the device gives.
@@ -132,15 +164,44 @@ impl<T: Transport> Station<T> {
         let sound = hand.filter(|_| !holding);
         let shown = self.site.step(t, sound.as_ref())?;
         let mut vr = None;
+        if let Some(g) = self.site.ghost() {
+            let trust = g.divergence().last().is_none_or(|d| {
+                d.grasp_agrees && d.object_mm <= DISTRUST_OBJECT_MM && d.arm_deg <= DISTRUST_ARM_DEG
+            });
+            if trust != self.trusting_ghost {
+                self.trusting_ghost = trust;
+                self.events.push((t, Event::GhostTrusted(trust)));
+            }
+            if let OperatorDevice::Scripted(op) = &mut self.device {
+                if t + 1e-9 >= self.next_ghost_frame {
+                    self.next_ghost_frame += 1.0 / self.site.config().fps;
+                    if trust {
+                        op.show(Shown {
+                            t,
+                            arm_q: g.arm_q(),
+                            grasped: g.twin().grasped(),
+                        });
+                    }
+                }
+            }
+        }
+        let watching_video = self.site.ghost().is_none() || !self.trusting_ghost;
         if let Some(d) = self.site.latest().filter(|_| shown) {
-            if let (OperatorDevice::Scripted(op), Some(s)) = (&mut self.device, d.state) {
+            if let (OperatorDevice::Scripted(op), Some(s), true) =
+                (&mut self.device, d.state, watching_video)
+            {
                 op.show(Shown {
                     t: d.shown_at,
                     arm_q: s.arm_q,
                     grasped: s.grasped,
                 });
             }
-            if let (Some(view), Some(img)) = (&mut self.vr, &d.image) {
+            if let (Some(o), Some(g), Some(img)) = (&mut self.overlay, self.site.ghost(), &d.image)
+            {
+                self.ghosted = Some(o.draw(img, g)?);
+            }
+            let img = self.ghosted.as_ref().or(d.image.as_ref());
+            if let (Some(view), Some(img)) = (&mut self.vr, img) {
                 let started = Instant::now();
                 vr = Some(view.process(img)?);
                 self.vr_ms.push(started.elapsed().as_secs_f64() * 1e3);

@@ -16,7 +16,8 @@
 //! **Servos.** The three arm joints and the gripper's driving joint are PD position servos
 //! (rapier's force-based joint motors): torque = K (target − q) − D q̇, clamped to the URDF's
 //! effort limit. Gains come from the scene. Nothing is attached or teleported: the object is held
-//! by the fingers' contact and friction alone.
+//! by the fingers' contact and friction alone (the operator-side twin's corrections,
+//! [`Twin::shift_object`], are the one exception, and never on the remote side).
 //!
 //! **Contacts.** After each step the finger–object contact pairs are read from the narrow phase:
 //! contact start and stop events with their time, the normal force (normal impulse / Δt), and the
@@ -741,6 +742,19 @@ impl Twin {
     /// The arm model.
     pub fn model(&self) -> &Model {
         &self.model
+    }
+
+    /// Move the object by `shift` (metres), at rest: the operator-side twin's correction
+    /// ([`crate::session::ghost`]) takes the object to where the remote twin says it is. The only
+    /// place anything is teleported, and never on the remote twin.
+    pub fn shift_object(&mut self, shift: [f64; 3]) {
+        if let Some(b) = self.world.bodies.get_mut(self.object) {
+            let mut p = *b.position();
+            p.translation += Vec3::new(shift[0] as f32, shift[1] as f32, shift[2] as f32);
+            b.set_position(p, true);
+            b.set_linvel(Vec3::ZERO, true);
+            b.set_angvel(Vec3::ZERO, true);
+        }
     }
 
     /// Push the object with an external impulse (N·s) at its centre: for tests of contact.

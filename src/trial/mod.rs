@@ -32,6 +32,7 @@ use crate::media::codec::CodecConfig;
 use crate::net::handshake::Keying;
 use crate::net::transport::{emulated_pair, NetemConfig, TransportError};
 use crate::session::clock::{Clock, VirtualClock};
+use crate::session::ghost::{Display, Ghost, GhostConfig, Overlay};
 use crate::session::station::OperatorDevice;
 use crate::session::{
     Event, HorizonSource, OperatorSite, OperatorSiteConfig, RemoteObserver, RemoteSite,
@@ -104,6 +105,19 @@ pub struct TrialConfig {
     pub horizon_source: HorizonSource,
     /// Log the trial to this Rerun recording (`.rrd`).
     pub rrd: Option<std::path::PathBuf>,
+    /// What the operator's display shows (default: the video, as in the thesis).
+    pub display: Display,
+    /// A disturbance of the remote twin the operator's model knows nothing of (default none).
+    pub push: Option<Push>,
+}
+
+/// A push on the remote twin's object: what the operator-side twin cannot foresee.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Push {
+    /// When, remote sim time, seconds.
+    pub at_s: f64,
+    /// The impulse at the object's centre, N·s (world frame).
+    pub impulse_ns: [f64; 3],
 }
 
 impl Default for TrialConfig {
@@ -124,6 +138,8 @@ impl Default for TrialConfig {
             timeout_s: 60.0,
             horizon_source: HorizonSource::Configured,
             rrd: None,
+            display: Display::Video,
+            push: None,
         }
     }
 }
@@ -163,6 +179,18 @@ pub struct TrialMetrics {
     /// measured one with [`HorizonSource::Measured`]).
     #[serde(default)]
     pub horizon_ms: f64,
+    /// With the ghost: the median of its arm's divergence from the remote twin, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ghost_arm_deg: Option<f64>,
+    /// With the ghost: the median of its object's divergence, millimetres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ghost_object_mm: Option<f64>,
+    /// With the ghost: the 95th percentile of its arm's divergence, degrees.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ghost_arm_p95_deg: Option<f64>,
+    /// With the ghost: how often its object was moved to where the remote twin had it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ghost_corrections: Option<u64>,
 }
 
 /// What a trial measured.
@@ -212,6 +240,10 @@ fn trial_key(seed: u64) -> [u8; 32] {
     }
     k
 }
+
+/// With the ghost, how long the trial runs on after the remote twin has had the operator's last
+/// control, seconds (the arm returns home and the object comes to rest).
+pub const SETTLE_S: f64 = 0.5;
 
 /// Run one trial (see the module docs).
 pub fn run_trial(
@@ -269,12 +301,23 @@ pub fn run_trial(
         op_end,
         &Keying::Session(key),
     )?;
+    let site = match cfg.display {
+        Display::Video => site,
+        Display::Ghost => site.with_ghost(
+            Ghost::new(scene, model, &GhostConfig::default()).map_err(SessionError::from)?,
+        ),
+    };
     let vr = match (full, cfg.vr) {
         (true, true) => Some(VrView::new(&Default::default(), 80).map_err(SessionError::from)?),
         _ => None,
     };
     let device = OperatorDevice::scripted(scene, model, &cfg.operator)?;
     let mut station = Station::new(site, device, vr);
+    if full && cfg.display == Display::Ghost {
+        let (w, h) = (scene.camera.width, scene.camera.height);
+        let overlay = Overlay::new(scene, model, w, h).map_err(SessionError::from)?;
+        station = station.with_overlay(overlay);
+    }
     let telemetry = match &cfg.rrd {
         Some(p) => Some(Telemetry::open(
             &Sink::File(p.clone()),
@@ -302,9 +345,14 @@ pub fn run_trial(
     let mut trace = Vec::new();
     let mut hand_trace = Vec::new();
     let mut ticks: u64 = 0;
-    while done.is_none() {
+    let mut push = cfg.push;
+    // With the ghost the operator finishes on its own twin, ahead of the remote one: the trial
+    // runs on until the remote has had the last control for SETTLE_S (success is the remote's).
+    let uplink_s = latency * share * 1e-3;
+    let mut end_at = f64::INFINITY;
+    loop {
         let t = clock.tick();
-        if t > cfg.timeout_s {
+        if t > cfg.timeout_s || t >= end_at {
             break;
         }
         // The operator station: hand → guard → operator site → display → VR → force.
@@ -333,6 +381,10 @@ pub fn run_trial(
         }
         // The remote site: apply control, step the twin, send state, video and feedback.
         remote.step(t)?;
+        if let Some(p) = push.filter(|p| remote.twin().time() >= p.at_s) {
+            remote.push_object(p.impulse_ns);
+            push = None;
+        }
         if let Some((p, _)) = &mut probes {
             p.remote(t, &remote).map_err(observed)?;
         }
@@ -367,7 +419,13 @@ pub fn run_trial(
             ));
         }
         contacts_seen = twin.events().len();
-        done = done_at;
+        if done.is_none() && done_at.is_some() {
+            done = done_at;
+            end_at = match cfg.display {
+                Display::Video => t,
+                Display::Ghost => t + uplink_s + SETTLE_S,
+            };
+        }
     }
     station.finish()?;
     let twin = remote.twin();
@@ -420,6 +478,16 @@ pub fn run_trial(
     .any(|a| (r * a).z.abs() > 30f64.to_radians().cos());
     let knocked_over = !upright || o.z < scene.table.top_z_m - 0.01;
     let submovements = station.scripted().map_or(0, |op| op.submovements());
+    let ghost = site.ghost().map(|g| {
+        let arm: Vec<f64> = g.divergence().iter().map(|d| d.arm_deg).collect();
+        let obj: Vec<f64> = g.divergence().iter().map(|d| d.object_mm).collect();
+        (
+            crate::stats::quantile(&arm, 0.5),
+            crate::stats::quantile(&obj, 0.5),
+            crate::stats::quantile(&arm, 0.95),
+            g.corrections(),
+        )
+    });
     Ok(TrialResult {
         metrics: TrialMetrics {
             completion_s: done,
@@ -435,6 +503,10 @@ pub fn run_trial(
             knocked_over,
             glass_to_glass_ms: mean_finite(s.glass_to_glass_ms.iter().copied()),
             horizon_ms: mean_finite(s.horizon_ms.iter().copied()),
+            ghost_arm_deg: ghost.map(|g| g.0),
+            ghost_object_mm: ghost.map(|g| g.1),
+            ghost_arm_p95_deg: ghost.map(|g| g.2),
+            ghost_corrections: ghost.map(|g| g.3),
         },
         events,
         angles: trace,

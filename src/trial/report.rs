@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use super::sweep::TrialRun;
 use super::{thesis, TrialMetrics};
+use crate::session::ghost::Display;
 use crate::stats::mean_finite;
 
 /// Errors of writing and reading a sweep's files.
@@ -67,6 +68,8 @@ fn write_json<T: serde::Serialize + ?Sized>(path: &Path, value: &T) -> Result<()
 /// Tables 3 and 4's measures).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct SweepRow {
+    /// What the display showed.
+    pub display: Display,
     /// Predictor.
     pub filter: String,
     /// Latency, milliseconds.
@@ -110,11 +113,28 @@ pub struct SweepRow {
     /// The share of no prediction's deviation this predictor wins back at this latency,
     /// 1 − dt / dt(hold) ([`share_recovered`]); None for hold, at 0 ms, or without a hold row.
     pub share_recovered: Option<f64>,
+    /// With the ghost: the mean over trials of the median arm divergence, degrees.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ghost_arm_deg: Option<f64>,
+    /// With the ghost: the mean over trials of the 95th-percentile arm divergence, degrees.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ghost_arm_p95_deg: Option<f64>,
+    /// With the ghost: the mean over trials of the median object divergence, millimetres.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ghost_object_mm: Option<f64>,
+}
+
+/// The mean of the values present and finite; None if there are none.
+fn mean_some(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    Some(mean_finite(v.flatten())).filter(|m| m.is_finite())
 }
 
 /// One trial's numbers, as written to `trials.json` and read back to merge shards.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrialRecord {
+    /// What the display showed (absent in files written before the ghost: the video).
+    #[serde(default)]
+    pub display: Display,
     /// Predictor.
     pub filter: String,
     /// Latency, milliseconds.
@@ -130,6 +150,7 @@ impl TrialRecord {
     /// The numbers of a run.
     pub fn of(run: &TrialRun) -> Self {
         TrialRecord {
+            display: run.display,
             filter: run.filter.clone(),
             latency_ms: run.latency_ms,
             seed: run.seed,
@@ -138,87 +159,112 @@ impl TrialRecord {
     }
 }
 
-/// Tabulate trial records per predictor × latency (in the order given); the deviation "dt" is
-/// taken from the hold-last 0 ms row when there is one (the thesis's "standard spending time",
-/// the task without latency), else from each predictor's lowest latency.
+/// How a predictor on a display is named in tables: the predictor alone on the video (the
+/// thesis's), `FILTER + ghost` with the predictive display.
+pub fn label(display: Display, filter: &str) -> String {
+    match display {
+        Display::Video => filter.to_string(),
+        Display::Ghost => format!("{filter} + ghost"),
+    }
+}
+
+impl SweepRow {
+    /// The row's name in tables ([`label`]).
+    pub fn label(&self) -> String {
+        label(self.display, &self.filter)
+    }
+}
+
+/// Tabulate trial records per display × predictor × latency (video first, then the ghost;
+/// predictors and latencies in the order given); the deviation "dt" is taken from the hold-last
+/// 0 ms row on the video when there is one (the thesis's "standard spending time", the task
+/// without latency), else from each predictor's lowest latency on the same display.
 pub fn summarize(
     records: &[TrialRecord],
     filters: &[String],
     latencies_ms: &[f64],
 ) -> Vec<SweepRow> {
     let mut rows: Vec<SweepRow> = Vec::new();
-    for f in filters {
-        for &l in latencies_ms {
-            let trials: Vec<&TrialMetrics> = records
-                .iter()
-                .filter(|x| &x.filter == f && x.latency_ms == l)
-                .map(|x| &x.metrics)
-                .collect();
-            if trials.is_empty() {
-                continue;
-            }
-            let times: Vec<f64> = trials
-                .iter()
-                .filter_map(|r| r.completion_s)
-                .map(|t| t * 1e3)
-                .collect();
-            let n = trials.len().max(1) as f64;
-            let mean = if times.is_empty() {
-                f64::NAN
-            } else {
-                times.iter().sum::<f64>() / times.len() as f64
-            };
-            let sd = if times.len() > 1 {
-                (times.iter().map(|t| (t - mean).powi(2)).sum::<f64>() / (times.len() - 1) as f64)
-                    .sqrt()
-            } else {
-                0.0
-            };
-            rows.push(SweepRow {
-                filter: f.clone(),
-                latency_ms: l,
-                repeats: trials.len(),
-                successes: trials
+    for d in [Display::Video, Display::Ghost] {
+        for f in filters {
+            for &l in latencies_ms {
+                let trials: Vec<&TrialMetrics> = records
                     .iter()
-                    .filter(|r| r.success && r.completion_s.is_some())
-                    .count(),
-                finished: times.len(),
-                completion_ms_mean: mean,
-                completion_ms_sd: sd,
-                deviation_ms: f64::NAN,
-                sse_deg2: trials.iter().map(|r| r.sse_deg2).sum::<f64>() / n,
-                sse_per_frame_deg2: trials.iter().map(|r| r.sse_deg2).sum::<f64>()
-                    / trials.iter().map(|r| r.frames).sum::<usize>().max(1) as f64,
-                frames: trials.iter().map(|r| r.frames as f64).sum::<f64>() / n,
-                frames_lost: trials.iter().map(|r| r.frames_lost as f64).sum::<f64>() / n,
-                rtt_ms: mean_finite(trials.iter().map(|r| r.rtt_ms)),
-                glass_to_glass_ms: mean_finite(trials.iter().map(|r| r.glass_to_glass_ms)),
-                horizon_ms: mean_finite(trials.iter().map(|r| r.horizon_ms)),
-                compute_ms: trials.iter().map(|r| r.compute_ms).sum::<f64>() / n,
-                submovements: trials.iter().map(|r| r.submovements as f64).sum::<f64>() / n,
-                drops: trials.iter().map(|r| r.drops).sum(),
-                share_recovered: None,
-                knock_overs: trials.iter().filter(|r| r.knocked_over).count(),
-            });
+                    .filter(|x| x.display == d && &x.filter == f && x.latency_ms == l)
+                    .map(|x| &x.metrics)
+                    .collect();
+                if trials.is_empty() {
+                    continue;
+                }
+                let times: Vec<f64> = trials
+                    .iter()
+                    .filter_map(|r| r.completion_s)
+                    .map(|t| t * 1e3)
+                    .collect();
+                let n = trials.len().max(1) as f64;
+                let mean = if times.is_empty() {
+                    f64::NAN
+                } else {
+                    times.iter().sum::<f64>() / times.len() as f64
+                };
+                let sd = if times.len() > 1 {
+                    (times.iter().map(|t| (t - mean).powi(2)).sum::<f64>()
+                        / (times.len() - 1) as f64)
+                        .sqrt()
+                } else {
+                    0.0
+                };
+                rows.push(SweepRow {
+                    display: d,
+                    filter: f.clone(),
+                    latency_ms: l,
+                    repeats: trials.len(),
+                    successes: trials
+                        .iter()
+                        .filter(|r| r.success && r.completion_s.is_some())
+                        .count(),
+                    finished: times.len(),
+                    completion_ms_mean: mean,
+                    completion_ms_sd: sd,
+                    deviation_ms: f64::NAN,
+                    sse_deg2: trials.iter().map(|r| r.sse_deg2).sum::<f64>() / n,
+                    sse_per_frame_deg2: trials.iter().map(|r| r.sse_deg2).sum::<f64>()
+                        / trials.iter().map(|r| r.frames).sum::<usize>().max(1) as f64,
+                    frames: trials.iter().map(|r| r.frames as f64).sum::<f64>() / n,
+                    frames_lost: trials.iter().map(|r| r.frames_lost as f64).sum::<f64>() / n,
+                    rtt_ms: mean_finite(trials.iter().map(|r| r.rtt_ms)),
+                    glass_to_glass_ms: mean_finite(trials.iter().map(|r| r.glass_to_glass_ms)),
+                    horizon_ms: mean_finite(trials.iter().map(|r| r.horizon_ms)),
+                    compute_ms: trials.iter().map(|r| r.compute_ms).sum::<f64>() / n,
+                    submovements: trials.iter().map(|r| r.submovements as f64).sum::<f64>() / n,
+                    drops: trials.iter().map(|r| r.drops).sum(),
+                    share_recovered: None,
+                    knock_overs: trials.iter().filter(|r| r.knocked_over).count(),
+                    ghost_arm_deg: mean_some(trials.iter().map(|r| r.ghost_arm_deg)),
+                    ghost_arm_p95_deg: mean_some(trials.iter().map(|r| r.ghost_arm_p95_deg)),
+                    ghost_object_mm: mean_some(trials.iter().map(|r| r.ghost_object_mm)),
+                });
+            }
         }
     }
     // Deviation from the no-latency time: the hold-last 0 ms row if there is one, else the
     // predictor's own lowest latency.
     let reference = rows
         .iter()
-        .find(|r| r.filter == "hold" && r.latency_ms == 0.0)
+        .find(|r| r.display == Display::Video && r.filter == "hold" && r.latency_ms == 0.0)
         .map(|r| r.completion_ms_mean);
-    let own: Vec<(String, f64)> = filters
-        .iter()
-        .filter_map(|f| {
-            rows.iter()
-                .filter(|r| &r.filter == f)
-                .min_by(|a, b| a.latency_ms.total_cmp(&b.latency_ms))
-                .map(|r| (f.clone(), r.completion_ms_mean))
-        })
-        .collect();
+    // Each predictor-on-a-display's time at its lowest latency.
+    let mut own: Vec<(String, f64, f64)> = Vec::new();
+    for r in &rows {
+        match own.iter_mut().find(|o| o.0 == r.label()) {
+            Some(o) if r.latency_ms < o.1 => (o.1, o.2) = (r.latency_ms, r.completion_ms_mean),
+            Some(_) => {}
+            None => own.push((r.label(), r.latency_ms, r.completion_ms_mean)),
+        }
+    }
     for r in &mut rows {
-        let base = reference.or_else(|| own.iter().find(|(f, _)| *f == r.filter).map(|x| x.1));
+        let name = r.label();
+        let base = reference.or_else(|| own.iter().find(|o| o.0 == name).map(|o| o.2));
         r.deviation_ms = base.map(|b| r.completion_ms_mean - b).unwrap_or(f64::NAN);
     }
     let shares: Vec<Option<f64>> = rows.iter().map(|r| share_recovered(&rows, r)).collect();
@@ -228,16 +274,16 @@ pub fn summarize(
     rows
 }
 
-/// The share of no prediction's cost that `row`'s predictor wins back at its latency:
-/// 1 − dt(predictor) / dt(hold), where both deviations are measured; None for hold itself, at 0
-/// ms, or without a hold row.
+/// The share of no prediction's cost that `row`'s predictor (and display) wins back at its
+/// latency: 1 − dt(row) / dt(hold on the video), where both deviations are measured; None for
+/// hold on the video itself, at 0 ms, or without that row.
 pub fn share_recovered(rows: &[SweepRow], row: &SweepRow) -> Option<f64> {
-    if row.filter == "hold" {
+    if row.filter == "hold" && row.display == Display::Video {
         return None;
     }
-    let hold = rows
-        .iter()
-        .find(|h| h.filter == "hold" && h.latency_ms == row.latency_ms)?;
+    let hold = rows.iter().find(|h| {
+        h.display == Display::Video && h.filter == "hold" && h.latency_ms == row.latency_ms
+    })?;
     (hold.deviation_ms.is_finite() && hold.deviation_ms > 0.0 && row.deviation_ms.is_finite())
         .then(|| 1.0 - row.deviation_ms / hold.deviation_ms)
 }
@@ -258,7 +304,7 @@ pub fn markdown_table(rows: &[SweepRow]) -> String {
         s.push_str(&format!(
             "| {} ms | {} | {} | {} | {} | {}/{} | {:.1} | {:.0} | {:.3} | {:.0} |\n",
             r.latency_ms,
-            r.filter,
+            r.label(),
             ms(r.completion_ms_mean),
             ms(r.completion_ms_sd),
             ms(r.deviation_ms),
@@ -279,11 +325,11 @@ pub fn markdown_table(rows: &[SweepRow]) -> String {
 /// Table 4, the predictor's compute time per trial and per frame. Then what else happened:
 /// drops, knock-overs, frames lost, measured round trip and glass-to-glass latency.
 pub fn thesis_tables(rows: &[SweepRow]) -> String {
-    let mut filters: Vec<&str> = Vec::new();
+    let mut filters: Vec<String> = Vec::new();
     let mut latencies: Vec<f64> = Vec::new();
     for r in rows {
-        if !filters.contains(&r.filter.as_str()) {
-            filters.push(&r.filter);
+        if !filters.contains(&r.label()) {
+            filters.push(r.label());
         }
         if !latencies.contains(&r.latency_ms) {
             latencies.push(r.latency_ms);
@@ -312,7 +358,7 @@ pub fn thesis_tables(rows: &[SweepRow]) -> String {
         for &l in &latencies {
             t.push_str(&format!("| {l} ms |"));
             for f in &filters {
-                match rows.iter().find(|r| r.filter == *f && r.latency_ms == l) {
+                match rows.iter().find(|r| r.label() == *f && r.latency_ms == l) {
                     Some(r) => t.push_str(&format!(" {} |", show(r))),
                     None => t.push_str(" |"),
                 }
@@ -377,10 +423,14 @@ pub fn thesis_tables(rows: &[SweepRow]) -> String {
             },
         ),
         table(
-            "What else happened — drops / knock-overs (all trials), frames lost per trial, round trip, glass-to-glass latency and prediction horizon, ms",
+            "What else happened — drops / knock-overs (all trials), frames lost per trial, round trip, glass-to-glass latency and prediction horizon, ms; with the ghost, its divergence from the remote twin (median arm degrees, p95, median object mm)",
             &|r| {
+                let ghost = match (r.ghost_arm_deg, r.ghost_arm_p95_deg, r.ghost_object_mm) {
+                    (Some(a), Some(p), Some(o)) => format!(", ghost {a:.2}° (p95 {p:.2}°) / {o:.1} mm"),
+                    _ => String::new(),
+                };
                 format!(
-                    "{} / {}, {} lost, rtt {}, g2g {}, horizon {}",
+                    "{} / {}, {} lost, rtt {}, g2g {}, horizon {}{ghost}",
                     r.drops,
                     r.knock_overs,
                     num(r.frames_lost, 1),
@@ -416,11 +466,12 @@ pub fn write_sweep(
         ),
     )
     .map_err(io_err(&md))?;
-    let mut csv = String::from("filter,latency_ms,seed,completion_ms,success,submovements,frames,frames_lost,rtt_ms,sse_deg2,compute_ms,drops,knocked_over,glass_to_glass_ms\n");
+    let mut csv = String::from("filter,latency_ms,seed,completion_ms,success,submovements,frames,frames_lost,rtt_ms,sse_deg2,compute_ms,drops,knocked_over,glass_to_glass_ms,display,ghost_arm_deg,ghost_object_mm\n");
+    let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_default();
     for rec in records {
         let r = &rec.metrics;
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{:.1}\n",
+            "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{:.1},{},{},{}\n",
             rec.filter,
             rec.latency_ms,
             rec.seed,
@@ -436,7 +487,10 @@ pub fn write_sweep(
             r.compute_ms,
             r.drops,
             r.knocked_over,
-            r.glass_to_glass_ms
+            r.glass_to_glass_ms,
+            rec.display,
+            opt(r.ghost_arm_deg),
+            opt(r.ghost_object_mm)
         ));
     }
     let csv_path = out.join("trials.csv");
@@ -445,7 +499,7 @@ pub fn write_sweep(
         .iter()
         .map(|r| {
             (
-                r.filter.clone(),
+                r.label(),
                 r.latency_ms,
                 r.completion_ms_mean,
                 r.completion_ms_sd,
@@ -463,7 +517,11 @@ pub fn write_sweep(
 /// Write a trial's angle trace into `out` as `angles_FILTER_LATENCYms.csv` (t, the hand's three
 /// angles, the three the display implied) and its plot beside it (thesis figures 13–18).
 pub fn write_angles(out: &Path, run: &TrialRun) -> Result<(), ReportError> {
-    let name = format!("angles_{}_{}ms.csv", run.filter, run.latency_ms);
+    let who = match run.display {
+        Display::Video => run.filter.clone(),
+        Display::Ghost => format!("{}_ghost", run.filter),
+    };
+    let name = format!("angles_{who}_{}ms.csv", run.latency_ms);
     let mut csv = String::from("t,q1,q2,q3,shown_q1,shown_q2,shown_q3\n");
     for x in &run.result.angles {
         csv.push_str(&format!(
@@ -488,7 +546,9 @@ pub fn write_angles(out: &Path, run: &TrialRun) -> Result<(), ReportError> {
         &[],
         &format!(
             "trial {} at {} ms (seed {}): the operator's hand vs what the display showed",
-            run.filter, run.latency_ms, run.seed
+            label(run.display, &run.filter),
+            run.latency_ms,
+            run.seed
         ),
         &out.join(name.replace(".csv", ".png")),
     )?;
@@ -522,9 +582,9 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, ReportError> {
     }
     let mut seen = std::collections::HashSet::new();
     for r in &records {
-        if !seen.insert((r.filter.clone(), r.latency_ms.to_bits(), r.seed)) {
+        if !seen.insert((r.display, r.filter.clone(), r.latency_ms.to_bits(), r.seed)) {
             return Err(ReportError::Duplicate {
-                filter: r.filter.clone(),
+                filter: label(r.display, &r.filter),
                 latency_ms: r.latency_ms,
                 seed: r.seed,
             });
@@ -544,8 +604,8 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, ReportError> {
     // The sweep's own order (predictor, latency, seed), so that sums come out the same.
     let pos = |f: &str| filters.iter().position(|x| x == f).unwrap_or(usize::MAX);
     records.sort_by(|a, b| {
-        (pos(&a.filter), a.latency_ms, a.seed)
-            .partial_cmp(&(pos(&b.filter), b.latency_ms, b.seed))
+        (a.display as u8, pos(&a.filter), a.latency_ms, a.seed)
+            .partial_cmp(&(b.display as u8, pos(&b.filter), b.latency_ms, b.seed))
             .unwrap_or(std::cmp::Ordering::Equal)
     });
     let rows = summarize(&records, &filters, &latencies);

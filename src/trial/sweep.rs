@@ -1,15 +1,18 @@
-//! Sweeps: many trials in parallel, every predictor × latency × repeat, the same seeds giving
+//! Sweeps: many trials in parallel, every display × predictor × latency × repeat, the same seeds giving
 //! the same numbers whatever the thread count; shards of a sweep for job arrays.
 
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::report::{summarize, SweepRow, TrialRecord};
 use super::{run_trial, TrialConfig, TrialError, TrialResult};
+use crate::session::ghost::Display;
 use crate::sim::{Model, Scene};
 
 /// What a sweep runs.
 #[derive(Debug, Clone)]
 pub struct SweepSpec {
+    /// What the operator's display shows (the thesis: the video alone).
+    pub displays: Vec<Display>,
     /// Predictors.
     pub filters: Vec<String>,
     /// Latencies, milliseconds.
@@ -33,6 +36,8 @@ pub struct SweepSpec {
 /// One trial of a sweep.
 #[derive(Debug, Clone)]
 pub struct TrialRun {
+    /// What the display showed.
+    pub display: Display,
     /// Predictor.
     pub filter: String,
     /// Latency, milliseconds.
@@ -43,7 +48,7 @@ pub struct TrialRun {
     pub result: TrialResult,
 }
 
-/// Run `spec.repeats` trials (seeds `seed`, `seed + 1`, …) for every filter × latency, on
+/// Run `spec.repeats` trials (seeds `seed`, `seed + 1`, …) for every display × filter × latency, on
 /// `spec.threads` threads. The same seeds give the same numbers whatever the thread count.
 pub fn sweep(
     scene: &Scene,
@@ -60,13 +65,15 @@ pub fn sweep(
     );
     let mut jobs = Vec::new();
     let mut index = 0usize;
-    for f in filters {
-        for &l in latencies_ms {
-            for r in 0..repeats as u64 {
-                if spec.shard.is_none_or(|(i, n)| index % n.max(1) == i) {
-                    jobs.push((f.clone(), l, seed + r));
+    for &d in &spec.displays {
+        for f in filters {
+            for &l in latencies_ms {
+                for r in 0..repeats as u64 {
+                    if spec.shard.is_none_or(|(i, n)| index % n.max(1) == i) {
+                        jobs.push((d, f.clone(), l, seed + r));
+                    }
+                    index += 1;
                 }
-                index += 1;
             }
         }
     }
@@ -87,13 +94,17 @@ pub fn sweep(
         for _ in 0..threads.max(1) {
             s.spawn(|| loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let Some((f, l, sd)) = jobs.get(i) else { break };
+                let Some((d, f, l, sd)) = jobs.get(i) else {
+                    break;
+                };
                 let mut cfg = base.clone();
+                cfg.display = *d;
                 cfg.filter = f.clone();
                 cfg.latency_ms = *l;
                 cfg.operator.seed = *sd;
                 if let Some(dir) = spec.rrd_dir.as_deref().filter(|_| *sd == seed) {
-                    cfg.rrd = Some(crate::telemetry::trial_file(dir, f, *l, *sd));
+                    let name = super::report::label(*d, f);
+                    cfg.rrd = Some(crate::telemetry::trial_file(dir, &name, *l, *sd));
                 }
                 let r = run_trial(scene, model, &cfg);
                 bar.inc(1);
@@ -106,9 +117,10 @@ pub fn sweep(
     bar.finish();
     let results = results.into_inner().map_err(|_| TrialError::Panicked)?;
     let mut all = Vec::with_capacity(jobs.len());
-    for ((filter, latency_ms, seed), r) in jobs.into_iter().zip(results) {
+    for ((display, filter, latency_ms, seed), r) in jobs.into_iter().zip(results) {
         let result = r.ok_or(TrialError::Panicked)??;
         all.push(TrialRun {
+            display,
             filter,
             latency_ms,
             seed,

@@ -1,0 +1,396 @@
+//! The predictive display's operator-side twin: the ghost.
+//!
+//! A second [`Twin`] of the same scene and model, on the operator's site, driven **at once** by
+//! every control the operator sends, so that it shows now what the remote twin will do when the
+//! control arrives (Bejczy, Kim & Venema, ICRA 1990: the predicted arm drawn over the delayed
+//! picture; model-mediated teleoperation, Mitra & Niemeyer 2008: a local model, corrected by the
+//! remote's measurements). Both twins are the same deterministic simulation fed the same
+//! controls, so on a clean link with a constant delay they agree exactly; jitter, loss, a
+//! different remote (lower friction, a push) make them diverge, and the remote's state datagrams
+//! correct the ghost.
+//!
+//! **Which instants are compared.** A state datagram says which control was the newest the
+//! remote had applied (`applied_operator_t`) and how long before the state it was applied
+//! (`since_applied_s`). The ghost applied that control at its own sim time `a`; its state at
+//! `a + since_applied_s` is what it predicted for the state that arrived. The difference of the
+//! two is the **divergence**, recorded per state datagram (the arm's largest joint difference in
+//! degrees, the object's distance in millimetres, whether both saw the grasp the same).
+//!
+//! **The correction rule.** With `e` the divergence at that instant:
+//! - the arm: the ghost's physics keeps the commands alone; what is *shown* (drawn, and given to
+//!   the scripted operator) is its arm plus a display offset, which moves towards the part of the
+//!   ghost's own divergence `e` beyond a dead band ([`GhostConfig::arm_deadband_rad`]: the few
+//!   tenths of a degree a millisecond of timing makes while the arm moves are left alone) by at
+//!   most [`GhostConfig::max_arm_step_rad`] per state datagram, so the ghost never jumps. A
+//!   remote arm held off its target (blocked, loaded) is thus shown where it is. The offset does
+//!   not act on the ghost's physics: fed back into its servo targets, with the round trip
+//!   between a correction and the states that show its effect, it replayed its own history and
+//!   kept the ghost's arm swinging by a degree at every stop (measured: 4 of 10 trials at 200 ms
+//!   never saw the arm come to rest);
+//! - the object and the grasp: when the object's divergence, less the shifts already made since
+//!   that instant, exceeds [`GhostConfig::object_snap_m`], the ghost's object is moved by it, at
+//!   rest (the remote's grasp follows with it: an object shifted out of the ghost's fingers is not
+//!   grasped there either, one shifted into them is).
+//!
+//! The ghost's state is only ever the operator's own model; nothing it does reaches the remote.
+//!
+//! **Drawing it.** [`Overlay`] renders the ghost's arm and object (not the table and target: the
+//! video has those) with the scene's camera over a key colour, and blends every pixel it covers
+//! into the decoded frame: [`OVERLAY_ALPHA`] of a cyan-tinted rendering (75 % cyan) over the video, so the
+//! remote arm stays visible through it and the two can be told apart.
+
+use std::collections::VecDeque;
+
+use nalgebra::Isometry3;
+
+use crate::media::render::{Poses, RenderError, Renderer};
+use crate::media::Image;
+use crate::net::wire::{Control, StateFrame};
+use crate::sim::physics::{PhysicsError, DT};
+use crate::sim::scene::Mapping;
+use crate::sim::{Model, Scene, Twin};
+
+/// What the operator's display shows.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Display {
+    /// The delayed video (or state) alone, as in the thesis.
+    #[default]
+    Video,
+    /// The video with the operator-side twin drawn over it; the scripted operator judges its
+    /// movements on the ghost.
+    Ghost,
+}
+
+impl std::fmt::Display for Display {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Display::Video => "video",
+            Display::Ghost => "ghost",
+        })
+    }
+}
+
+/// How the ghost is corrected.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GhostConfig {
+    /// Largest change of the arm's correction per state datagram, radians (default 1°).
+    pub max_arm_step_rad: f64,
+    /// Arm divergence left uncorrected, radians (default 1°): what a millisecond of timing
+    /// difference between the twins makes while the arm moves, which corrects itself when it
+    /// stops. Correcting it too made the shown arm wander at every stop (measured: at 200 ms,
+    /// 3 of 10 trials then took 12–35 s instead of 9–11 s while the operator chased it).
+    pub arm_deadband_rad: f64,
+    /// Object divergence beyond which the ghost's object is moved to the remote's, metres
+    /// (default 5 mm: a tenth of the cube).
+    pub object_snap_m: f64,
+}
+
+impl Default for GhostConfig {
+    fn default() -> Self {
+        GhostConfig {
+            max_arm_step_rad: 1f64.to_radians(),
+            arm_deadband_rad: 1f64.to_radians(),
+            object_snap_m: 0.005,
+        }
+    }
+}
+
+/// Seconds of the ghost's past kept to compare arriving states with (longer than any round trip
+/// it corrects across).
+pub const HISTORY_S: f64 = 3.0;
+
+#[derive(Debug, Clone, Copy)]
+struct Past {
+    t: f64,
+    /// The ghost's physics arm (without the display offset).
+    arm_q: [f64; 3],
+    object_m: [f64; 3],
+    grasped: bool,
+    /// The display offset then.
+    offset: [f64; 3],
+}
+
+/// The ghost's divergence from the remote twin at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Divergence {
+    /// When the remote state arrived (loop time), seconds.
+    pub t: f64,
+    /// The arm's largest joint difference, as shown (with the display offset then), degrees.
+    pub arm_deg: f64,
+    /// The object's distance, millimetres.
+    pub object_mm: f64,
+    /// Whether both twins had the object grasped, or both not.
+    pub grasp_agrees: bool,
+}
+
+/// The operator-side twin (see the module docs).
+pub struct Ghost {
+    twin: Twin,
+    model: Model,
+    /// The URDF joint of each arm servo (base yaw, shoulder, elbow).
+    arm_joints: [usize; 3],
+    mapping: Mapping,
+    config: GhostConfig,
+    history: VecDeque<Past>,
+    /// Each control applied: its operator time stamp and the ghost's sim time then.
+    applied: VecDeque<(f64, f64)>,
+    offset: [f64; 3],
+    shifts: VecDeque<(f64, [f64; 3])>,
+    targets: [f64; 3],
+    closed: bool,
+    divergence: Vec<Divergence>,
+    corrections: u64,
+}
+
+impl Ghost {
+    /// The ghost of `scene`'s twin.
+    pub fn new(scene: &Scene, model: &Model, config: &GhostConfig) -> Result<Self, PhysicsError> {
+        let twin = Twin::new(scene, model)?;
+        let targets = scene.arm.home_rad;
+        let joint = |name: &String| {
+            model
+                .joint(name)
+                .ok_or_else(|| PhysicsError::NoSuchJoint(name.clone()))
+        };
+        let arm_joints = [
+            joint(&scene.arm.joints[0])?,
+            joint(&scene.arm.joints[1])?,
+            joint(&scene.arm.joints[2])?,
+        ];
+        let mut g = Ghost {
+            twin,
+            model: model.clone(),
+            arm_joints,
+            mapping: scene.mapping.clone(),
+            config: *config,
+            history: VecDeque::with_capacity((HISTORY_S / DT) as usize + 2),
+            applied: VecDeque::new(),
+            offset: [0.0; 3],
+            shifts: VecDeque::new(),
+            targets,
+            closed: false,
+            divergence: Vec::new(),
+            corrections: 0,
+        };
+        g.remember();
+        Ok(g)
+    }
+
+    /// The control the operator just sent: the ghost applies it at once.
+    pub fn command(&mut self, c: &Control) {
+        self.targets = self.mapping.targets(&c.joints);
+        self.closed = c.buttons & 1 == 1;
+        self.apply();
+        self.applied.push_back((c.operator_t, self.twin.time()));
+    }
+
+    fn apply(&mut self) {
+        self.twin.set_arm_targets(&self.targets);
+        self.twin.set_gripper_closed(self.closed);
+    }
+
+    fn physics_arm_q(&self) -> [f64; 3] {
+        let a = self.twin.arm_state();
+        [a[0].q, a[1].q, a[2].q]
+    }
+
+    fn remember(&mut self) {
+        let o = self.twin.object_pose().translation.vector;
+        self.history.push_back(Past {
+            t: self.twin.time(),
+            arm_q: self.physics_arm_q(),
+            object_m: [o.x, o.y, o.z],
+            grasped: self.twin.grasped(),
+            offset: self.offset,
+        });
+        let oldest = self.twin.time() - HISTORY_S;
+        while self.history.front().is_some_and(|p| p.t < oldest) {
+            self.history.pop_front();
+        }
+        while self.applied.front().is_some_and(|a| a.1 < oldest) {
+            self.applied.pop_front();
+        }
+        while self.shifts.front().is_some_and(|s| s.0 < oldest) {
+            self.shifts.pop_front();
+        }
+    }
+
+    /// Step the ghost up to loop time `t` (1 ms steps; the ghost's sim time is the loop's).
+    pub fn step_to(&mut self, t: f64) {
+        while self.twin.time() + 0.5 * DT < t {
+            self.twin.step();
+            self.remember();
+        }
+    }
+
+    /// A state of the remote twin arrived at loop time `now`: measure the divergence and correct
+    /// (see the module docs). A state older than the ghost's history, or one acting on no
+    /// control yet, is not compared.
+    pub fn correct(&mut self, now: f64, s: &StateFrame) {
+        let Some(&(_, a)) = self
+            .applied
+            .iter()
+            .rev()
+            .find(|(op_t, _)| *op_t == s.applied_operator_t)
+        else {
+            return;
+        };
+        let at = a + s.since_applied_s;
+        let Some(past) = self.past_at(at) else {
+            return;
+        };
+        let e_arm: [f64; 3] = std::array::from_fn(|i| s.arm_q[i] - past.arm_q[i]);
+        let e_obj: [f64; 3] = std::array::from_fn(|i| s.object_m[i] - past.object_m[i]);
+        // What the operator saw then: the physics arm plus the display offset of the time.
+        let shown = (0..3).fold(0.0f64, |m, i| m.max((e_arm[i] - past.offset[i]).abs()));
+        self.divergence.push(Divergence {
+            t: now,
+            arm_deg: shown.to_degrees(),
+            object_mm: norm(&e_obj) * 1e3,
+            grasp_agrees: s.grasped == past.grasped,
+        });
+        let (step, band) = (self.config.max_arm_step_rad, self.config.arm_deadband_rad);
+        for (i, e) in e_arm.iter().enumerate() {
+            let want = e.signum() * (e.abs() - band).max(0.0);
+            self.offset[i] += (want - self.offset[i]).clamp(-step, step);
+        }
+        let mut pending = e_obj;
+        for (_, d) in self.shifts.iter().filter(|(t, _)| *t > past.t) {
+            for i in 0..3 {
+                pending[i] -= d[i];
+            }
+        }
+        if norm(&pending) > self.config.object_snap_m {
+            self.twin.shift_object(pending);
+            self.shifts.push_back((self.twin.time(), pending));
+            self.corrections += 1;
+        }
+    }
+
+    fn past_at(&self, t: f64) -> Option<Past> {
+        let i = self.history.partition_point(|p| p.t < t - 0.5 * DT);
+        self.history
+            .get(i)
+            .filter(|p| (p.t - t).abs() <= 0.5 * DT + 1e-9)
+            .copied()
+    }
+
+    /// The ghost's twin.
+    pub fn twin(&self) -> &Twin {
+        &self.twin
+    }
+
+    /// The arm's joint angles as shown now (its physics plus the display offset), radians.
+    pub fn arm_q(&self) -> [f64; 3] {
+        let q = self.physics_arm_q();
+        std::array::from_fn(|i| q[i] + self.offset[i])
+    }
+
+    /// Where the ghost is drawn: its links as shown (the display offset on the arm joints) and
+    /// its object.
+    pub fn poses(&self) -> Poses {
+        let twin = &self.twin;
+        if self.offset == [0.0; 3] {
+            return Poses::of(twin, &self.model);
+        }
+        let mut q: Vec<f64> = (0..self.model.joints.len())
+            .map(|j| twin.joint_state(j).q)
+            .collect();
+        for (j, o) in self.arm_joints.iter().zip(self.offset) {
+            q[*j] += o;
+        }
+        let root = twin.link_pose(self.model.root);
+        Poses {
+            links: self.model.link_poses(&q).iter().map(|p| root * p).collect(),
+            object: twin.object_pose(),
+        }
+    }
+
+    /// The divergence measured at each remote state compared so far.
+    pub fn divergence(&self) -> &[Divergence] {
+        &self.divergence
+    }
+
+    /// How often the ghost's object was moved to the remote's.
+    pub fn corrections(&self) -> u64 {
+        self.corrections
+    }
+
+    /// The display offset on the arm now, radians.
+    pub fn offset(&self) -> [f64; 3] {
+        self.offset
+    }
+}
+
+fn norm(v: &[f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// How much of the ghost's colour a covered pixel takes.
+pub const OVERLAY_ALPHA: f32 = 0.55;
+const TINT: [f32; 3] = [80.0, 230.0, 255.0];
+/// How much of the ghost's own colour is the tint: the ghost reads as cyan whatever it covers.
+const TINT_SHARE: f32 = 0.75;
+const KEY: [u8; 4] = [255, 0, 255, 255];
+
+/// Draws the ghost over decoded frames (see the module docs).
+pub struct Overlay {
+    renderer: Renderer,
+    key: [u8; 3],
+    /// Whether the ghost's object is drawn too (default true).
+    pub show_object: bool,
+}
+
+/// Out of the camera's view: where what is not drawn is put.
+fn nowhere() -> Isometry3<f64> {
+    Isometry3::translation(0.0, 0.0, -1e4)
+}
+
+impl Overlay {
+    /// An overlay for `scene`'s camera at `width`×`height` (the decoded frames' size).
+    pub fn new(scene: &Scene, model: &Model, width: u32, height: u32) -> Result<Self, RenderError> {
+        let mut renderer = Renderer::new(scene, model, width, height)?;
+        renderer.set_world_visible(false);
+        renderer.set_background(&Image::filled(2, 2, KEY));
+        // What the key colour comes back as (the background's sampling and format conversions).
+        let empty = Poses {
+            links: vec![nowhere(); model.links.len()],
+            object: nowhere(),
+        };
+        let probe = renderer.render(&empty)?;
+        let key = [probe.data[0], probe.data[1], probe.data[2]];
+        Ok(Overlay {
+            renderer,
+            key,
+            show_object: true,
+        })
+    }
+
+    /// `video` with `ghost` drawn over it. A frame of another size than the overlay's is given
+    /// back as it is.
+    pub fn draw(&mut self, video: &Image, ghost: &Ghost) -> Result<Image, RenderError> {
+        let mut out = video.clone();
+        if self.renderer.size() != (video.width, video.height) {
+            return Ok(out);
+        }
+        let mut poses = ghost.poses();
+        if !self.show_object {
+            poses.object = nowhere();
+        }
+        let g = self.renderer.render(&poses)?;
+        for (o, px) in out.data.chunks_exact_mut(4).zip(g.data.chunks_exact(4)) {
+            if px[..3] == self.key {
+                continue;
+            }
+            for c in 0..3 {
+                let ghost = (1.0 - TINT_SHARE) * px[c] as f32 + TINT_SHARE * TINT[c];
+                let v = (1.0 - OVERLAY_ALPHA) * o[c] as f32 + OVERLAY_ALPHA * ghost;
+                o[c] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        Ok(out)
+    }
+}
