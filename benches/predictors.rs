@@ -73,6 +73,7 @@ fn predictors(c: &mut Criterion) {
         "cakf",
         "desp",
         "adaptive",
+        "imm",
         "sg-lkf",
         "sg-ukf",
         "sg-adaptive",

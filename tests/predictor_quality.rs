@@ -66,3 +66,37 @@ fn adaptive_beats_smoothed_lkf_and_never_loses_to_hold() {
         "the premise: a plain LKF loses to hold-last at 800 ms on head motion"
     );
 }
+
+#[test]
+fn the_imm_never_loses_to_hold_and_beats_the_smoothed_lkf_from_400_ms() {
+    let names: Vec<String> = ["hold", "sg-lkf", "imm"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let cfg = PredictorConfig::default();
+    for rel in TRACES {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/data")
+            .join(rel);
+        let tr = trace::load(&path, TraceFormat::Auto, &LoadOptions::default())
+            .unwrap()
+            .resample(24.0)
+            .unwrap();
+        let e = evaluate(&tr, rel, &names, &cfg, &[200.0, 400.0, 800.0], 24.0).unwrap();
+        for lat in [200.0, 400.0, 800.0] {
+            let get = |n: &str| {
+                e.scores
+                    .iter()
+                    .find(|s| s.filter == n && s.latency_ms == lat)
+                    .unwrap()
+                    .sse_deg2
+            };
+            let (hold, slkf, imm) = (get("hold"), get("sg-lkf"), get("imm"));
+            println!("{rel} {lat} ms: imm {:.3} of hold", imm / hold);
+            assert!(imm < hold, "{rel} {lat} ms: imm {imm} vs hold {hold}");
+            if lat >= 400.0 {
+                assert!(imm < slkf, "{rel} {lat} ms: imm {imm} vs sg-lkf {slkf}");
+            }
+        }
+    }
+}

@@ -10,6 +10,7 @@ use super::adaptive::AdaptiveConfig;
 use super::cakf::CaKfConfig;
 use super::desp::DespConfig;
 use super::ekf::EkfConfig;
+use super::imm::ImmConfig;
 use super::lkf::CvNoise;
 use super::robust::RobustConfig;
 use super::savgol::SavgolConfig;
@@ -36,6 +37,8 @@ pub struct PredictorConfig {
     pub savgol: SavgolConfig,
     /// The adaptive damped-velocity predictor.
     pub adaptive: AdaptiveConfig,
+    /// The interacting multiple model filter.
+    pub imm: ImmConfig,
 }
 
 impl PredictorConfig {
@@ -70,6 +73,7 @@ impl PredictorConfig {
                 }
             }
             self.adaptive.validate()?;
+            self.imm.validate()?;
             Ok(())
         })();
         r.map_err(FilterError::InvalidConfig)

@@ -15,6 +15,7 @@
 //! | `cakf`      | constant-acceleration (Wiener-process acceleration) KF           | [`cakf`]   |
 //! | `desp`      | double exponential smoothing prediction (LaViola 2003)           | [`desp`]   |
 //! | `adaptive`  | LKF whose extrapolation is chosen online from a bank of dampings | [`adaptive`] |
+//! | `imm`       | interacting multiple model: stop, constant velocity, constant acceleration | [`imm`] |
 //! | `sg-<name>` | any of the above, smoothed by Savitzky–Golay (thesis 3.4)        | [`savgol`] |
 //!
 //! The filters depend on nalgebra only, use fixed-size matrices and allocate nothing per step.
@@ -26,6 +27,7 @@ pub mod config;
 pub mod desp;
 pub mod ekf;
 pub mod hold;
+pub mod imm;
 pub mod lkf;
 pub mod omni;
 pub mod robust;
@@ -178,7 +180,9 @@ pub fn latency_frames(latency_ms: f64, fps: f64) -> u32 {
 
 /// The names of every predictor `build` knows, base predictors first, then their
 /// Savitzky–Golay-smoothed compositions.
-pub const BASE_NAMES: [&str; 7] = ["hold", "lkf", "ukf", "ekf", "cakf", "desp", "adaptive"];
+pub const BASE_NAMES: [&str; 8] = [
+    "hold", "lkf", "ukf", "ekf", "cakf", "desp", "adaptive", "imm",
+];
 
 /// One line of description per base predictor, for `teletwin predict --list`.
 pub fn describe(name: &str) -> &'static str {
@@ -190,6 +194,9 @@ pub fn describe(name: &str) -> &'static str {
         "cakf" => "constant-acceleration Kalman filter (Wiener-process acceleration)",
         "desp" => "double exponential smoothing prediction (LaViola 2003)",
         "adaptive" => "LKF with online choice of velocity damping from recent prediction errors",
+        "imm" => {
+            "interacting multiple model: stop, constant-velocity and constant-acceleration modes"
+        }
         _ => "",
     }
 }
@@ -233,6 +240,7 @@ pub fn build(name: &str, config: &PredictorConfig) -> Result<Box<dyn Predictor>,
             "cakf" => sg(cakf::CaKf::new(&c.cakf, r), s),
             "desp" => sg(desp::Desp::new(&c.desp, r)?, s),
             "adaptive" => sg(adaptive::Adaptive::new(&c.adaptive, r)?, s),
+            "imm" => sg(imm::Imm::new(&c.imm, r)?, s),
             _ => Err(FilterError::UnknownName(format!("sg-{inner}"))),
         }
     };
@@ -247,6 +255,7 @@ pub fn build(name: &str, config: &PredictorConfig) -> Result<Box<dyn Predictor>,
         "cakf" => Box::new(cakf::CaKf::new(&config.cakf, &config.robust)),
         "desp" => Box::new(desp::Desp::new(&config.desp, &config.robust)?),
         "adaptive" => Box::new(adaptive::Adaptive::new(&config.adaptive, &config.robust)?),
+        "imm" => Box::new(imm::Imm::new(&config.imm, &config.robust)?),
         other => return Err(FilterError::UnknownName(other.to_string())),
     })
 }
