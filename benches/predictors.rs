@@ -74,6 +74,7 @@ fn predictors(c: &mut Criterion) {
         "desp",
         "adaptive",
         "imm",
+        "ar",
         "sg-lkf",
         "sg-ukf",
         "sg-adaptive",

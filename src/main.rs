@@ -36,6 +36,7 @@ fn causes(e: &anyhow::Error) -> String {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Predict(a) => commands::predict(a),
+        Command::Train(a) => commands::train(a),
         Command::Sim(a) => commands::sim(a),
         Command::Haptics(a) => commands::haptics(a),
         Command::Trials(a) => commands::trials(a),

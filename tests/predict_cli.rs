@@ -235,3 +235,93 @@ fn every_shared_format_with_every_predictor() {
         }
     }
 }
+
+#[test]
+fn ar_is_scored_held_out_with_leave_one_out_and_warned_about_otherwise() {
+    let (head, reach) = (
+        shared("multiviewpoint360/user1_quaternion.txt"),
+        shared("kinesis_rtg/rtgData_trials00-34.txt"),
+    );
+    let (h, r) = (head.to_str().unwrap(), reach.to_str().unwrap());
+    // The shipped model was trained on the shared traces: scoring it there says so.
+    let o = run(&[
+        "predict",
+        "--trace",
+        h,
+        "--filter",
+        "hold,ar",
+        "--latency-ms",
+        "400",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("# warning: the ar model was trained on user1_quaternion"),
+        "{}",
+        stdout(&o)
+    );
+    // Leave one trace out: each trace scored by a model trained on the other only.
+    let o = run(&[
+        "predict",
+        "--trace",
+        h,
+        "--trace",
+        r,
+        "--filter",
+        "hold,ar",
+        "--latency-ms",
+        "400",
+        "--leave-one-out",
+    ]);
+    let text = stdout(&o);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!text.contains("warning"), "{text}");
+    assert!(
+        text.contains("# user1_quaternion: ar trained on the other 1 traces"),
+        "{text}"
+    );
+    let vs_hold: Vec<f64> = text
+        .lines()
+        .filter(|l| l.starts_with("| ") && l.contains("| ar |"))
+        .map(|l| l.split('|').nth(10).unwrap().trim().parse().unwrap())
+        .collect();
+    assert_eq!(vs_hold.len(), 3, "{text}");
+    assert!(vs_hold.iter().all(|v| *v < 1.0), "{vs_hold:?}");
+    // A model trained here is used with --model; a bad one is refused by name.
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("ar.toml");
+    let o = run(&["train", "--trace", r, "--out", model.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = run(&[
+        "predict",
+        "--trace",
+        h,
+        "--filter",
+        "ar",
+        "--latency-ms",
+        "200",
+        "--model",
+        model.to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.success() && !stdout(&o).contains("warning"),
+        "{}",
+        stdout(&o)
+    );
+    let text = std::fs::read_to_string(&model)
+        .unwrap()
+        .replace("fps = 24.0", "fps = -1.0");
+    std::fs::write(&model, text).unwrap();
+    let o = run(&[
+        "predict",
+        "--trace",
+        h,
+        "--filter",
+        "ar",
+        "--model",
+        model.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("ar.fps"), "{}", stderr(&o));
+    let o = run(&["predict", "--trace", h, "--filter", "ar", "--leave-one-out"]);
+    assert!(!o.status.success());
+}

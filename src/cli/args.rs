@@ -115,6 +115,8 @@ pub(crate) struct Cli {
 pub(crate) enum Command {
     /// Evaluate motion predictors on recorded traces (thesis Tables 3 and 4).
     Predict(PredictArgs),
+    /// Learn a data-driven predictor's model from recorded traces (`--filter ar`).
+    Train(TrainArgs),
     /// Run the physics twin headless on a scripted joint trajectory and report what happened.
     Sim(SimArgs),
     /// Run a haptic device's servo loop on its own: achieved rate, latest state, faults.
@@ -542,4 +544,37 @@ pub(crate) struct PredictArgs {
     /// Print the complete predictor configuration as TOML and exit.
     #[arg(long)]
     pub(crate) print_config: bool,
+    /// The `ar` predictor's model (as `teletwin train` writes it; default: the shipped one).
+    #[arg(long)]
+    pub(crate) model: Option<PathBuf>,
+    /// Score `ar` on each trace with a model trained on the other traces only (leave one trace
+    /// out), instead of the configured model.
+    #[arg(long)]
+    pub(crate) leave_one_out: bool,
+}
+
+#[derive(Args)]
+pub(crate) struct TrainArgs {
+    /// Trace file(s) to learn from.
+    #[arg(long, required = true)]
+    pub(crate) trace: Vec<PathBuf>,
+    /// Trace format.
+    #[arg(long, value_enum, default_value_t = Format::Auto)]
+    pub(crate) format: Format,
+    /// The predictor to train (`ar`).
+    #[arg(long, default_value = "ar")]
+    pub(crate) filter: String,
+    /// Frame rate the traces are resampled to, and the model's.
+    #[arg(long, default_value_t = 24.0)]
+    pub(crate) fps: f64,
+    /// Longest step between samples before a trace is split, milliseconds.
+    #[arg(long, default_value_t = 100.0)]
+    pub(crate) max_gap_ms: f64,
+    /// Ridge penalty per training row.
+    #[arg(long, default_value_t = 1e-4)]
+    pub(crate) lambda: f64,
+    /// Write the model here (TOML; `teletwin predict --model FILE`, or an `[ar]` table of a
+    /// predictor configuration).
+    #[arg(long)]
+    pub(crate) out: PathBuf,
 }

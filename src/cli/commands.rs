@@ -231,8 +231,91 @@ pub(crate) fn sim(a: SimArgs) -> Result<()> {
     Ok(())
 }
 
+/// A trace's gap-free segments, as plain angle runs (what a model learns from).
+fn angle_runs(tr: &trace::Trace) -> Vec<Vec<filters::Angles>> {
+    tr.segments
+        .iter()
+        .map(|s| s.samples.iter().map(|x| x.q).collect())
+        .collect()
+}
+
+fn fingerprint_of(runs: &[Vec<filters::Angles>]) -> u64 {
+    let v: Vec<&[filters::Angles]> = runs.iter().map(|r| r.as_slice()).collect();
+    filters::ar::fingerprint(&v)
+}
+
+/// Learn the `ar` model from `runs` (the traces' angle runs) with `lambda`.
+fn train_ar(
+    runs: &[&Vec<Vec<filters::Angles>>],
+    fps: f64,
+    lambda: f64,
+) -> Result<filters::ar::ArModel> {
+    let segs: Vec<&[filters::Angles]> = runs
+        .iter()
+        .flat_map(|t| t.iter().map(|s| s.as_slice()))
+        .collect();
+    let prints: Vec<u64> = runs.iter().map(|t| fingerprint_of(t)).collect();
+    filters::ar::train(&segs, fps, lambda, &prints).map_err(|e| anyhow::anyhow!("training ar: {e}"))
+}
+
+pub(crate) fn train(a: TrainArgs) -> Result<()> {
+    if a.filter.trim() != "ar" {
+        bail!("--filter {}: only `ar` is trained", a.filter);
+    }
+    if !(a.fps > 0.0 && a.fps.is_finite() && a.lambda.is_finite() && a.lambda >= 0.0) {
+        bail!("--fps must be > 0 and --lambda >= 0");
+    }
+    let opts = LoadOptions {
+        max_gap_s: a.max_gap_ms / 1000.0,
+        ..LoadOptions::default()
+    };
+    let mut runs = Vec::new();
+    let mut names = Vec::new();
+    for path in &a.trace {
+        let tr = trace::load(path, a.format.into(), &opts)?.resample(a.fps)?;
+        runs.push(angle_runs(&tr));
+        names.push(path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        ));
+    }
+    let refs: Vec<&Vec<Vec<filters::Angles>>> = runs.iter().collect();
+    let model = train_ar(&refs, a.fps, a.lambda)?;
+    #[derive(serde::Serialize)]
+    struct File<'a> {
+        ar: &'a filters::ar::ArModel,
+    }
+    let body = toml::to_string(&File { ar: &model }).context("writing the model")?;
+    let header =
+        format!(
+        "# The `ar` predictor's model (src/filters/ar.rs): ridge regression of the displacement\n\
+         # 1-{} frames ahead on the last {} displacements, per joint, at {} fps, lambda {}.\n\
+         # Trained on {} rows from: {}.\n\
+         # Made by: teletwin train --filter ar{} --out FILE\n",
+        filters::ar::HORIZONS,
+        filters::ar::WINDOW,
+        a.fps,
+        a.lambda,
+        model.rows,
+        names.join(", "),
+        names.iter().map(|n| format!(" --trace {n}")).collect::<String>()
+    );
+    std::fs::write(&a.out, header + &body)
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    println!(
+        "trained ar on {} rows of {} traces; wrote {}",
+        model.rows,
+        names.len(),
+        a.out.display()
+    );
+    Ok(())
+}
+
 pub(crate) fn predict(a: PredictArgs) -> Result<()> {
-    let config = load_config(a.config.as_deref())?;
+    let mut config = load_config(a.config.as_deref())?;
+    if let Some(m) = &a.model {
+        config.ar = load_config(Some(m))?.ar;
+    }
     if a.list {
         for n in filters::BASE_NAMES {
             println!("{n:<10} {}", filters::describe(n));
@@ -255,7 +338,7 @@ pub(crate) fn predict(a: PredictArgs) -> Result<()> {
         max_gap_s: a.max_gap_ms / 1000.0,
         ..LoadOptions::default()
     };
-    let mut evals = Vec::new();
+    let mut loaded = Vec::new();
     for path in &a.trace {
         let raw = trace::load(path, a.format.into(), &opts)?;
         let tr = raw.resample(a.fps)?;
@@ -267,11 +350,40 @@ pub(crate) fn predict(a: PredictArgs) -> Result<()> {
             "# {} ({}): {} samples, {:.1} s in {} segments ({} gaps split, {} samples left out); {} frames at {} fps",
             path.display(), raw.format, raw.len(), raw.duration(), raw.segments.len(), raw.gaps, raw.dropped, tr.len(), a.fps
         );
+        let runs = angle_runs(&tr);
+        loaded.push((tr, name, runs));
+    }
+    let uses_ar = names.iter().any(|n| n == "ar" || n == "sg-ar");
+    if a.leave_one_out && loaded.len() < 2 {
+        bail!("--leave-one-out needs at least two traces");
+    }
+    let mut evals = Vec::new();
+    for (i, (tr, name, runs)) in loaded.iter().enumerate() {
+        let mut cfg = config;
+        if a.leave_one_out && uses_ar {
+            let others: Vec<&Vec<Vec<filters::Angles>>> = loaded
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, l)| &l.2)
+                .collect();
+            cfg.ar = train_ar(&others, a.fps, config.ar.lambda)?;
+            println!(
+                "# {name}: ar trained on the other {} traces ({} rows), not on this one",
+                others.len(),
+                cfg.ar.rows
+            );
+        } else if uses_ar && cfg.ar.trained_on_trace(fingerprint_of(runs)) {
+            println!(
+                "# warning: the ar model was trained on {name}: its scores there are not held out \
+                 (--leave-one-out trains one without it)"
+            );
+        }
         evals.push(evaluate::evaluate(
-            &tr,
-            &name,
+            tr,
+            name,
             &names,
-            &config,
+            &cfg,
             &a.latency_ms,
             a.fps,
         )?);

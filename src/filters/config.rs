@@ -7,6 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::adaptive::AdaptiveConfig;
+use super::ar::ArModel;
 use super::cakf::CaKfConfig;
 use super::desp::DespConfig;
 use super::ekf::EkfConfig;
@@ -39,6 +40,8 @@ pub struct PredictorConfig {
     pub adaptive: AdaptiveConfig,
     /// The interacting multiple model filter.
     pub imm: ImmConfig,
+    /// The autoregressive predictor's learned model (default: the shipped one).
+    pub ar: ArModel,
 }
 
 impl PredictorConfig {
@@ -74,6 +77,7 @@ impl PredictorConfig {
             }
             self.adaptive.validate()?;
             self.imm.validate()?;
+            self.ar.validate()?;
             Ok(())
         })();
         r.map_err(FilterError::InvalidConfig)

@@ -16,12 +16,14 @@
 //! | `desp`      | double exponential smoothing prediction (LaViola 2003)           | [`desp`]   |
 //! | `adaptive`  | LKF whose extrapolation is chosen online from a bank of dampings | [`adaptive`] |
 //! | `imm`       | interacting multiple model: stop, constant velocity, constant acceleration | [`imm`] |
+//! | `ar`        | autoregressive, ridge-regressed on recorded motion (a learned model)  | [`ar`]     |
 //! | `sg-<name>` | any of the above, smoothed by Savitzky–Golay (thesis 3.4)        | [`savgol`] |
 //!
 //! The filters depend on nalgebra only, use fixed-size matrices and allocate nothing per step.
 //! Time is given to them (sample time stamps); none reads a clock.
 
 pub mod adaptive;
+pub mod ar;
 pub mod cakf;
 pub mod config;
 pub mod desp;
@@ -180,8 +182,8 @@ pub fn latency_frames(latency_ms: f64, fps: f64) -> u32 {
 
 /// The names of every predictor `build` knows, base predictors first, then their
 /// Savitzky–Golay-smoothed compositions.
-pub const BASE_NAMES: [&str; 8] = [
-    "hold", "lkf", "ukf", "ekf", "cakf", "desp", "adaptive", "imm",
+pub const BASE_NAMES: [&str; 9] = [
+    "hold", "lkf", "ukf", "ekf", "cakf", "desp", "adaptive", "imm", "ar",
 ];
 
 /// One line of description per base predictor, for `teletwin predict --list`.
@@ -241,6 +243,7 @@ pub fn build(name: &str, config: &PredictorConfig) -> Result<Box<dyn Predictor>,
             "desp" => sg(desp::Desp::new(&c.desp, r)?, s),
             "adaptive" => sg(adaptive::Adaptive::new(&c.adaptive, r)?, s),
             "imm" => sg(imm::Imm::new(&c.imm, r)?, s),
+            "ar" => sg(ar::Ar::new(&c.ar, r)?, s),
             _ => Err(FilterError::UnknownName(format!("sg-{inner}"))),
         }
     };
@@ -256,6 +259,7 @@ pub fn build(name: &str, config: &PredictorConfig) -> Result<Box<dyn Predictor>,
         "desp" => Box::new(desp::Desp::new(&config.desp, &config.robust)?),
         "adaptive" => Box::new(adaptive::Adaptive::new(&config.adaptive, &config.robust)?),
         "imm" => Box::new(imm::Imm::new(&config.imm, &config.robust)?),
+        "ar" => Box::new(ar::Ar::new(&config.ar, &config.robust)?),
         other => return Err(FilterError::UnknownName(other.to_string())),
     })
 }
