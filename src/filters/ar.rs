@@ -256,12 +256,7 @@ impl Predictor for Ar {
     }
 
     fn observe(&mut self, s: &Sample) -> Result<(), FilterError> {
-        if !robust::finite(s) {
-            return Err(FilterError::NonFinite {
-                filter: "ar",
-                t: s.t,
-            });
-        }
+        robust::require_finite(s, "ar")?;
         match self.timeline.step(s.t, &self.robust) {
             Step::Init => {
                 self.timeline.inits += 1;

@@ -90,12 +90,7 @@ impl Predictor for CaKf {
     }
 
     fn observe(&mut self, s: &Sample) -> Result<(), FilterError> {
-        if !robust::finite(s) {
-            return Err(FilterError::NonFinite {
-                filter: "cakf",
-                t: s.t,
-            });
-        }
+        robust::require_finite(s, "cakf")?;
         match self.timeline.step(s.t, &self.robust) {
             Step::Init => self.init(&s.q),
             Step::Advance(dt) => {

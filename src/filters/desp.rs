@@ -97,12 +97,7 @@ impl Predictor for Desp {
     }
 
     fn observe(&mut self, s: &Sample) -> Result<(), FilterError> {
-        if !robust::finite(s) {
-            return Err(FilterError::NonFinite {
-                filter: "desp",
-                t: s.t,
-            });
-        }
+        robust::require_finite(s, "desp")?;
         let step = self.timeline.step(s.t, &self.robust);
         let jump = step != Step::Init && {
             let one = self.extrapolate(1.0);

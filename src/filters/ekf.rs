@@ -90,12 +90,7 @@ impl Predictor for Ekf {
     }
 
     fn observe(&mut self, s: &Sample) -> Result<(), FilterError> {
-        if !robust::finite(s) {
-            return Err(FilterError::NonFinite {
-                filter: "ekf",
-                t: s.t,
-            });
-        }
+        robust::require_finite(s, "ekf")?;
         let timeline0 = self.timeline;
         match self.timeline.step(s.t, &self.robust) {
             Step::Init => self.init(&s.q),

@@ -24,12 +24,7 @@ impl Predictor for HoldLast {
     }
 
     fn observe(&mut self, s: &Sample) -> Result<(), FilterError> {
-        if !robust::finite(s) {
-            return Err(FilterError::NonFinite {
-                filter: "hold",
-                t: s.t,
-            });
-        }
+        robust::require_finite(s, "hold")?;
         if self.last.is_none() {
             self.inits += 1;
         }

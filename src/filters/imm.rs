@@ -316,12 +316,7 @@ impl Predictor for Imm {
     }
 
     fn observe(&mut self, s: &Sample) -> Result<(), FilterError> {
-        if !robust::finite(s) {
-            return Err(FilterError::NonFinite {
-                filter: "imm",
-                t: s.t,
-            });
-        }
+        robust::require_finite(s, "imm")?;
         match self.timeline.step(s.t, &self.robust) {
             Step::Init => self.init(&s.q),
             Step::Advance(dt) => {

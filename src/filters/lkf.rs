@@ -169,12 +169,7 @@ impl Predictor for Lkf {
     }
 
     fn observe(&mut self, s: &Sample) -> Result<(), FilterError> {
-        if !robust::finite(s) {
-            return Err(FilterError::NonFinite {
-                filter: "lkf",
-                t: s.t,
-            });
-        }
+        robust::require_finite(s, "lkf")?;
         match self.timeline.step(s.t, &self.robust) {
             Step::Init => self.init(&s.q),
             Step::Advance(dt) => {

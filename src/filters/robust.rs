@@ -140,6 +140,22 @@ pub(crate) fn is_jump(innovation: &[f64; 3], cfg: &RobustConfig) -> bool {
     innovation.iter().any(|v| v.abs() > g)
 }
 
+/// A sample with a non-finite value is `filter`'s error ([`super::FilterError::NonFinite`]).
+#[inline]
+pub(crate) fn require_finite(
+    sample: &super::Sample,
+    filter: &'static str,
+) -> Result<(), super::FilterError> {
+    if finite(sample) {
+        Ok(())
+    } else {
+        Err(super::FilterError::NonFinite {
+            filter,
+            t: sample.t,
+        })
+    }
+}
+
 /// Whether every value is finite.
 #[inline]
 pub(crate) fn finite(sample: &super::Sample) -> bool {

@@ -338,12 +338,7 @@ impl Predictor for Ukf {
     }
 
     fn observe(&mut self, s: &Sample) -> Result<(), FilterError> {
-        if !robust::finite(s) {
-            return Err(FilterError::NonFinite {
-                filter: "ukf",
-                t: s.t,
-            });
-        }
+        robust::require_finite(s, "ukf")?;
         let timeline0 = self.timeline;
         match self.timeline.step(s.t, &self.robust) {
             Step::Init => self.init(&s.q),
