@@ -6,7 +6,9 @@ use std::path::Path;
 
 use proptest::prelude::*;
 use teletwin::filters::omni;
-use teletwin::sim::urdf::{JointKind, Model, UrdfError};
+use teletwin::sim::urdf::{InertiaRepair, JointKind, LoadOptions, Model, UrdfError};
+
+mod common;
 
 fn robot(name: &str) -> Model {
     Model::from_file(
@@ -219,4 +221,161 @@ fn named_materials_give_the_visuals_their_colours() {
         .rgba
         .expect("arm_orange is defined at robot level");
     assert_eq!(rgba, [0.95, 0.5, 0.1, 1.0]);
+}
+
+/// A two-link URDF whose second link's visual is the mesh `filename`, written to `path`.
+fn write_meshed(path: &Path, filename: &str) {
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    let body = format!(
+        "{}<link name=\"b\">{LINK}<visual><geometry><mesh filename=\"{filename}\"/></geometry></visual></link>{}",
+        link("a"),
+        joint("j1", "revolute", "a", "b")
+    );
+    std::fs::write(path, urdf(&body)).unwrap();
+}
+
+fn put_mesh(path: &Path) {
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    std::fs::write(path, common::box_stl([0.1; 3], [0.0; 3])).unwrap();
+}
+
+fn quiet() -> LoadOptions {
+    // No environment: the test says where packages are.
+    LoadOptions::default()
+}
+
+fn mesh_of(m: &Model) -> std::path::PathBuf {
+    match &m.links[1].visuals[0].shape {
+        teletwin::sim::urdf::Shape::Mesh { path, .. } => path.clone(),
+        s => panic!("{s:?}"),
+    }
+}
+
+#[test]
+fn package_meshes_resolve_as_ros_and_pybullet_resolve_them() {
+    let d = tempfile::tempdir().unwrap();
+    let d = d.path();
+    // The Panda of pybullet_data: `package://meshes/…` with meshes/ beside the URDF.
+    let panda = d.join("franka_panda/panda.urdf");
+    write_meshed(&panda, "package://meshes/collision/link0.stl");
+    put_mesh(&d.join("franka_panda/meshes/collision/link0.stl"));
+    let m = Model::load(&panda, &quiet()).unwrap();
+    assert_eq!(
+        mesh_of(&m),
+        d.join("franka_panda/meshes/collision/link0.stl")
+    );
+    // The xArm: `package://xarm_description/…` with the package folder beside the URDF.
+    let xarm = d.join("xarm/xarm6_robot.urdf");
+    write_meshed(&xarm, "package://xarm_description/meshes/base.stl");
+    put_mesh(&d.join("xarm/xarm_description/meshes/base.stl"));
+    assert!(Model::load(&xarm, &quiet()).is_ok());
+    // A package above the URDF's folder (a description package's urdf/ subfolder).
+    let nested = d.join("my_robot/urdf/robot.urdf");
+    write_meshed(&nested, "package://my_robot/meshes/b.stl");
+    put_mesh(&d.join("my_robot/meshes/b.stl"));
+    assert_eq!(
+        mesh_of(&Model::load(&nested, &quiet()).unwrap()),
+        d.join("my_robot/meshes/b.stl")
+    );
+    // Elsewhere: through ROS_PACKAGE_PATH, AMENT_PREFIX_PATH or a scene's package folder.
+    let lone = d.join("lone/robot.urdf");
+    write_meshed(&lone, "package://far_pkg/meshes/c.stl");
+    let e = Model::load(&lone, &quiet()).unwrap_err().to_string();
+    put_mesh(&d.join("ros/src/far_pkg/meshes/c.stl"));
+    let ros = LoadOptions {
+        ros_package_path: Some(format!("/nonexistent:{}", d.join("ros/src").display())),
+        ..quiet()
+    };
+    assert!(Model::load(&lone, &ros).is_ok());
+    put_mesh(&d.join("install/share/far_pkg/meshes/c.stl"));
+    let ament = LoadOptions {
+        ament_prefix_path: Some(d.join("install").display().to_string()),
+        ..quiet()
+    };
+    assert_eq!(
+        mesh_of(&Model::load(&lone, &ament).unwrap()),
+        d.join("install/share/far_pkg/meshes/c.stl")
+    );
+    let configured = LoadOptions {
+        package_paths: vec![d.join("ros/src/far_pkg")],
+        ..quiet()
+    };
+    assert!(Model::load(&lone, &configured).is_ok());
+    // Not found: every place looked in is named, the last one the URDF's own folder.
+    assert!(
+        e.starts_with("link `b`: mesh `package://far_pkg/meshes/c.stl` not found (looked in: "),
+        "{e}"
+    );
+    assert!(
+        e.contains(&d.join("lone/far_pkg/meshes/c.stl").display().to_string()),
+        "{e}"
+    );
+    assert!(
+        e.trim_end_matches(')')
+            .ends_with(&d.join("lone/meshes/c.stl").display().to_string()),
+        "{e}"
+    );
+    let tried = teletwin::sim::urdf::mesh_candidates(
+        "package://far_pkg/meshes/c.stl",
+        Some(&d.join("lone")),
+        &ament,
+    );
+    assert_eq!(tried[0], d.join("install/share/far_pkg/meshes/c.stl"));
+    // file:// and plain relative paths.
+    let f = d.join("f/robot.urdf");
+    write_meshed(&f, &format!("file://{}", d.join("f/abs.stl").display()));
+    put_mesh(&d.join("f/abs.stl"));
+    assert!(Model::load(&f, &quiet()).is_ok());
+}
+
+#[test]
+fn massless_links_are_frames_and_bad_inertias_can_be_balanced_with_a_note() {
+    // A fixed base of mass 0 with an inertia, as the KUKA iiwa of pybullet_data has.
+    let body = format!(
+        "<link name=\"base\"><inertial><mass value=\"0\"/><inertia ixx=\"0.1\" ixy=\"0\" ixz=\"0\" iyy=\"0.1\" iyz=\"0\" izz=\"0.1\"/></inertial></link>{}{}",
+        link("b"),
+        joint("j1", "revolute", "base", "b")
+    );
+    let m = Model::parse_str(&urdf(&body)).unwrap();
+    assert_eq!(m.links[0].mass, 0.0);
+    assert_eq!(m.notes.len(), 1);
+    assert!(
+        m.notes[0].contains("link `base`: mass 0 with an inertia"),
+        "{:?}",
+        m.notes
+    );
+    // Principal moments 0.00306, 0.02364, 0.02690 (the xArm link2's: off by 1 %).
+    let bad = format!(
+        "{}<link name=\"b\"><inertial><mass value=\"1\"/><inertia ixx=\"0.00306\" ixy=\"0\" ixz=\"0\" iyy=\"0.02364\" iyz=\"0\" izz=\"0.0269\"/></inertial></link>{}",
+        link("a"),
+        joint("j1", "revolute", "a", "b")
+    );
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("r.urdf");
+    std::fs::write(&p, urdf(&bad)).unwrap();
+    let e = Model::load(&p, &LoadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("violates the triangle inequality") && e.contains("inertia = \"balance\""),
+        "{e}"
+    );
+    let balanced = LoadOptions {
+        inertia: InertiaRepair::Balance,
+        ..Default::default()
+    };
+    let m = Model::load(&p, &balanced).unwrap();
+    let mean = (0.00306 + 0.02364 + 0.0269) / 3.0;
+    assert!((m.links[1].inertia[(0, 0)] - mean).abs() < 1e-12);
+    assert!(
+        m.notes.iter().any(|n| n.contains("set to their mean")),
+        "{:?}",
+        m.notes
+    );
+    // The scene key does the same.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("scenes/pick_place.toml")).unwrap();
+    let with = text.replace("[physics]", "[physics]\ninertia = \"balance\"");
+    let scene = teletwin::sim::Scene::parse_str(&with, "t").unwrap();
+    assert_eq!(scene.urdf_options().inertia, InertiaRepair::Balance);
 }

@@ -22,7 +22,10 @@ use teletwin::{bench as benches, evaluate};
 
 fn load_scene(path: &Path) -> Result<(Scene, Model)> {
     let scene = Scene::from_file(path)?;
-    let model = Model::from_file(&scene.urdf_path())?;
+    let model = scene.model()?;
+    for n in &model.notes {
+        eprintln!("note: {}: {n}", scene.urdf_path().display());
+    }
     Ok((scene, model))
 }
 

@@ -102,6 +102,11 @@ pub struct Arm {
     pub gripper_damping: f64,
     /// Friction coefficient of the finger pads.
     pub finger_friction: f64,
+    /// Folders where the URDF's `package://` meshes are looked for first (packages, or folders
+    /// holding packages), relative to the scene file; then `ROS_PACKAGE_PATH`,
+    /// `AMENT_PREFIX_PATH` and the URDF's own surroundings ([`super::urdf::mesh_candidates`]).
+    #[serde(default)]
+    pub package_paths: Vec<PathBuf>,
 }
 
 /// How Omni joint angles become arm joint targets: target = offset + sign·scale·θ, clamped.
@@ -186,6 +191,10 @@ pub struct Physics {
     /// Velocity (PGS) iterations per substep (default: 2).
     #[serde(default = "default_two")]
     pub pgs_iterations: usize,
+    /// What to do with a URDF inertia off the triangle inequality: `strict` refuses it (default),
+    /// `balance` sets its principal moments to their mean, noted.
+    #[serde(default)]
+    pub inertia: super::urdf::InertiaRepair,
 }
 
 fn default_two() -> usize {
@@ -197,6 +206,7 @@ impl Default for Physics {
         Physics {
             substeps: 2,
             pgs_iterations: 2,
+            inertia: super::urdf::InertiaRepair::Strict,
         }
     }
 }
@@ -264,6 +274,26 @@ impl Scene {
     /// The arm's URDF path, resolved against the scene's folder.
     pub fn urdf_path(&self) -> PathBuf {
         self.dir.join(&self.arm.urdf)
+    }
+
+    /// How the arm's URDF is read: the scene's package folders (resolved against its folder)
+    /// before the environment's, and its inertia rule.
+    pub fn urdf_options(&self) -> super::urdf::LoadOptions {
+        super::urdf::LoadOptions {
+            package_paths: self
+                .arm
+                .package_paths
+                .iter()
+                .map(|p| self.dir.join(p))
+                .collect(),
+            inertia: self.physics.inertia,
+            ..super::urdf::LoadOptions::from_env()
+        }
+    }
+
+    /// The arm's model, read with [`Scene::urdf_options`].
+    pub fn model(&self) -> Result<super::urdf::Model, super::urdf::UrdfError> {
+        super::urdf::Model::load(&self.urdf_path(), &self.urdf_options())
     }
 
     /// The background's source: a file resolved against the scene's folder, or `camera:N` as

@@ -5,13 +5,19 @@
 //! - every joint's parent and child link exists, no link has two parent joints, the joints form
 //!   a tree with exactly one root link and no cycle;
 //! - a link with mass has mass > 0 and a positive-definite inertia that satisfies the triangle
-//!   inequality of principal moments; a link with neither mass nor inertia is a massless frame;
-//!   a negative mass, or inertia without mass, is an error;
+//!   inequality of principal moments; a link of mass 0 is a massless frame (an inertia given with
+//!   it is ignored, and [`Model::notes`] says so: a fixed root link of mass 0 is the world, as in
+//!   many published URDFs); a negative mass is an error. An inertia off the triangle inequality is
+//!   an error that names the fix, unless [`InertiaRepair::Balance`] is asked for: then its
+//!   principal moments are set to their mean (MuJoCo's `balanceinertia` does the same), noted;
 //! - joints are revolute, continuous, prismatic or fixed (floating, planar and spherical joints are
 //!   refused), with a non-zero axis and lower ≤ upper for limited joints;
 //! - a mimic joint names an existing joint;
-//! - every mesh file exists (relative paths resolve against the URDF's folder; `package://` and
-//!   `file://` prefixes are understood).
+//! - every mesh file exists. Relative paths resolve against the URDF's folder, `file://` paths as
+//!   written; `package://PKG/REST` as ROS resolves it ([`resolve_mesh`]): in the configured
+//!   package folders, `ROS_PACKAGE_PATH`, `AMENT_PREFIX_PATH` (`share/PKG`), a folder named PKG
+//!   beside the URDF or above it, and finally relative to the URDF's folder (pybullet's rule);
+//!   a mesh found nowhere is an error listing every place looked in.
 //!
 //! URDF conventions: a joint's `origin` places the child frame in the parent's, `rpy` is
 //! roll-pitch-yaw about fixed x, y, z (R = Rz(yaw)·Ry(pitch)·Rx(roll)); the joint moves the child
@@ -80,7 +86,7 @@ pub enum UrdfError {
         mass: f64,
     },
     /// A link's inertia is not physical.
-    #[error("link `{link}`: inertia is not positive definite or violates the triangle inequality (principal moments {moments:?})")]
+    #[error("link `{link}`: inertia is not positive definite or violates the triangle inequality (principal moments {moments:?}); a scene's `[physics] inertia = \"balance\"` sets such moments to their mean")]
     BadInertia {
         /// The link.
         link: String,
@@ -106,15 +112,59 @@ pub enum UrdfError {
         message: String,
     },
     /// A mesh file is missing.
-    #[error("link `{link}`: mesh `{mesh}` not found (looked for {path})")]
+    #[error("link `{link}`: mesh `{mesh}` not found (looked in: {})", looked_in(.tried))]
     MissingMesh {
         /// The link.
         link: String,
         /// The file name as written.
         mesh: String,
-        /// Where it was looked for.
-        path: PathBuf,
+        /// Every place it was looked for, in order.
+        tried: Vec<PathBuf>,
     },
+}
+
+fn looked_in(tried: &[PathBuf]) -> String {
+    tried
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// What to do with an inertia that is not physical.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InertiaRepair {
+    /// Refuse it, naming the link and the fix (default).
+    #[default]
+    Strict,
+    /// Replace its principal moments by their mean where they violate the triangle inequality
+    /// (or are not positive), as MuJoCo's `balanceinertia` does; each change is noted.
+    Balance,
+}
+
+/// How a URDF is read: where `package://` meshes are looked for, and what to repair.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LoadOptions {
+    /// Folders that are packages or hold packages (a scene's `package_paths`, searched first).
+    pub package_paths: Vec<PathBuf>,
+    /// `ROS_PACKAGE_PATH` (colon-separated roots), None to leave it out.
+    pub ros_package_path: Option<String>,
+    /// `AMENT_PREFIX_PATH` (colon-separated install prefixes), None to leave it out.
+    pub ament_prefix_path: Option<String>,
+    /// What to do with an inertia that is not physical.
+    pub inertia: InertiaRepair,
+}
+
+impl LoadOptions {
+    /// No package folders beyond the environment's `ROS_PACKAGE_PATH` and `AMENT_PREFIX_PATH`.
+    pub fn from_env() -> Self {
+        LoadOptions {
+            ros_package_path: std::env::var("ROS_PACKAGE_PATH").ok(),
+            ament_prefix_path: std::env::var("AMENT_PREFIX_PATH").ok(),
+            ..Default::default()
+        }
+    }
 }
 
 /// A collision or visual shape.
@@ -226,6 +276,9 @@ pub struct Model {
     pub root: usize,
     /// Joint indices ordered from the root outwards (each joint after its parent link's joint).
     pub order: Vec<usize>,
+    /// What loading changed or took on trust (a massless link's ignored inertia, a balanced
+    /// inertia), one line each.
+    pub notes: Vec<String>,
 }
 
 fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
@@ -235,23 +288,81 @@ fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
     )
 }
 
-fn resolve_mesh(filename: &str, base: Option<&Path>) -> PathBuf {
-    let stripped = filename
-        .strip_prefix("file://")
-        .or_else(|| {
-            filename
-                .strip_prefix("package://")
-                .and_then(|s| s.split_once('/').map(|(_, rest)| rest))
-        })
-        .unwrap_or(filename);
-    let p = Path::new(stripped);
-    match base {
+/// Where a mesh file name of a URDF in folder `base` can be, in the order looked in: `file://`
+/// and plain paths (relative to `base`) have one place; `package://PKG/REST` has, for each
+/// configured package folder and `ROS_PACKAGE_PATH` root R, `R/PKG/REST` (and `R/REST` where R
+/// itself is named PKG); for each `AMENT_PREFIX_PATH` prefix P, `P/share/PKG/REST`; for `base`
+/// and each folder above it A, `A/PKG/REST` (and `A/REST` where A is named PKG); and finally
+/// `base/REST`.
+pub fn mesh_candidates(filename: &str, base: Option<&Path>, opts: &LoadOptions) -> Vec<PathBuf> {
+    let here = |p: &Path| match base {
         Some(b) if p.is_relative() => b.join(p),
         _ => p.to_path_buf(),
+    };
+    if let Some(path) = filename.strip_prefix("file://") {
+        return vec![here(Path::new(path))];
+    }
+    let Some(rest) = filename.strip_prefix("package://") else {
+        return vec![here(Path::new(filename))];
+    };
+    let (pkg, rel) = rest.split_once('/').unwrap_or((rest, ""));
+    let mut out: Vec<PathBuf> = Vec::new();
+    let root = |r: &Path, out: &mut Vec<PathBuf>| {
+        out.push(r.join(pkg).join(rel));
+        if r.file_name().is_some_and(|n| n == pkg) {
+            out.push(r.join(rel));
+        }
+    };
+    for r in &opts.package_paths {
+        root(&here(r), &mut out);
+    }
+    let split = |v: &Option<String>| -> Vec<PathBuf> {
+        v.as_deref()
+            .unwrap_or("")
+            .split(':')
+            .filter(|s| !s.is_empty())
+            .map(PathBuf::from)
+            .collect()
+    };
+    for r in split(&opts.ros_package_path) {
+        root(&r, &mut out);
+    }
+    for p in split(&opts.ament_prefix_path) {
+        out.push(p.join("share").join(pkg).join(rel));
+    }
+    if let Some(b) = base {
+        for a in b.ancestors() {
+            root(a, &mut out);
+        }
+        out.push(b.join(rel));
+    } else {
+        out.push(PathBuf::from(pkg).join(rel));
+        out.push(PathBuf::from(rel));
+    }
+    let mut seen = std::collections::HashSet::new();
+    out.retain(|p| seen.insert(p.clone()));
+    out
+}
+
+/// The first place [`mesh_candidates`] gives where the file is, or every place looked in.
+pub fn resolve_mesh(
+    filename: &str,
+    base: Option<&Path>,
+    opts: &LoadOptions,
+) -> Result<PathBuf, Vec<PathBuf>> {
+    let tried = mesh_candidates(filename, base, opts);
+    match tried.iter().find(|p| p.is_file()) {
+        Some(p) => Ok(p.clone()),
+        None => Err(tried),
     }
 }
 
-fn shape(g: &urdf_rs::Geometry, link: &str, base: Option<&Path>) -> Result<Shape, UrdfError> {
+fn shape(
+    g: &urdf_rs::Geometry,
+    link: &str,
+    base: Option<&Path>,
+    opts: &LoadOptions,
+) -> Result<Shape, UrdfError> {
     Ok(match g {
         urdf_rs::Geometry::Box { size } => Shape::Box(size.0),
         urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder {
@@ -264,14 +375,12 @@ fn shape(g: &urdf_rs::Geometry, link: &str, base: Option<&Path>) -> Result<Shape
         },
         urdf_rs::Geometry::Sphere { radius } => Shape::Sphere(*radius),
         urdf_rs::Geometry::Mesh { filename, scale } => {
-            let path = resolve_mesh(filename, base);
-            if !path.is_file() {
-                return Err(UrdfError::MissingMesh {
+            let path =
+                resolve_mesh(filename, base, opts).map_err(|tried| UrdfError::MissingMesh {
                     link: link.to_string(),
                     mesh: filename.clone(),
-                    path,
-                });
-            }
+                    tried,
+                })?;
             Shape::Mesh {
                 path,
                 scale: scale.map(|s| s.0).unwrap_or([1.0; 3]),
@@ -332,13 +441,24 @@ fn unknown_joint_type(text: &str) -> Option<(String, String)> {
     None
 }
 
-fn check_inertia(link: &str, mass: f64, i: &urdf_rs::Inertia) -> Result<Matrix3<f64>, UrdfError> {
+fn check_inertia(
+    link: &str,
+    mass: f64,
+    i: &urdf_rs::Inertia,
+    repair: InertiaRepair,
+    notes: &mut Vec<String>,
+) -> Result<Matrix3<f64>, UrdfError> {
     let m = Matrix3::new(
         i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
     );
     let zero_inertia = m.iter().all(|v| *v == 0.0);
-    if mass == 0.0 && zero_inertia {
-        return Ok(m);
+    if mass == 0.0 {
+        if !zero_inertia {
+            notes.push(format!(
+                "link `{link}`: mass 0 with an inertia: taken as a massless frame, the inertia ignored"
+            ));
+        }
+        return Ok(Matrix3::zeros());
     }
     if !(mass.is_finite() && mass > 0.0) {
         return Err(UrdfError::BadMass {
@@ -351,6 +471,13 @@ fn check_inertia(link: &str, mass: f64, i: &urdf_rs::Inertia) -> Result<Matrix3<
     let moments = [e[0], e[1], e[2]];
     let tol = 1e-12 * e[2].abs();
     if !(e.iter().all(|v| v.is_finite() && *v > 0.0) && e[0] + e[1] + tol >= e[2]) {
+        let mean = (e[0] + e[1] + e[2]) / 3.0;
+        if repair == InertiaRepair::Balance && mean.is_finite() && mean > 0.0 {
+            notes.push(format!(
+                "link `{link}`: principal moments {moments:?} violate the triangle inequality: set to their mean {mean:.6} (inertia = \"balance\")"
+            ));
+            return Ok(Matrix3::identity() * mean);
+        }
         return Err(UrdfError::BadInertia {
             link: link.to_string(),
             moments,
@@ -360,21 +487,32 @@ fn check_inertia(link: &str, mass: f64, i: &urdf_rs::Inertia) -> Result<Matrix3<
 }
 
 impl Model {
-    /// Read and check a URDF file; meshes resolve against its folder.
+    /// Read and check a URDF file; meshes resolve against its folder and the environment's
+    /// package paths ([`LoadOptions::from_env`]).
     pub fn from_file(path: &Path) -> Result<Self, UrdfError> {
+        Self::load(path, &LoadOptions::from_env())
+    }
+
+    /// Read and check a URDF file with `opts`.
+    pub fn load(path: &Path, opts: &LoadOptions) -> Result<Self, UrdfError> {
         let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Io {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::parse(&text, &path.display().to_string(), path.parent())
+        Self::parse(&text, &path.display().to_string(), path.parent(), opts)
     }
 
     /// Read and check a URDF document; relative mesh paths resolve against the working folder.
     pub fn parse_str(text: &str) -> Result<Self, UrdfError> {
-        Self::parse(text, "URDF string", None)
+        Self::parse(text, "URDF string", None, &LoadOptions::from_env())
     }
 
-    fn parse(text: &str, origin: &str, base: Option<&Path>) -> Result<Self, UrdfError> {
+    fn parse(
+        text: &str,
+        origin: &str,
+        base: Option<&Path>,
+        opts: &LoadOptions,
+    ) -> Result<Self, UrdfError> {
         let robot = urdf_rs::read_from_string(text).map_err(|e| {
             // The XML parser reports an unknown joint type without saying which joint: find it.
             match unknown_joint_type(text) {
@@ -387,14 +525,16 @@ impl Model {
         })?;
         let mut links = Vec::with_capacity(robot.links.len());
         let mut link_index: HashMap<&str, usize> = HashMap::new();
+        let mut notes = Vec::new();
         for l in &robot.links {
             let mass = l.inertial.mass.value;
-            let inertia = check_inertia(&l.name, mass, &l.inertial.inertia)?;
+            let inertia =
+                check_inertia(&l.name, mass, &l.inertial.inertia, opts.inertia, &mut notes)?;
             let mut visuals = Vec::new();
             for v in &l.visual {
                 visuals.push(Placed {
                     pose: pose(&v.origin),
-                    shape: shape(&v.geometry, &l.name, base)?,
+                    shape: shape(&v.geometry, &l.name, base, opts)?,
                     // A colour given in place, or the robot-level material of that name.
                     rgba: v.material.as_ref().and_then(|m| {
                         m.color
@@ -414,7 +554,7 @@ impl Model {
             for c in &l.collision {
                 collisions.push(Placed {
                     pose: pose(&c.origin),
-                    shape: shape(&c.geometry, &l.name, base)?,
+                    shape: shape(&c.geometry, &l.name, base, opts)?,
                     rgba: None,
                 });
             }
@@ -557,6 +697,7 @@ impl Model {
             joints,
             root,
             order,
+            notes,
         })
     }
 
