@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The main job: evaluate every predictor at the thesis's latencies on the shared real traces
-# (head motion and reach-to-grasp; tables, summary.json, CSV and plots in out/predict), then run the
+# (head motion and reach-to-grasp; tables, summary.json, CSV and plots in out/predict; the learned
+# `ar` predictor scored on each trace with a model trained on the other three), then run the
 # scripted operator's fit and validity check, then the automated pick-and-place trial sweep on the
 # default scene (state mode, thesis Tables 2-4; out/trials).
 set -euo pipefail
@@ -14,7 +15,7 @@ target/release/teletwin predict \
   --trace "$data/multiviewpoint360/user2_quaternion.txt" \
   --trace "$data/multiviewpoint360/user3_quaternion.txt" \
   --trace "$data/kinesis_rtg/rtgData_trials00-34.txt" \
-  --filter all --latency-ms 200,400,800 --fps 24 --out "$out/predict"
+  --filter all --latency-ms 200,400,800 --fps 24 --leave-one-out --out "$out/predict"
 echo
 # The scripted operator: its parameters fitted to the shared reach-to-grasp recording, and its
 # validity as a measuring instrument beside the shared human recordings and the published figures.
