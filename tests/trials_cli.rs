@@ -166,3 +166,72 @@ fn a_full_video_trial_runs_through_render_hevc_and_vr() {
     // The operator acts on the same states either way: pixels change nothing it sees.
     assert_eq!(full.metrics.completion_s, state.metrics.completion_s);
 }
+
+#[test]
+fn ghost_rows_a_lossy_link_and_bad_link_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("g");
+    let o = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "trials",
+            "--repeats",
+            "1",
+            "--filter",
+            "hold",
+            "--latency-ms",
+            "0,400",
+        ])
+        .args([
+            "--display",
+            "video,ghost",
+            "--loss",
+            "0.05",
+            "--burst",
+            "3",
+            "--jitter-ms",
+            "5",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("| latency | hold | hold + ghost |"), "{text}");
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    assert!(rows
+        .iter()
+        .any(|r| r["display"] == "ghost" && r["ghost_arm_deg"].is_number()));
+    assert!(rows
+        .iter()
+        .any(|r| r["display"] == "video" && r.get("ghost_arm_deg").is_none()));
+    // The lossy link lost frames.
+    assert!(
+        rows.iter()
+            .all(|r| r["frames_lost"].as_f64().unwrap() > 0.0),
+        "{rows:?}"
+    );
+    for bad in [["--burst", "0.5"], ["--loss", "1.5"]] {
+        let o = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args([
+                "trials",
+                "--repeats",
+                "1",
+                "--filter",
+                "hold",
+                "--latency-ms",
+                "0",
+            ])
+            .args(bad)
+            .output()
+            .unwrap();
+        assert!(!o.status.success());
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains(bad[0]), "{e}");
+    }
+}

@@ -414,6 +414,16 @@ pub(crate) struct TrialsArgs {
     /// frame), a disturbance the operator-side twin cannot foresee.
     #[arg(long, value_name = "T:IX,IY,IZ")]
     pub(crate) push: Option<String>,
+    /// One-way jitter (normal, standard deviation), milliseconds, each direction.
+    #[arg(long, default_value_t = 0.0)]
+    pub(crate) jitter_ms: f64,
+    /// Datagram loss probability, each direction.
+    #[arg(long, default_value_t = 0.0)]
+    pub(crate) loss: f64,
+    /// Mean length of a loss burst, datagrams (with --loss: a Gilbert–Elliott chain with that
+    /// mean burst and `--loss` as its long-run loss; 1: independent losses).
+    #[arg(long, default_value_t = 1.0)]
+    pub(crate) burst: f64,
     /// Seed of the first repeat.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,

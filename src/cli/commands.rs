@@ -71,6 +71,7 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         video,
         horizon_source: a.horizon.into(),
         push: a.push.as_deref().map(parse_push).transpose()?,
+        network: lossy_link(a.jitter_ms, a.loss, a.burst)?,
         ..TrialConfig::default()
     };
     let threads = a
@@ -111,6 +112,31 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         println!("\nwrote {}", out.display());
     }
     Ok(())
+}
+
+/// The rest of a trial's link: jitter, and loss either independent (`burst` 1) or in bursts of
+/// mean length `burst` (a Gilbert–Elliott chain whose bad state loses everything, with `loss`
+/// its long-run share: p(good → bad) = loss / burst / (1 − loss), p(bad → good) = 1 / burst).
+fn lossy_link(jitter_ms: f64, loss: f64, burst: f64) -> Result<NetemConfig> {
+    if !(burst.is_finite() && burst >= 1.0) {
+        bail!("--burst must be >= 1 (got {burst})");
+    }
+    if !(0.0..1.0).contains(&loss) {
+        bail!("--loss must be in [0, 1) (got {loss})");
+    }
+    let mut n = NetemConfig {
+        jitter_ms,
+        ..Default::default()
+    };
+    if burst > 1.0 && loss > 0.0 {
+        n.ge_bad_to_good = 1.0 / burst;
+        n.ge_good_to_bad = loss / burst / (1.0 - loss);
+        n.ge_bad_loss = 1.0;
+    } else {
+        n.loss = loss;
+    }
+    n.validate()?;
+    Ok(n)
 }
 
 /// `T:IX,IY,IZ` → a push at T s with that impulse.
