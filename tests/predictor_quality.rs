@@ -16,6 +16,18 @@ const TRACES: [&str; 4] = [
     "kinesis_rtg/rtgData_trials00-34.txt",
 ];
 
+/// The shared trace `rel`, at 24 fps, scored for `names` at 200, 400 and 800 ms.
+fn evaluated(rel: &str, names: &[String], cfg: &PredictorConfig) -> teletwin::evaluate::Evaluation {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(rel);
+    let tr = trace::load(&path, TraceFormat::Auto, &LoadOptions::default())
+        .unwrap()
+        .resample(24.0)
+        .unwrap();
+    evaluate(&tr, rel, names, cfg, &[200.0, 400.0, 800.0], 24.0).unwrap()
+}
+
 #[test]
 fn adaptive_beats_smoothed_lkf_and_never_loses_to_hold() {
     let names: Vec<String> = ["hold", "lkf", "sg-lkf", "adaptive"]
@@ -25,14 +37,7 @@ fn adaptive_beats_smoothed_lkf_and_never_loses_to_hold() {
     let cfg = PredictorConfig::default();
     let mut lkf_worse_than_hold_on_head = false;
     for rel in TRACES {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/data")
-            .join(rel);
-        let tr = trace::load(&path, TraceFormat::Auto, &LoadOptions::default())
-            .unwrap()
-            .resample(24.0)
-            .unwrap();
-        let e = evaluate(&tr, rel, &names, &cfg, &[200.0, 400.0, 800.0], 24.0).unwrap();
+        let e = evaluated(rel, &names, &cfg);
         for lat in [200.0, 400.0, 800.0] {
             let get = |n: &str| {
                 e.scores
@@ -75,14 +80,7 @@ fn the_imm_never_loses_to_hold_and_beats_the_smoothed_lkf_from_400_ms() {
         .collect();
     let cfg = PredictorConfig::default();
     for rel in TRACES {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../shared/data")
-            .join(rel);
-        let tr = trace::load(&path, TraceFormat::Auto, &LoadOptions::default())
-            .unwrap()
-            .resample(24.0)
-            .unwrap();
-        let e = evaluate(&tr, rel, &names, &cfg, &[200.0, 400.0, 800.0], 24.0).unwrap();
+        let e = evaluated(rel, &names, &cfg);
         for lat in [200.0, 400.0, 800.0] {
             let get = |n: &str| {
                 e.scores

@@ -110,28 +110,32 @@ fn remote_and_operator_stream_to_each_other_over_loopback() {
     assert_eq!(read, sent, "ffprobe read {read} frames of {sent}");
 }
 
+/// `teletwin operator` in state mode for 7 s against `addr` with the key file `key`.
+fn state_only_operator(addr: &str, key: &std::path::Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "operator",
+            "--connect",
+            addr,
+            "--duration",
+            "7",
+            "--state-only",
+        ])
+        .arg("--key-file")
+        .arg(key)
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn an_operator_with_another_key_is_told_so_and_the_remote_counts_it() {
     let dir = tempfile::tempdir().unwrap();
     let (key, other) = (dir.path().join("remote.key"), dir.path().join("other.key"));
     std::fs::write(&other, format!("{}\n", "ab".repeat(32))).unwrap();
     let addr = format!("127.0.0.1:{}", common::free_udp_port());
-    let bin = env!("CARGO_BIN_EXE_teletwin");
     let remote = spawn_remote(&addr, &key, &["--duration", "8", "--state-only"], None);
-    let op = Command::new(bin)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "operator",
-            "--connect",
-            &addr,
-            "--duration",
-            "7",
-            "--state-only",
-        ])
-        .arg("--key-file")
-        .arg(&other)
-        .output()
-        .unwrap();
+    let op = state_only_operator(&addr, &other);
     let err = String::from_utf8_lossy(&op.stderr).to_string();
     assert!(!op.status.success());
     assert!(
@@ -159,20 +163,7 @@ fn an_operator_whose_remote_is_not_running_is_told_so() {
     let key = dir.path().join("k");
     std::fs::write(&key, format!("{}\n", "cd".repeat(32))).unwrap();
     let addr = format!("127.0.0.1:{}", common::free_udp_port());
-    let op = Command::new(env!("CARGO_BIN_EXE_teletwin"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "operator",
-            "--connect",
-            &addr,
-            "--duration",
-            "7",
-            "--state-only",
-        ])
-        .arg("--key-file")
-        .arg(&key)
-        .output()
-        .unwrap();
+    let op = state_only_operator(&addr, &key);
     let err = String::from_utf8_lossy(&op.stderr).to_string();
     assert!(!op.status.success());
     assert!(

@@ -411,15 +411,14 @@ fn stalled_half_open_connections_lock_no_one_out() {
     assert_eq!(server.stats().clients, 0);
 }
 
-#[test]
-fn a_real_browser_shows_two_eye_images_side_by_side() {
-    let server = std::sync::Arc::new(MjpegServer::start("127.0.0.1:0").unwrap());
-    let addr = server.addr();
-    let pub_thread = publisher(server.clone(), 7.0);
-    let dir = tempfile::tempdir().unwrap();
-    let shot = dir.path().join("page.png");
-    let profile = dir.path().join("profile");
-    let o = std::process::Command::new("chromium")
+/// A headless Chromium's screenshot of `url` into `shot`, `timeout_ms` after it starts loading.
+fn chromium_screenshot(
+    url: &str,
+    shot: &std::path::Path,
+    profile: &std::path::Path,
+    timeout_ms: u32,
+) -> std::process::Output {
+    std::process::Command::new("chromium")
         .args([
             "--headless",
             "--no-sandbox",
@@ -431,13 +430,24 @@ fn a_real_browser_shows_two_eye_images_side_by_side() {
             "--disable-sync",
             "--hide-scrollbars",
             "--window-size=1200,480",
-            "--timeout=4000",
         ])
+        .arg(format!("--timeout={timeout_ms}"))
         .arg(format!("--user-data-dir={}", profile.display()))
         .arg(format!("--screenshot={}", shot.display()))
-        .arg(format!("http://{addr}/"))
+        .arg(url)
         .output()
-        .expect("chromium (scripts/setup.sh installs it)");
+        .expect("chromium (scripts/setup.sh installs it)")
+}
+
+#[test]
+fn a_real_browser_shows_two_eye_images_side_by_side() {
+    let server = std::sync::Arc::new(MjpegServer::start("127.0.0.1:0").unwrap());
+    let addr = server.addr();
+    let pub_thread = publisher(server.clone(), 7.0);
+    let dir = tempfile::tempdir().unwrap();
+    let shot = dir.path().join("page.png");
+    let profile = dir.path().join("profile");
+    let o = chromium_screenshot(&format!("http://{addr}/"), &shot, &profile, 4000);
     pub_thread.join().unwrap();
     assert!(
         shot.exists(),
@@ -490,28 +500,8 @@ fn cyan_in_each_eye(display: &str) -> (f64, f64) {
     }
     let dir = tempfile::tempdir().unwrap();
     let shot = dir.path().join("page.png");
-    let o = std::process::Command::new("chromium")
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--hide-scrollbars",
-            "--window-size=1200,480",
-            "--timeout=5000",
-        ])
-        .arg(format!(
-            "--user-data-dir={}",
-            dir.path().join("profile").display()
-        ))
-        .arg(format!("--screenshot={}", shot.display()))
-        .arg(format!("http://127.0.0.1:{port}/"))
-        .output()
-        .expect("chromium (scripts/setup.sh installs it)");
+    let url = format!("http://127.0.0.1:{port}/");
+    let o = chromium_screenshot(&url, &shot, &dir.path().join("profile"), 5000);
     assert!(run.wait().unwrap().success());
     assert!(
         shot.exists(),

@@ -40,6 +40,38 @@ impl Default for CaKfConfig {
     }
 }
 
+/// The constant-acceleration transition and white-jerk process noise of density `q_jerk` for a
+/// step `dt` (the formulas in the module docs); the IMM's CA mode uses them too.
+pub(crate) fn ca_model(dt: f64, q_jerk: f64) -> (Matrix3<f64>, Matrix3<f64>) {
+    let f = Matrix3::new(1.0, dt, 0.5 * dt * dt, 0.0, 1.0, dt, 0.0, 0.0, 1.0);
+    let (d2, d3) = (dt * dt, dt * dt * dt);
+    let (d4, d5) = (d3 * dt, d3 * d2);
+    let q = Matrix3::new(
+        d5 / 20.0,
+        d4 / 8.0,
+        d3 / 6.0,
+        d4 / 8.0,
+        d3 / 3.0,
+        d2 / 2.0,
+        d3 / 6.0,
+        d2 / 2.0,
+        dt,
+    ) * q_jerk;
+    (f, q)
+}
+
+/// The Kalman update of a [θ ω a] state by an angle measurement (H = [1 0 0]) with innovation
+/// `y` and variance `r`, Joseph form; returns the innovation variance S.
+pub(crate) fn angle_update(x: &mut Vector3<f64>, p: &mut Matrix3<f64>, y: f64, r: f64) -> f64 {
+    let s = p[(0, 0)] + r;
+    let k = p.column(0) / s;
+    *x += k * y;
+    let mut ikh = Matrix3::identity();
+    ikh.set_column(0, &(Vector3::new(1.0, 0.0, 0.0) - k));
+    *p = ikh * *p * ikh.transpose() + k * k.transpose() * r;
+    s
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Joint {
     x: Vector3<f64>,
@@ -94,20 +126,7 @@ impl Predictor for CaKf {
         match self.timeline.step(s.t, &self.robust) {
             Step::Init => self.init(&s.q),
             Step::Advance(dt) => {
-                let f = Matrix3::new(1.0, dt, 0.5 * dt * dt, 0.0, 1.0, dt, 0.0, 0.0, 1.0);
-                let (d2, d3) = (dt * dt, dt * dt * dt);
-                let (d4, d5) = (d3 * dt, d3 * d2);
-                let q = Matrix3::new(
-                    d5 / 20.0,
-                    d4 / 8.0,
-                    d3 / 6.0,
-                    d4 / 8.0,
-                    d3 / 3.0,
-                    d2 / 2.0,
-                    d3 / 6.0,
-                    d2 / 2.0,
-                    dt,
-                ) * self.config.q_jerk;
+                let (f, q) = ca_model(dt, self.config.q_jerk);
                 let mut prior = self.joints;
                 let mut innov = [0.0; 3];
                 for (i, j) in prior.iter_mut().enumerate() {
@@ -121,13 +140,7 @@ impl Predictor for CaKf {
                 }
                 let r = self.config.sigma_r * self.config.sigma_r;
                 for (i, j) in prior.iter_mut().enumerate() {
-                    let s_ = j.p[(0, 0)] + r;
-                    let k = j.p.column(0) / s_;
-                    j.x += k * innov[i];
-                    // Joseph form with H = [1 0 0].
-                    let mut ikh = Matrix3::identity();
-                    ikh.set_column(0, &(Vector3::new(1.0, 0.0, 0.0) - k));
-                    j.p = ikh * j.p * ikh.transpose() + k * k.transpose() * r;
+                    angle_update(&mut j.x, &mut j.p, innov[i], r);
                 }
                 self.joints = prior;
             }

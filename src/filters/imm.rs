@@ -170,22 +170,7 @@ fn model(mode: usize, dt: f64, c: &ImmConfig) -> (Matrix3<f64>, Matrix3<f64>) {
                 Matrix3::new(d3 / 3.0, d2 / 2.0, 0.0, d2 / 2.0, dt, 0.0, 0.0, 0.0, 0.0) * c.q_cv;
             (f, q)
         }
-        _ => {
-            let f = Matrix3::new(1.0, dt, 0.5 * d2, 0.0, 1.0, dt, 0.0, 0.0, 1.0);
-            let (d4, d5) = (d3 * dt, d3 * d2);
-            let q = Matrix3::new(
-                d5 / 20.0,
-                d4 / 8.0,
-                d3 / 6.0,
-                d4 / 8.0,
-                d3 / 3.0,
-                d2 / 2.0,
-                d3 / 6.0,
-                d2 / 2.0,
-                dt,
-            ) * c.q_ca;
-            (f, q)
-        }
+        _ => super::cakf::ca_model(dt, c.q_ca),
     }
 }
 
@@ -287,12 +272,7 @@ impl Imm {
             m.x = f * m.x;
             m.p = f * m.p * f.transpose() + q;
             let y = z - m.x[0];
-            let s = m.p[(0, 0)] + r;
-            let k = m.p.column(0) / s;
-            m.x += k * y;
-            let mut ikh = Matrix3::identity();
-            ikh.set_column(0, &(Vector3::new(1.0, 0.0, 0.0) - k));
-            m.p = ikh * m.p * ikh.transpose() + k * k.transpose() * r;
+            let s = super::cakf::angle_update(&mut m.x, &mut m.p, y, r);
             like[j] = (-0.5 * y * y / s).exp() / (2.0 * std::f64::consts::PI * s).sqrt();
         }
         let total: f64 = (0..MODES).map(|j| like[j] * cbar[j]).sum();

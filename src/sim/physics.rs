@@ -745,7 +745,7 @@ impl Twin {
     }
 
     /// Move the object by `shift` (metres), at rest: the operator-side twin's correction
-    /// ([`crate::session::ghost`]) takes the object to where the remote twin says it is. The only
+    /// (the predictive display's ghost) takes the object to where the remote twin says it is. The only
     /// place anything is teleported, and never on the remote twin.
     pub fn shift_object(&mut self, shift: [f64; 3]) {
         if let Some(b) = self.world.bodies.get_mut(self.object) {
