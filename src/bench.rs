@@ -1,15 +1,23 @@
 //! The `teletwin bench …` measurements, in one place: each stage of the video path per frame
-//! (`video`), the VR stage and its MJPEG server (`vr`), and trials against real time (`trials`).
+//! (`video`), the VR stage and its MJPEG server (`vr`), trials against real time (`trials`), and
+//! the video through a lossy link (`loss`).
 //! The criterion benchmarks of the predictors and the physics are under `benches/`.
 
 use std::time::Instant;
 
-use crate::media::codec::{CodecConfig, CodecError, Decoder, Encoder};
+use crate::haptics::DeviceState;
+use crate::media::codec::{psnr, CodecConfig, CodecError, Decoder, Encoder};
 use crate::media::render::{Poses, RenderError, Renderer};
 use crate::media::source::{SourceError, VideoSource};
 use crate::media::Image;
+use crate::net::handshake::Keying;
+use crate::net::transport::{emulated_pair, NetemConfig, TransportError};
 use crate::net::wire::{
-    fragment_nal_aligned, Header, Kind, Reassembler, Receiver, Sender, WireError,
+    fragment_nal_aligned, Header, Kind, Receiver, Sender, WireError, MAX_PAYLOAD,
+};
+use crate::session::operator::Recovery;
+use crate::session::{
+    FecMode, OperatorSite, OperatorSiteConfig, RemoteSite, RemoteSiteConfig, SessionError,
 };
 use crate::sim::physics::PhysicsError;
 use crate::sim::{Model, Scene, Twin};
@@ -41,6 +49,12 @@ pub enum BenchError {
     /// A trial failed.
     #[error(transparent)]
     Trial(#[from] TrialError),
+    /// The emulated link's settings.
+    #[error(transparent)]
+    Link(#[from] TransportError),
+    /// A site failed.
+    #[error(transparent)]
+    Session(#[from] SessionError),
     /// A stage gave nothing for a frame it was given.
     #[error("{0}")]
     HeldBack(&'static str),
@@ -118,7 +132,7 @@ pub fn video(
     let mut dec = Decoder::new()?;
     let key = [9u8; 32];
     let (mut tx, mut rx) = (Sender::new(&key, 1), Receiver::new(&key, 1));
-    let mut reasm = Reassembler::new();
+    let mut reasm = crate::net::fec::Assembler::new();
     let mut lists: [Vec<f64>; 6] = Default::default();
     let (mut bytes, mut datagrams) = (0usize, 0usize);
     let mut buf = Vec::new();
@@ -137,7 +151,7 @@ pub fn video(
             .ok_or(BenchError::HeldBack("the encoder held a frame back"))?;
         let t2 = Instant::now();
         let mut sealed = Vec::new();
-        let frags = fragment_nal_aligned(&au.data);
+        let frags = fragment_nal_aligned(&au.data, MAX_PAYLOAD);
         let n = frags.len() as u16;
         for (i, (flags, payload)) in frags.into_iter().enumerate() {
             let mut h = Header::new(Kind::Video);
@@ -149,14 +163,14 @@ pub fn video(
             sealed.push(buf.clone());
         }
         let t3 = Instant::now();
-        let mut whole = None;
         for d in &sealed {
             let (h, p) = rx.open(d)?;
-            if let Some(f) = reasm.push(&h, p) {
-                whole = Some(f.1);
-            }
+            reasm.push(0.0, &h, p)?;
         }
-        let whole = whole.ok_or(BenchError::HeldBack("a frame did not reassemble"))?;
+        let whole = reasm
+            .pop(0.0)
+            .ok_or(BenchError::HeldBack("a frame did not reassemble"))?
+            .data;
         let t4 = Instant::now();
         dec.decode(&whole)?
             .ok_or(BenchError::HeldBack("the decoder held a frame back"))?;
@@ -248,4 +262,291 @@ pub fn trials(scene: &Scene, model: &Model) -> Result<Vec<TrialBench>, BenchErro
         }
     }
     Ok(rows)
+}
+
+/// One link condition of `teletwin bench loss`.
+#[derive(Debug, Clone)]
+pub struct LossCase {
+    /// What it is, for the table.
+    pub label: String,
+    /// Round trip, ms (split evenly; the uplink is clean, so reports and NACKs arrive and the
+    /// twin moves the same in every case).
+    pub rtt_ms: f64,
+    /// Downlink loss (long-run share) and mean burst (1: independent).
+    pub loss: (f64, f64),
+    /// The video's repair.
+    pub fec: FecMode,
+    /// Retransmission on request.
+    pub nack: bool,
+    /// What follows a lost frame; `Refresh` runs the encoder with intra refresh.
+    pub recovery: Recovery,
+}
+
+/// The cases of the README's table: the emulated link at 640×480, 24 fps, 2 Mbit/s, 200 ms
+/// round trip, with 0, 1, 5 and 10 % random loss and 5 % in bursts of mean 3, all with the
+/// defaults (repair sized to the reported loss, keyframe recovery); then, at 5 % random loss, the
+/// stream without repair (as before), intra refresh with concealment instead of keyframes, and a
+/// 20 ms round trip where retransmission has time.
+pub fn loss_cases() -> Vec<LossCase> {
+    let refresh = Recovery::Refresh { heal_frames: 24 };
+    let case = |label: &str, rtt_ms, loss, burst| LossCase {
+        label: label.into(),
+        rtt_ms,
+        loss: (loss, burst),
+        fec: FecMode::default(),
+        nack: true,
+        recovery: refresh,
+    };
+    let mut v = vec![
+        case("lossless", 200.0, 0.0, 1.0),
+        case("1 % random", 200.0, 0.01, 1.0),
+        case("5 % random", 200.0, 0.05, 1.0),
+        case("10 % random", 200.0, 0.10, 1.0),
+        case("5 % bursts of 3", 200.0, 0.05, 3.0),
+    ];
+    let keyframes = |c: LossCase| LossCase {
+        recovery: Recovery::Keyframe,
+        ..c
+    };
+    v.push(LossCase {
+        fec: FecMode::Off,
+        nack: false,
+        ..keyframes(case(
+            "5 % random, as before: no repair, keyframes",
+            200.0,
+            0.05,
+            1.0,
+        ))
+    });
+    v.push(keyframes(case("lossless, keyframes", 200.0, 0.0, 1.0)));
+    v.push(keyframes(case("5 % random, keyframes", 200.0, 0.05, 1.0)));
+    v.push(keyframes(case(
+        "5 % bursts of 3, keyframes",
+        200.0,
+        0.05,
+        3.0,
+    )));
+    v.push(LossCase {
+        fec: FecMode::Auto { residual: 0.02 },
+        ..case("5 % random, residual 2 %", 200.0, 0.05, 1.0)
+    });
+    v.push(case("lossless, 20 ms RTT", 20.0, 0.0, 1.0));
+    v.push(LossCase {
+        fec: FecMode::Off,
+        ..case("5 % random, 20 ms RTT, NACK only", 20.0, 0.05, 1.0)
+    });
+    v.push(case("5 % bursts of 3, 20 ms RTT", 20.0, 0.05, 3.0));
+    v
+}
+
+/// What one case of `teletwin bench loss` measured.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LossRow {
+    /// The case.
+    pub label: String,
+    /// Frames sent (those that had time to arrive before the end).
+    pub sent: u64,
+    /// Of which shown.
+    pub shown: u64,
+    /// Shown after repair made up missing fragments.
+    pub repaired: u64,
+    /// Shown after a retransmission completed them.
+    pub retransmitted: u64,
+    /// Shown while the picture may carry a lost frame's damage (intra refresh).
+    pub concealed: u64,
+    /// Never complete.
+    pub lost: u64,
+    /// Mean PSNR of the shown frames against the rendered picture, dB.
+    pub psnr_db: f64,
+    /// The same over every frame sent, decoded without loss, dB (the lossless quality).
+    pub lossless_psnr_db: f64,
+    /// Share of the shown frames identical to the lossless decode.
+    pub exact: f64,
+    /// Glass-to-glass latency of the shown frames, ms.
+    pub glass_to_glass_ms: Percentiles,
+    /// Video bit rate as sent (fragments), kbit/s.
+    pub video_kbps: f64,
+    /// Repair bit rate, kbit/s.
+    pub repair_kbps: f64,
+    /// NACKs sent by the operator.
+    pub nacks: u64,
+    /// Fragments sent again.
+    pub resent: u64,
+    /// Keyframes sent (the first, periodic ones, and requested ones).
+    pub keyframes: u64,
+}
+
+impl LossRow {
+    /// Shown frames as a share of those sent.
+    pub fn shown_share(&self) -> f64 {
+        self.shown as f64 / self.sent.max(1) as f64
+    }
+
+    /// Repair as a share of the video's bit rate.
+    pub fn overhead(&self) -> f64 {
+        self.repair_kbps / self.video_kbps.max(1e-9)
+    }
+}
+
+/// The README's table of `teletwin bench loss`.
+pub fn loss_table(rows: &[LossRow]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::from(
+        "| link | shown | repaired | resent | concealed | lost | PSNR dB (lossless) | exact | glass-to-glass p50 / p95 ms | kbit/s video + repair | overhead | keyframes |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {}/{} ({:.1} %) | {} | {} | {} | {} | {:.1} ({:.1}) | {:.1} % | {:.0} / {:.0} | {:.0} + {:.0} | {:.1} % | {} |",
+            r.label,
+            r.shown,
+            r.sent,
+            100.0 * r.shown_share(),
+            r.repaired,
+            r.retransmitted,
+            r.concealed,
+            r.lost,
+            r.psnr_db,
+            r.lossless_psnr_db,
+            100.0 * r.exact,
+            r.glass_to_glass_ms.median,
+            r.glass_to_glass_ms.p95,
+            r.video_kbps,
+            r.repair_kbps,
+            100.0 * r.overhead(),
+            r.keyframes,
+        );
+    }
+    s
+}
+
+/// `teletwin bench loss`: both sites over the emulated link on a virtual clock for `secs`, the
+/// hand sweeping the base joint (the same motion in every case), every shown frame compared with
+/// the rendered picture and with the lossless decode of the same frame.
+pub fn loss(
+    scene: &Scene,
+    model: &Model,
+    case: &LossCase,
+    secs: f64,
+) -> Result<LossRow, BenchError> {
+    let refresh = matches!(case.recovery, Recovery::Refresh { .. });
+    let codec = CodecConfig {
+        width: scene.camera.width,
+        height: scene.camera.height,
+        intra_refresh: refresh,
+        keyint: match case.recovery {
+            Recovery::Refresh { heal_frames } => heal_frames / 2,
+            Recovery::Keyframe => 48,
+        },
+        ..Default::default()
+    };
+    let half = case.rtt_ms / 2.0;
+    let down = NetemConfig {
+        seed: 7,
+        ..NetemConfig::delay(half)
+    }
+    .with_loss(case.loss.0, case.loss.1)?;
+    let (op_end, remote_end) = emulated_pair(&NetemConfig::delay(half), &down)?;
+    let key = Keying::Session([5; 32]);
+    let mut remote = RemoteSite::new(
+        scene,
+        model,
+        &RemoteSiteConfig {
+            video: Some(codec),
+            charge_compute: false,
+            fec: case.fec,
+            ..Default::default()
+        },
+        remote_end,
+        &key,
+    )?;
+    remote.keep_rendered(true);
+    let mut op = OperatorSite::new(
+        &OperatorSiteConfig {
+            charge_compute: false,
+            nack: case.nack,
+            recovery: case.recovery,
+            ..Default::default()
+        },
+        op_end,
+        &key,
+    )?;
+    let mut reference = Decoder::new()?;
+    // Rendered and lossless-decoded pictures of the frames in flight, by frame number.
+    let mut refs: std::collections::BTreeMap<u32, (Image, Image)> = Default::default();
+    let mut last_sent: Option<u32> = None;
+    let mut counted_until: Option<u32> = None;
+    let (mut psnr_sum, mut exact, mut shown) = (0.0, 0u64, 0u64);
+    let (mut lossless_sum, mut lossless_n) = (0.0, 0u64);
+    let home = scene.mapping.hand_for(&scene.arm.home_rad);
+    let ticks = (secs * 1000.0).round() as u64;
+    for k in 0..=ticks {
+        let t = k as f64 * 1e-3;
+        let mut q = home;
+        q[0] += 0.4 * (t * 1.5).sin();
+        let hand = DeviceState {
+            t,
+            device_t: t,
+            joints: q,
+            ..Default::default()
+        };
+        if op.step(t, Some(&hand))? {
+            let d = op
+                .latest()
+                .ok_or(BenchError::HeldBack("a shown frame is missing"))?;
+            if let (Some(img), Some((src, clean))) = (&d.image, refs.get(&d.frame_id)) {
+                if counted_until.is_none_or(|c| d.frame_id <= c) {
+                    shown += 1;
+                    psnr_sum += psnr(src, img).unwrap_or(0.0).min(99.0);
+                    exact += (img.data == clean.data) as u64;
+                }
+            }
+        }
+        remote.step(t)?;
+        if let Some(e) = remote
+            .last_encoded()
+            .filter(|e| Some(e.frame_id) != last_sent)
+        {
+            last_sent = Some(e.frame_id);
+            let clean = reference.decode(&e.data)?.ok_or(BenchError::HeldBack(
+                "the reference decoder held a frame back",
+            ))?;
+            let src = remote
+                .last_rendered()
+                .cloned()
+                .ok_or(BenchError::HeldBack("no rendered picture kept"))?;
+            lossless_sum += psnr(&src, &clean).unwrap_or(0.0).min(99.0);
+            lossless_n += 1;
+            // Frames sent later than a round trip and a frame before the end may not arrive.
+            if t <= secs - (case.rtt_ms * 1e-3 + 0.1) {
+                counted_until = Some(e.frame_id);
+            }
+            refs.insert(e.frame_id, (src, clean));
+            while refs.len() > 64 {
+                refs.pop_first();
+            }
+        }
+    }
+    let s = op.stats();
+    let a = &s.assembly;
+    let r = remote.stats();
+    let sent = counted_until.map_or(0, |c| c as u64 + 1);
+    Ok(LossRow {
+        label: case.label.clone(),
+        sent,
+        shown,
+        repaired: a.repaired,
+        retransmitted: a.retransmitted,
+        concealed: s.concealed,
+        lost: a.lost,
+        psnr_db: psnr_sum / shown.max(1) as f64,
+        lossless_psnr_db: lossless_sum / lossless_n.max(1) as f64,
+        exact: exact as f64 / shown.max(1) as f64,
+        glass_to_glass_ms: Percentiles::of(&s.glass_to_glass_ms),
+        video_kbps: r.video_bytes as f64 * 8.0 / secs / 1000.0,
+        repair_kbps: r.repair_bytes as f64 * 8.0 / secs / 1000.0,
+        nacks: s.nacks,
+        resent: r.retransmitted,
+        keyframes: r.keyframes,
+    })
 }

@@ -26,6 +26,7 @@
 //! | `latency/glass_to_glass_ms`, `latency/rtt_ms`, `latency/horizon_ms` | per-frame latencies | as measured |
 //! | `latency/render_ms`, `latency/encode_ms`, `latency/decode_ms` | stage times | per frame |
 //! | `net/remote_rejected`, `net/operator_rejected` | datagrams each site has rejected so far (the wire format's checks) | when it changes |
+//! | `video/frames_repaired`, `video/frames_retransmitted`, `video/frames_concealed`, `video/frames_lost`, `video/nacks`, `video/datagram_loss` | the video through the link so far (the operator site's counts) | when one changes |
 //! | `events` | operator, twin and guard events (`TextLog`) | as they happen |
 //!
 //! The remote and the operator side each log through their own probe ([`RemoteProbe`],
@@ -578,6 +579,7 @@ pub struct OperatorProbe {
     shown: u64,
     rtt: usize,
     rejected: u64,
+    video: crate::vr::server::VideoCounts,
     ghost_static: bool,
     divergence: usize,
 }
@@ -592,6 +594,7 @@ impl OperatorProbe {
             shown: 0,
             rtt: 0,
             rejected: 0,
+            video: Default::default(),
             ghost_static: false,
             divergence: 0,
         }
@@ -651,6 +654,22 @@ impl OperatorProbe {
             self.rejected = site.rejected();
             tel.at(t);
             tel.scalar("net/operator_rejected", self.rejected as f64)?;
+        }
+        let mut v = site.video_counts();
+        v.shown = self.video.shown;
+        if v != self.video {
+            self.video = v;
+            tel.at(t);
+            for (name, x) in [
+                ("video/frames_repaired", v.repaired as f64),
+                ("video/frames_retransmitted", v.retransmitted as f64),
+                ("video/frames_concealed", v.concealed as f64),
+                ("video/frames_lost", v.lost as f64),
+                ("video/nacks", v.nacks as f64),
+                ("video/datagram_loss", v.datagram_loss),
+            ] {
+                tel.scalar(name, x)?;
+            }
         }
         if s.rtt_ms.len() > self.rtt {
             tel.at(t);

@@ -6,7 +6,10 @@ use teletwin::media::codec::{psnr, CodecConfig, Decoder, Encoder};
 use teletwin::media::render::{Poses, Renderer};
 use teletwin::net::handshake::Keying;
 use teletwin::net::transport::{emulated_pair, Emulated, NetemConfig, Transport, UdpTransport};
-use teletwin::session::{OperatorSite, OperatorSiteConfig, RemoteSite, RemoteSiteConfig};
+use teletwin::session::operator::Recovery;
+use teletwin::session::{
+    FecMode, OperatorSite, OperatorSiteConfig, RemoteSite, RemoteSiteConfig, RemoteStats,
+};
 use teletwin::sim::{Model, Scene, Twin};
 
 /// Over UDP the sites shake hands; over the emulated link (one process) they start with the
@@ -64,7 +67,11 @@ fn small_remote<T: Transport>(
     charge_compute: bool,
     keying: &Keying,
 ) -> RemoteSite<T> {
-    let config = RemoteSiteConfig {
+    RemoteSite::new(scene, model, &small(charge_compute), transport, keying).unwrap()
+}
+
+fn small(charge_compute: bool) -> RemoteSiteConfig {
+    RemoteSiteConfig {
         video: Some(CodecConfig {
             width: 320,
             height: 240,
@@ -73,8 +80,7 @@ fn small_remote<T: Transport>(
         }),
         charge_compute,
         ..Default::default()
-    };
-    RemoteSite::new(scene, model, &config, transport, keying).unwrap()
+    }
 }
 
 /// Run both sites over an emulated link on a virtual clock for `secs`; `during(t, up, down)`
@@ -260,4 +266,144 @@ fn a_transport_is_a_trait_object() {
     let (a, _b) = emulated_pair(&NetemConfig::default(), &NetemConfig::default()).unwrap();
     let mut t: Box<dyn Transport> = Box::new(a);
     t.send(0.0, b"x").unwrap();
+}
+
+/// Both sites at 320×240 over a 200 ms round trip whose downlink loses `loss` in bursts of mean
+/// `burst`, for `secs` on a virtual clock, with the remote's repair and the operator's
+/// recovery; returns the operator site and the frames the remote sent in time to arrive.
+fn through_loss(
+    secs: f64,
+    loss: f64,
+    burst: f64,
+    fec: FecMode,
+    recovery: Recovery,
+) -> (OperatorSite<Emulated>, RemoteStats, u64) {
+    let (scene, model) = scene();
+    let down = NetemConfig {
+        seed: 11,
+        ..NetemConfig::delay(100.0)
+    }
+    .with_loss(loss, burst)
+    .unwrap();
+    let (op_end, remote_end) = emulated_pair(&NetemConfig::delay(100.0), &down).unwrap();
+    let refresh = matches!(recovery, Recovery::Refresh { .. });
+    let config = RemoteSiteConfig {
+        video: Some(CodecConfig {
+            width: 320,
+            height: 240,
+            bitrate_kbps: 800,
+            intra_refresh: refresh,
+            keyint: if refresh { 12 } else { 48 },
+            ..Default::default()
+        }),
+        charge_compute: false,
+        fec,
+        ..Default::default()
+    };
+    let mut remote = RemoteSite::new(&scene, &model, &config, remote_end, &SHARED).unwrap();
+    let op_config = OperatorSiteConfig {
+        charge_compute: false,
+        recovery,
+        ..Default::default()
+    };
+    let mut op = OperatorSite::new(&op_config, op_end, &SHARED).unwrap();
+    // The remote stops at `secs`; the operator goes on until what it sent has arrived.
+    for k in 0..=((secs + 0.3) * 1000.0) as u64 {
+        let t = k as f64 * 1e-3;
+        op.step(t, Some(&hand(&scene, t))).unwrap();
+        if t <= secs {
+            remote.step(t).unwrap();
+        }
+    }
+    let sent = remote.stats().frames;
+    (op, remote.stats().clone(), sent)
+}
+
+fn shown_share(op: &OperatorSite<Emulated>, sent: u64) -> f64 {
+    op.stats().shown as f64 / sent as f64
+}
+
+#[test]
+fn repair_and_intra_refresh_keep_the_video_going_through_loss() {
+    let refresh = Recovery::Refresh { heal_frames: 24 };
+    // Without repair, with keyframe recovery (the stream as it was): most frames are lost.
+    let (op, _, sent) = through_loss(10.0, 0.05, 1.0, FecMode::Off, Recovery::Keyframe);
+    let before = shown_share(&op, sent);
+    // With repair sized to the reported loss and intra refresh: almost every frame is shown,
+    // at 5 % random loss and at 5 % in bursts of mean 3.
+    let (op, r, sent) = through_loss(10.0, 0.05, 1.0, FecMode::default(), refresh);
+    let random = shown_share(&op, sent);
+    let a = &op.stats().assembly;
+    println!(
+        "5 % random: {before:.3} shown without repair, {random:.3} with ({} repaired, {} concealed, {} lost; {} repair datagrams, loss estimate {:.3}, measured {:?})",
+        a.repaired, op.stats().concealed, a.lost, r.repairs, r.loss_estimate.0, op.stats().video_datagrams
+    );
+    assert!(before < 0.5, "{before}");
+    assert!(random >= 0.95, "{random}");
+    assert!(a.repaired > 10, "{a:?}");
+    assert!(r.repairs > 0 && r.reports > 0);
+    // The operator measured the loss from the sequence numbers, and the remote was told.
+    let measured = op.stats().video_datagrams;
+    assert!((0.03..0.07).contains(&measured.loss()), "{measured:?}");
+    assert!(r.loss_estimate.0 > 0.01, "{:?}", r.loss_estimate);
+    assert_eq!(
+        op.stats().keyframe_requests,
+        0,
+        "intra refresh heals without keyframes"
+    );
+    let (op, r, sent) = through_loss(10.0, 0.05, 3.0, FecMode::default(), refresh);
+    let bursty = shown_share(&op, sent);
+    println!(
+        "5 % in bursts of 3: {bursty:.3} shown ({:?}, burst estimate {:.2})",
+        op.stats().assembly,
+        r.loss_estimate.1
+    );
+    assert!(bursty >= 0.90, "{bursty}");
+    assert!(r.loss_estimate.1 > 1.5, "{:?}", r.loss_estimate);
+}
+
+#[test]
+fn a_lost_fragment_is_sent_again_when_the_round_trip_leaves_time() {
+    let (scene, model) = scene();
+    let lossy = NetemConfig {
+        seed: 5,
+        ..NetemConfig::delay(5.0)
+    }
+    .with_loss(0.05, 1.0)
+    .unwrap();
+    let (op_end, remote_end) = emulated_pair(&NetemConfig::delay(5.0), &lossy).unwrap();
+    let mut remote = RemoteSite::new(
+        &scene,
+        &model,
+        &RemoteSiteConfig {
+            fec: FecMode::Off,
+            ..small(false)
+        },
+        remote_end,
+        &SHARED,
+    )
+    .unwrap();
+    let config = OperatorSiteConfig {
+        charge_compute: false,
+        ..Default::default()
+    };
+    let mut op = OperatorSite::new(&config, op_end, &SHARED).unwrap();
+    for k in 0..=5000u64 {
+        let t = k as f64 * 1e-3;
+        op.step(t, Some(&hand(&scene, t))).unwrap();
+        remote.step(t).unwrap();
+    }
+    let s = op.stats();
+    println!(
+        "{} shown, {} NACKs, {:?}, {} fragments sent again",
+        s.shown,
+        s.nacks,
+        s.assembly,
+        remote.stats().retransmitted
+    );
+    assert!(s.nacks > 0 && remote.stats().retransmitted > 0);
+    assert!(s.assembly.retransmitted > 5, "{:?}", s.assembly);
+    // A retransmitted frame is shown within its deadline: a frame interval after it began.
+    let g2g = teletwin::stats::Percentiles::of(&s.glass_to_glass_ms);
+    assert!(g2g.max < 10.0 + 2.0 * 41.7 + 42.0 + 5.0, "{g2g:?}");
 }

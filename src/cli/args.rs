@@ -6,7 +6,8 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 
 use teletwin::haptics::DeviceSpec;
 use teletwin::session::ghost::Display;
-use teletwin::session::HorizonSource;
+use teletwin::session::operator::Recovery;
+use teletwin::session::{FecMode, HorizonSource};
 use teletwin::trace::TraceFormat;
 use teletwin::trial::VideoMode;
 
@@ -71,6 +72,56 @@ pub(crate) enum Frames {
     Full,
 }
 
+/// What follows a video frame that never completed.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum, Debug)]
+pub(crate) enum RecoveryArg {
+    /// The encoder's intra refresh heals the picture; the display keeps going (concealed).
+    Refresh,
+    /// Ask for a keyframe; the display waits for it.
+    Keyframe,
+}
+
+/// How the video gets through loss (both sites read the options that concern them).
+#[derive(Args, Clone)]
+pub(crate) struct RepairArgs {
+    /// Forward error correction of the video: `auto` (Reed–Solomon repair sized to the loss the
+    /// operator reports), `auto:RESIDUAL` (target share of frames lost after repair, default
+    /// 0.01), `off`, or a fixed share of each frame's fragments (e.g. 0.25).
+    #[arg(long, default_value = "auto")]
+    pub(crate) fec: FecMode,
+    /// Do not ask for missing fragments again (NACK), even when the round trip leaves time.
+    #[arg(long)]
+    pub(crate) no_nack: bool,
+    /// What follows a lost frame: `refresh` (the encoder runs intra refresh every
+    /// --refresh-frames frames instead of keyframes; the display keeps going) or `keyframe`
+    /// (periodic keyframes every --keyint frames; after a loss the display waits for one).
+    #[arg(long, value_enum, default_value_t = RecoveryArg::Refresh)]
+    pub(crate) recovery: RecoveryArg,
+    /// The intra-refresh period, frames (with --recovery refresh).
+    #[arg(long, default_value_t = 12)]
+    pub(crate) refresh_frames: u32,
+}
+
+impl RepairArgs {
+    /// The operator's recovery.
+    pub(crate) fn recovery(&self) -> Recovery {
+        match self.recovery {
+            RecoveryArg::Keyframe => Recovery::Keyframe,
+            RecoveryArg::Refresh => Recovery::Refresh {
+                heal_frames: 2 * self.refresh_frames.max(1),
+            },
+        }
+    }
+
+    /// The codec's keyframe interval and intra refresh, given the periodic interval `keyint`.
+    pub(crate) fn keyint_and_refresh(&self, keyint: u32) -> (u32, bool) {
+        match self.recovery {
+            RecoveryArg::Keyframe => (keyint, false),
+            RecoveryArg::Refresh => (self.refresh_frames.max(1), true),
+        }
+    }
+}
+
 /// What the operator's display shows.
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub(crate) enum DisplayArg {
@@ -98,6 +149,9 @@ pub(crate) enum BenchWhat {
     Vr,
     /// Trials against real time.
     Trials,
+    /// The video through a lossy link: frames shown, repaired, concealed and lost, their PSNR,
+    /// glass-to-glass latency and the repair's bit rate.
+    Loss,
 }
 
 #[derive(Parser)]
@@ -206,12 +260,11 @@ pub(crate) struct VideoArgs {
     /// Video bit rate, kbit/s.
     #[arg(long, default_value_t = 2000)]
     pub(crate) bitrate_kbps: u32,
-    /// Frames between keyframes.
+    /// Frames between keyframes (with --recovery keyframe).
     #[arg(long, default_value_t = 48)]
     pub(crate) keyint: u32,
-    /// Intra refresh instead of periodic keyframes.
-    #[arg(long)]
-    pub(crate) intra_refresh: bool,
+    #[command(flatten)]
+    pub(crate) repair: RepairArgs,
     /// Send the twin's state only, no pixels.
     #[arg(long)]
     pub(crate) state_only: bool,
@@ -364,6 +417,10 @@ pub(crate) struct RunArgs {
     /// Random loss probability, each direction.
     #[arg(long, default_value_t = 0.0)]
     pub(crate) loss: f64,
+    /// Mean length of a loss burst, datagrams (with --loss: a Gilbert–Elliott chain with that
+    /// mean burst and `--loss` as its long-run loss; 1: independent losses).
+    #[arg(long, default_value_t = 1.0)]
+    pub(crate) burst: f64,
     /// Bandwidth cap per direction, kbit/s (0: none).
     #[arg(long, default_value_t = 0.0)]
     pub(crate) rate_kbps: f64,
@@ -424,6 +481,16 @@ pub(crate) struct TrialsArgs {
     /// mean burst and `--loss` as its long-run loss; 1: independent losses).
     #[arg(long, default_value_t = 1.0)]
     pub(crate) burst: f64,
+    /// Forward error correction of the video in full mode (as `run --fec`).
+    #[arg(long, default_value = "auto")]
+    pub(crate) fec: FecMode,
+    /// Do not ask for missing fragments again.
+    #[arg(long)]
+    pub(crate) no_nack: bool,
+    /// What follows a lost frame in full mode: `keyframe` (the thesis's stream, periodic
+    /// keyframes) or `refresh` (intra refresh every 12 frames; the display keeps going).
+    #[arg(long, value_enum, default_value_t = RecoveryArg::Keyframe)]
+    pub(crate) recovery: RecoveryArg,
     /// Seed of the first repeat.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,

@@ -12,6 +12,7 @@ use teletwin::net::handshake::Keying;
 use teletwin::net::transport::{NetemConfig, UdpTransport};
 use teletwin::session::ghost::{Ghost, GhostConfig, Overlay};
 use teletwin::session::live::{self, Outputs};
+use teletwin::session::operator::Recovery;
 use teletwin::session::station::OperatorDevice;
 use teletwin::session::{OperatorSiteConfig, RemoteSiteConfig};
 use teletwin::sim::{Model, Scene};
@@ -72,6 +73,21 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         horizon_source: a.horizon.into(),
         push: a.push.as_deref().map(parse_push).transpose()?,
         network: lossy_link(a.jitter_ms, a.loss, a.burst)?,
+        fec: a.fec,
+        nack: !a.no_nack,
+        recovery: match a.recovery {
+            RecoveryArg::Keyframe => Recovery::Keyframe,
+            RecoveryArg::Refresh => Recovery::Refresh { heal_frames: 24 },
+        },
+        codec: teletwin::media::codec::CodecConfig {
+            intra_refresh: a.recovery == RecoveryArg::Refresh,
+            keyint: if a.recovery == RecoveryArg::Refresh {
+                12
+            } else {
+                48
+            },
+            ..Default::default()
+        },
         ..TrialConfig::default()
     };
     let threads = a
@@ -114,29 +130,14 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
     Ok(())
 }
 
-/// The rest of a trial's link: jitter, and loss either independent (`burst` 1) or in bursts of
-/// mean length `burst` (a Gilbert–Elliott chain whose bad state loses everything, with `loss`
-/// its long-run share: p(good → bad) = loss / burst / (1 − loss), p(bad → good) = 1 / burst).
+/// The rest of a trial's link: jitter, and loss independent (`burst` 1) or in bursts.
 fn lossy_link(jitter_ms: f64, loss: f64, burst: f64) -> Result<NetemConfig> {
-    if !(burst.is_finite() && burst >= 1.0) {
-        bail!("--burst must be >= 1 (got {burst})");
-    }
-    if !(0.0..1.0).contains(&loss) {
-        bail!("--loss must be in [0, 1) (got {loss})");
-    }
-    let mut n = NetemConfig {
+    let n = NetemConfig {
         jitter_ms,
         ..Default::default()
     };
-    if burst > 1.0 && loss > 0.0 {
-        n.ge_bad_to_good = 1.0 / burst;
-        n.ge_good_to_bad = loss / burst / (1.0 - loss);
-        n.ge_bad_loss = 1.0;
-    } else {
-        n.loss = loss;
-    }
-    n.validate()?;
-    Ok(n)
+    n.with_loss(loss, burst)
+        .with_context(|| format!("--loss {loss} --burst {burst}"))
 }
 
 /// `T:IX,IY,IZ` → a push at T s with that impulse.
@@ -448,17 +449,19 @@ fn video_setup(v: &VideoArgs) -> Result<(Scene, Model, RemoteSiteConfig)> {
         bail!("--duration must be > 0");
     }
     let (scene, model) = load_scene(&v.scene)?;
+    let (keyint, intra_refresh) = v.repair.keyint_and_refresh(v.keyint);
     let codec = teletwin::media::codec::CodecConfig {
         width: scene.camera.width,
         height: scene.camera.height,
         bitrate_kbps: v.bitrate_kbps,
-        keyint: v.keyint,
-        intra_refresh: v.intra_refresh,
+        keyint,
+        intra_refresh,
         ..Default::default()
     };
     codec.validate()?;
     let remote = RemoteSiteConfig {
         video: (!v.state_only).then_some(codec),
+        fec: v.repair.fec,
         ..Default::default()
     };
     Ok((scene, model, remote))
@@ -488,6 +491,8 @@ fn operator_setup(
         horizon_s: filters::Horizon::from_latency_ms(side.latency_ms, fps).seconds(),
         horizon_source: side.horizon.into(),
         video: !video.state_only,
+        nack: !video.repair.no_nack,
+        recovery: video.repair.recovery(),
         ..Default::default()
     };
     Ok((config, device))
@@ -603,15 +608,18 @@ pub(crate) fn operator(a: OperatorArgs) -> Result<()> {
 pub(crate) fn session(a: RunArgs) -> Result<()> {
     let (scene, model, remote) = video_setup(&a.video)?;
     let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
-    let link = |seed: u64| NetemConfig {
-        delay_ms: a.side.latency_ms / 2.0,
-        jitter_ms: a.jitter_ms,
-        loss: a.loss,
-        rate_bps: a.rate_kbps * 1000.0,
-        seed,
-        ..Default::default()
+    let link = |seed: u64| {
+        NetemConfig {
+            delay_ms: a.side.latency_ms / 2.0,
+            jitter_ms: a.jitter_ms,
+            rate_bps: a.rate_kbps * 1000.0,
+            seed,
+            ..Default::default()
+        }
+        .with_loss(a.loss, a.burst)
+        .with_context(|| format!("--loss {} --burst {}", a.loss, a.burst))
     };
-    let (up, down) = (link(1), link(2));
+    let (up, down) = (link(1)?, link(2)?);
     up.validate()?;
     let record = match &a.record {
         Some(p) => {
@@ -639,8 +647,8 @@ pub(crate) fn session(a: RunArgs) -> Result<()> {
         .transpose()?;
     live::stop_on_ctrl_c()?;
     println!(
-        "both sites in one process, {} ms round trip emulated (jitter {} ms, loss {}), for {} s",
-        a.side.latency_ms, a.jitter_ms, a.loss, a.video.duration
+        "both sites in one process, {} ms round trip emulated (jitter {} ms, loss {} in bursts of {}), for {} s",
+        a.side.latency_ms, a.jitter_ms, a.loss, a.burst, a.video.duration
     );
     if let Some(t) = &telemetry {
         println!("Rerun: logging to {}", t.sink());
@@ -713,6 +721,20 @@ pub(crate) fn bench(a: BenchArgs) -> Result<()> {
                     r.latency_ms, r.filter, r.sim_s, r.wall_s
                 );
             }
+        }
+        BenchWhat::Loss => {
+            let secs = a.frames as f64 / 24.0;
+            println!(
+                "the emulated link, {}×{} at 24 fps and {} kbit/s, {secs:.0} s a case (virtual clock)\n",
+                scene.camera.width, scene.camera.height, a.video.bitrate_kbps
+            );
+            let mut rows = Vec::new();
+            for case in benches::loss_cases() {
+                let started = std::time::Instant::now();
+                rows.push(benches::loss(&scene, &model, &case, secs)?);
+                eprintln!("{}: {:.1} s", case.label, started.elapsed().as_secs_f64());
+            }
+            print!("{}", benches::loss_table(&rows));
         }
     }
     Ok(())

@@ -7,7 +7,12 @@
 //! join or recover at any keyframe. Keyframes come every `keyint` frames and whenever
 //! [`Encoder::request_keyframe`] asks (the receiver's keyframe request after a loss); with
 //! `intra_refresh` a moving column of intra blocks replaces periodic keyframes (x265's
-//! `intra-refresh`), which spreads the keyframe's burst of bits over `keyint` frames.
+//! `intra-refresh`), which spreads the keyframe's burst of bits over `keyint` frames and heals a
+//! picture damaged by a lost frame within a refresh period. It is run with x265's
+//! `constrained-intra`: without it the refreshed blocks are predicted from damaged neighbours
+//! and the picture does not heal (measured: after a lost frame, FFmpeg's decoder fills the
+//! missing reference grey; PSNR 10.7 dB, and still 21.9 dB two refresh periods later without
+//! constrained intra; 36.3 dB at the end of the first refresh sweep with it).
 
 use ffmpeg_next as ffmpeg;
 
@@ -187,7 +192,7 @@ impl Encoder {
             (config.bitrate_kbps / config.fps).max(1) * 2
         );
         if config.intra_refresh {
-            params.push_str(":intra-refresh=1");
+            params.push_str(":intra-refresh=1:constrained-intra=1");
         }
         opts.set("x265-params", &params);
         let enc = enc.open_with(opts).map_err(ff("opening libx265"))?;

@@ -1,8 +1,10 @@
 //! What crosses the network between the two sites, and how.
 //!
 //! - [`wire`]: authenticated, replay-protected datagrams of at most 1200 bytes for video
-//!   fragments, control, feedback, twin state and keyframe requests, with NAL-aligned
-//!   fragmentation and reassembly;
+//!   fragments, control, feedback, twin state, keyframe requests, repairs, NACKs and loss
+//!   reports, with NAL-aligned fragmentation;
+//! - [`fec`]: Reed–Solomon repair over each frame's fragments, sized to the reported loss, and
+//!   in-order frame assembly through repair and retransmission;
 //! - [`transport`]: the [`transport::Transport`] trait, real UDP, and an emulated link (netem's
 //!   model: delay, jitter, random and Gilbert–Elliott loss, reordering, duplication, a bandwidth
 //!   cap);
@@ -12,6 +14,7 @@
 //!
 //! A leaf of the loop: it carries bytes and knows nothing of the sites that send them.
 
+pub mod fec;
 pub mod handshake;
 pub mod key;
 pub mod transport;

@@ -141,6 +141,32 @@ impl NetemConfig {
         }
     }
 
+    /// This link with loss `loss` (a long-run share, in [0, 1)): independent losses for `burst`
+    /// 1, else in bursts of mean length `burst` — a Gilbert–Elliott chain whose bad state loses
+    /// everything, p(good → bad) = loss / burst / (1 − loss), p(bad → good) = 1 / burst.
+    pub fn with_loss(mut self, loss: f64, burst: f64) -> Result<Self, TransportError> {
+        if !(burst.is_finite() && burst >= 1.0) {
+            return Err(TransportError::Config(format!(
+                "the mean loss burst must be ≥ 1 (got {burst})"
+            )));
+        }
+        if !(0.0..1.0).contains(&loss) {
+            return Err(TransportError::Config(format!(
+                "loss must be in [0, 1) (got {loss})"
+            )));
+        }
+        if burst > 1.0 && loss > 0.0 {
+            self.ge_bad_to_good = 1.0 / burst;
+            self.ge_good_to_bad = loss / burst / (1.0 - loss);
+            self.ge_bad_loss = 1.0;
+            self.loss = 0.0;
+        } else {
+            self.loss = loss;
+        }
+        self.validate()?;
+        Ok(self)
+    }
+
     /// Check the domain of every value.
     pub fn validate(&self) -> Result<(), TransportError> {
         let ms = [

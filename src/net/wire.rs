@@ -10,9 +10,9 @@
 //! |-------:|-----:|------------|----------------------------------------------------------------|
 //! | 0      | 2    | magic      | 0x5754 ("TW")                                                   |
 //! | 2      | 1    | version    | 1                                                               |
-//! | 3      | 1    | kind       | 1 video fragment, 2 control (uplink), 3 feedback (downlink), 4 keyframe request, 5 twin state (downlink), 6 hello (uplink), 7 welcome (downlink) |
+//! | 3      | 1    | kind       | 1 video fragment, 2 control (uplink), 3 feedback (downlink), 4 keyframe request, 5 twin state (downlink), 6 hello (uplink), 7 welcome (downlink), 8 repair (downlink), 9 NACK (uplink), 10 loss report (uplink) |
 //! | 4      | 2    | stream     | stream id (several cameras or operators)                        |
-//! | 6      | 2    | flags      | bit 0 keyframe, bit 1 the fragment continues a NAL unit         |
+//! | 6      | 2    | flags      | bit 0 keyframe, bit 1 the fragment continues a NAL unit, bit 2 retransmitted |
 //! | 8      | 8    | sequence   | per sender, kind and stream, strictly increasing                |
 //! | 16     | 4    | frame id   | video frame number (0 for other kinds)                          |
 //! | 20     | 2    | fragment   | index of this fragment in its frame                             |
@@ -50,6 +50,8 @@ const VERSION: u8 = 1;
 pub const FLAG_KEYFRAME: u16 = 1;
 /// Flag: the fragment's payload continues a NAL unit begun in the previous fragment.
 pub const FLAG_CONTINUES: u16 = 2;
+/// Flag: the fragment is sent again, asked for by a [`Nack`].
+pub const FLAG_RETRANSMITTED: u16 = 4;
 
 /// What a datagram carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -72,6 +74,14 @@ pub enum Kind {
     /// The remote answers a hello: the operator's random value echoed and its own ([`Welcome`])
     /// (downlink).
     Welcome = 7,
+    /// A Reed–Solomon repair shard over a video frame's fragments (downlink; see
+    /// `fec.rs` for its payload: the frame's source count, then the shard).
+    Repair = 8,
+    /// The operator asks for missing fragments of a frame again ([`Nack`]) (uplink).
+    Nack = 9,
+    /// The operator's count of video datagrams expected and lost since its last report
+    /// ([`LossReport`]), from which the remote sizes its repair (uplink).
+    Report = 10,
 }
 
 impl Kind {
@@ -84,6 +94,9 @@ impl Kind {
             5 => Kind::State,
             6 => Kind::Hello,
             7 => Kind::Welcome,
+            8 => Kind::Repair,
+            9 => Kind::Nack,
+            10 => Kind::Report,
             _ => return None,
         })
     }
@@ -686,11 +699,13 @@ impl Welcome {
     }
 }
 
-/// Split an HEVC access unit (Annex B byte stream) into datagram payloads of at most
-/// `MAX_PAYLOAD` bytes, cutting only at NAL-unit boundaries (start codes) where the units fit; a
-/// NAL unit longer than a payload is carried in consecutive fragments flagged
+/// Split an HEVC access unit (Annex B byte stream) into datagram payloads of at most `max` bytes
+/// (clamped to 1..=[`MAX_PAYLOAD`]; with forward error correction a little less than a payload,
+/// so that a repair shard still fits one), cutting only at NAL-unit boundaries (start codes) where
+/// the units fit; a NAL unit longer than a payload is carried in consecutive fragments flagged
 /// [`FLAG_CONTINUES`]. Returns (flags, payload) per fragment.
-pub fn fragment_nal_aligned(access_unit: &[u8]) -> Vec<(u16, Vec<u8>)> {
+pub fn fragment_nal_aligned(access_unit: &[u8], max: usize) -> Vec<(u16, Vec<u8>)> {
+    let max = max.clamp(1, MAX_PAYLOAD);
     // NAL units with their start codes, as byte ranges.
     let mut starts = Vec::new();
     let mut i = 0;
@@ -720,15 +735,15 @@ pub fn fragment_nal_aligned(access_unit: &[u8]) -> Vec<(u16, Vec<u8>)> {
     let mut out: Vec<(u16, Vec<u8>)> = Vec::new();
     let mut cur: Vec<u8> = Vec::new();
     for u in units {
-        if u.len() > MAX_PAYLOAD {
+        if u.len() > max {
             if !cur.is_empty() {
                 out.push((0, std::mem::take(&mut cur)));
             }
-            for (k, chunk) in u.chunks(MAX_PAYLOAD).enumerate() {
+            for (k, chunk) in u.chunks(max).enumerate() {
                 out.push((if k > 0 { FLAG_CONTINUES } else { 0 }, chunk.to_vec()));
             }
         } else {
-            if cur.len() + u.len() > MAX_PAYLOAD {
+            if cur.len() + u.len() > max {
                 out.push((0, std::mem::take(&mut cur)));
             }
             cur.extend_from_slice(u);
@@ -740,62 +755,136 @@ pub fn fragment_nal_aligned(access_unit: &[u8]) -> Vec<(u16, Vec<u8>)> {
     out
 }
 
-/// Most frames kept in reassembly at once.
-const MAX_PENDING_FRAMES: usize = 16;
-
-/// A frame being reassembled: its fragment count and the fragments received so far.
-type Partial = (u16, Vec<Option<Vec<u8>>>);
-
-/// Reassembles video frames from fragments; fragments of frames older than the newest complete
-/// frame are dropped (late) and counted.
-#[derive(Debug, Default)]
-pub struct Reassembler {
-    pending: std::collections::BTreeMap<u32, Partial>,
-    newest_complete: Option<u32>,
-    /// Fragments dropped because their frame was already superseded.
-    pub late: u64,
+/// Split an access unit into the fewest fragments of at most `max` bytes (clamped to
+/// 1..=[`MAX_PAYLOAD`]), all of one size but the last, which is at most one byte shorter: with
+/// forward error correction a repair shard is as long as the frame's longest fragment, so even
+/// fragments make the least repair. A fragment that does not begin at a start code is flagged
+/// [`FLAG_CONTINUES`]. Returns (flags, payload) per fragment.
+pub fn fragment_even(access_unit: &[u8], max: usize) -> Vec<(u16, Vec<u8>)> {
+    let max = max.clamp(1, MAX_PAYLOAD);
+    let k = access_unit.len().div_ceil(max).max(1);
+    let size = access_unit.len().div_ceil(k).max(1);
+    let starts = |p: &[u8]| p.starts_with(&[0, 0, 1]) || p.starts_with(&[0, 0, 0, 1]);
+    let mut out: Vec<(u16, Vec<u8>)> = access_unit
+        .chunks(size)
+        .map(|c| (if starts(c) { 0 } else { FLAG_CONTINUES }, c.to_vec()))
+        .collect();
+    if out.is_empty() {
+        out.push((0, Vec::new()));
+    }
+    out[0].0 = 0;
+    out
 }
 
-impl Reassembler {
-    /// A reassembler with nothing pending.
-    pub fn new() -> Self {
-        Self::default()
+/// Most fragment indices one NACK names.
+pub const MAX_NACKED: usize = 256;
+
+/// A retransmission request: the fragments of the frame named in the header's `frame_id` that
+/// the operator misses. Payload: the count (u16), then that many fragment indices (u16 each); a
+/// count of 0 asks for the whole frame (none of it arrived, so its fragment count is unknown).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Nack {
+    /// Missing fragment indices, ascending (empty: the whole frame).
+    pub missing: Vec<u16>,
+}
+
+impl Nack {
+    /// Its payload bytes.
+    pub fn encode(&self) -> Vec<u8> {
+        let n = self.missing.len().min(MAX_NACKED);
+        let mut b = Vec::with_capacity(2 + 2 * n);
+        b.extend_from_slice(&(n as u16).to_le_bytes());
+        for i in &self.missing[..n] {
+            b.extend_from_slice(&i.to_le_bytes());
+        }
+        b
     }
 
-    /// Add a video fragment; returns the whole frame (its bytes and header) when complete.
-    pub fn push(&mut self, h: &Header, payload: Vec<u8>) -> Option<(Header, Vec<u8>)> {
-        if h.kind != Kind::Video {
-            return None;
+    /// Parse a payload.
+    pub fn decode(b: &[u8]) -> Result<Self, WireError> {
+        if b.len() < 2 {
+            return Err(WireError::Payload(Kind::Nack, "shorter than its count"));
         }
-        if self.newest_complete.is_some_and(|n| h.frame_id <= n) {
-            self.late += 1;
-            return None;
+        let n = u16::from_le_bytes([b[0], b[1]]) as usize;
+        if n > MAX_NACKED {
+            return Err(WireError::Payload(Kind::Nack, "more than 256 indices"));
         }
-        let entry = self
-            .pending
-            .entry(h.frame_id)
-            .or_insert_with(|| (h.fragments, vec![None; h.fragments as usize]));
-        if entry.0 != h.fragments || h.fragment as usize >= entry.1.len() {
-            return None;
+        if b.len() != 2 + 2 * n {
+            return Err(WireError::Payload(
+                Kind::Nack,
+                "length is not 2 + 2·count bytes",
+            ));
         }
-        entry.1[h.fragment as usize] = Some(payload);
-        let complete = entry.1.iter().all(Option::is_some);
-        // Bounded: frames that never complete (fragments lost) make way for newer ones.
-        while self.pending.len() > MAX_PENDING_FRAMES {
-            self.pending.pop_first();
+        let missing: Vec<u16> = b[2..]
+            .chunks_exact(2)
+            .map(|c| u16::from_le_bytes([c[0], c[1]]))
+            .collect();
+        if missing.windows(2).any(|w| w[1] <= w[0]) {
+            return Err(WireError::Payload(Kind::Nack, "indices not ascending"));
         }
-        if complete {
-            let (_, parts) = self.pending.remove(&h.frame_id)?;
-            let frame: Vec<u8> = parts.into_iter().flatten().flatten().collect();
-            self.newest_complete = Some(h.frame_id);
-            // Older incomplete frames can no longer be shown.
-            let stale: Vec<u32> = self.pending.range(..h.frame_id).map(|(k, _)| *k).collect();
-            for k in stale {
-                self.pending.remove(&k);
-            }
-            return Some((*h, frame));
+        Ok(Nack { missing })
+    }
+}
+
+/// The operator's loss report over the video datagrams (fragments and repairs) since its last
+/// one: how many the sequence numbers say were sent, how many of those never came, and in how
+/// many runs of consecutive losses (so the mean burst is `lost / runs`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LossReport {
+    /// Datagrams expected (sequence numbers spanned).
+    pub expected: u32,
+    /// Of which lost.
+    pub lost: u32,
+    /// Runs of consecutive losses.
+    pub runs: u32,
+}
+
+impl LossReport {
+    /// Its payload bytes (12).
+    pub fn encode(&self) -> Vec<u8> {
+        let mut b = Vec::with_capacity(12);
+        for v in [self.expected, self.lost, self.runs] {
+            b.extend_from_slice(&v.to_le_bytes());
         }
-        None
+        b
+    }
+
+    /// Parse a payload.
+    pub fn decode(b: &[u8]) -> Result<Self, WireError> {
+        if b.len() != 12 {
+            return Err(WireError::Payload(Kind::Report, "length is not 12 bytes"));
+        }
+        let at = |o: usize| u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]);
+        let r = LossReport {
+            expected: at(0),
+            lost: at(4),
+            runs: at(8),
+        };
+        if r.lost > r.expected || r.runs > r.lost {
+            return Err(WireError::Payload(
+                Kind::Report,
+                "lost exceeds expected, or runs exceed lost",
+            ));
+        }
+        Ok(r)
+    }
+
+    /// The share lost (0 when nothing was expected).
+    pub fn loss(&self) -> f64 {
+        if self.expected == 0 {
+            0.0
+        } else {
+            self.lost as f64 / self.expected as f64
+        }
+    }
+
+    /// The mean run of consecutive losses (1 when none).
+    pub fn mean_burst(&self) -> f64 {
+        if self.runs == 0 {
+            1.0
+        } else {
+            self.lost as f64 / self.runs as f64
+        }
     }
 }
 
@@ -942,39 +1031,75 @@ mod tests {
     }
 
     #[test]
-    fn fragments_are_nal_aligned_and_reassemble() {
+    fn fragments_are_nal_aligned() {
         // Three NAL units: small, one larger than a datagram, small.
         let mut au = vec![0, 0, 0, 1, 0x40, 1, 2, 3];
         au.extend_from_slice(&[0, 0, 1, 0x26]);
         au.extend((0..3000).map(|i| (i % 251) as u8 | 1));
         au.extend_from_slice(&[0, 0, 0, 1, 0x02, 9, 9]);
-        let frags = fragment_nal_aligned(&au);
-        assert!(frags.iter().all(|(_, p)| p.len() <= MAX_PAYLOAD));
-        assert!(frags.iter().any(|(f, _)| f & FLAG_CONTINUES != 0));
-        // Fragments without the continuation flag start at a start code.
-        for (f, p) in &frags {
-            if f & FLAG_CONTINUES == 0 {
-                assert!(p.starts_with(&[0, 0, 1]) || p.starts_with(&[0, 0, 0, 1]));
+        for max in [MAX_PAYLOAD, 1000] {
+            let frags = fragment_nal_aligned(&au, max);
+            assert!(frags.iter().all(|(_, p)| p.len() <= max));
+            assert!(frags.iter().any(|(f, _)| f & FLAG_CONTINUES != 0));
+            // Fragments without the continuation flag start at a start code.
+            for (f, p) in &frags {
+                if f & FLAG_CONTINUES == 0 {
+                    assert!(p.starts_with(&[0, 0, 1]) || p.starts_with(&[0, 0, 0, 1]));
+                }
             }
+            let joined: Vec<u8> = frags.into_iter().flat_map(|(_, p)| p).collect();
+            assert_eq!(joined, au);
         }
-        let n = frags.len() as u16;
-        let mut r = Reassembler::new();
-        let mut out = None;
-        // Out of order.
-        for (k, (f, p)) in frags.iter().enumerate().rev() {
-            let mut h = Header::new(Kind::Video);
-            h.frame_id = 7;
-            h.fragment = k as u16;
-            h.fragments = n;
-            h.flags = *f;
-            out = r.push(&h, p.clone()).or(out);
+        // Even fragments: as few as `max` allows, sizes within one byte.
+        let even = fragment_even(&au, 1000);
+        assert_eq!(even.len(), au.len().div_ceil(1000));
+        let sizes: Vec<usize> = even.iter().map(|(_, p)| p.len()).collect();
+        assert!(
+            sizes.iter().max().unwrap() - sizes.iter().min().unwrap() <= 1,
+            "{sizes:?}"
+        );
+        assert_eq!(even.concat_payloads(), au);
+        assert_eq!(fragment_even(&[], 1000).len(), 1);
+    }
+
+    trait Concat {
+        fn concat_payloads(&self) -> Vec<u8>;
+    }
+    impl Concat for Vec<(u16, Vec<u8>)> {
+        fn concat_payloads(&self) -> Vec<u8> {
+            self.iter().flat_map(|(_, p)| p.iter().copied()).collect()
         }
-        assert_eq!(out.unwrap().1, au);
-        // A late fragment of an older frame is dropped and counted.
-        let mut h = Header::new(Kind::Video);
-        h.frame_id = 6;
-        assert!(r.push(&h, vec![1]).is_none());
-        assert_eq!(r.late, 1);
+    }
+
+    #[test]
+    fn nack_and_report_payloads_round_trip_and_refuse_nonsense() {
+        for n in [
+            Nack::default(),
+            Nack {
+                missing: vec![0, 3, 9],
+            },
+        ] {
+            assert_eq!(Nack::decode(&n.encode()).unwrap(), n);
+        }
+        assert!(Nack::decode(&[1]).is_err());
+        assert!(Nack::decode(&[2, 0, 5, 0, 5, 0]).is_err(), "not ascending");
+        assert!(Nack::decode(&[1, 0, 5, 0, 6]).is_err(), "length");
+        assert!(Nack::decode(&[0xff, 0xff]).is_err(), "too many");
+        let r = LossReport {
+            expected: 200,
+            lost: 10,
+            runs: 4,
+        };
+        assert_eq!(LossReport::decode(&r.encode()).unwrap(), r);
+        assert!((r.loss() - 0.05).abs() < 1e-12 && (r.mean_burst() - 2.5).abs() < 1e-12);
+        let bad = LossReport {
+            expected: 1,
+            lost: 2,
+            runs: 1,
+        };
+        let e = LossReport::decode(&bad.encode()).unwrap_err();
+        assert!(e.to_string().contains("lost exceeds expected"), "{e}");
+        assert!(LossReport::decode(&[0; 11]).is_err());
     }
 
     #[test]
@@ -1020,7 +1145,12 @@ mod tests {
             let _ = Control::decode(&bytes);
             let _ = Feedback::decode(&bytes);
             let _ = StateFrame::decode(&bytes);
-            let _ = fragment_nal_aligned(&bytes);
+            let _ = Nack::decode(&bytes);
+            let _ = LossReport::decode(&bytes);
+            let _ = fragment_nal_aligned(&bytes, MAX_PAYLOAD);
+            let even = fragment_even(&bytes, 700);
+            prop_assert!(even.iter().all(|(_, p)| p.len() <= 700));
+            prop_assert_eq!(even.concat_payloads(), bytes);
         }
 
         #[test]
@@ -1037,24 +1167,6 @@ mod tests {
             prop_assume!(d != original);
             let mut rx = Receiver::new(&KEY, 1);
             prop_assert!(rx.open(&d).is_err());
-        }
-
-        #[test]
-        fn any_access_unit_fragments_and_reassembles(au in prop::collection::vec(any::<u8>(), 0..6000)) {
-            let frags = fragment_nal_aligned(&au);
-            let mut r = Reassembler::new();
-            let n = frags.len() as u16;
-            let mut out = None;
-            for (k, (f, p)) in frags.into_iter().enumerate() {
-                prop_assert!(p.len() <= MAX_PAYLOAD);
-                let mut h = Header::new(Kind::Video);
-                h.frame_id = 1;
-                h.fragment = k as u16;
-                h.fragments = n;
-                h.flags = f;
-                out = r.push(&h, p).or(out);
-            }
-            prop_assert_eq!(out.map(|o| o.1), Some(au));
         }
     }
 }

@@ -105,6 +105,14 @@ pub struct RemoteReport {
     pub encode_ms: Percentiles,
     /// Encoded video bit rate, kbit/s.
     pub video_kbps: f64,
+    /// Repair (forward error correction) bit rate, kbit/s.
+    pub repair_kbps: f64,
+    /// NACKs received.
+    pub nacks: u64,
+    /// Fragments sent again for them.
+    pub retransmitted: u64,
+    /// The newest loss the operator reported (share of video datagrams).
+    pub reported_loss: f64,
     /// Ticks skipped because the loop fell behind.
     pub skipped_ticks: u64,
     /// The graphics adapter.
@@ -147,6 +155,10 @@ fn remote_report<T: Transport>(site: &RemoteSite<T>, seconds: f64, skipped: u64)
         render_ms: Percentiles::of(&s.render_ms),
         encode_ms: Percentiles::of(&s.encode_ms),
         video_kbps: s.video_bytes as f64 * 8.0 / seconds.max(1e-9) / 1000.0,
+        repair_kbps: s.repair_bytes as f64 * 8.0 / seconds.max(1e-9) / 1000.0,
+        nacks: s.nacks,
+        retransmitted: s.retransmitted,
+        reported_loss: s.reported_loss,
         skipped_ticks: skipped,
         adapter: site.adapter().unwrap_or("none (state mode)").to_string(),
     }
@@ -167,6 +179,8 @@ pub struct OperatorReport {
     pub skipped: u64,
     /// Keyframe requests sent.
     pub keyframe_requests: u64,
+    /// The video through the link: repaired, retransmitted, concealed, lost.
+    pub video: crate::vr::server::VideoCounts,
     /// Datagrams rejected.
     pub rejected: u64,
     /// Of which, by reason (the wire format's checks).
@@ -209,6 +223,18 @@ impl std::fmt::Display for OperatorReport {
             self.seconds, self.shown, self.skipped, self.keyframe_requests, self.rejected,
             rejections(&self.rejected_by_reason, &self.rejected_sources), self.refused_samples
         )?;
+        if self.video.repaired + self.video.retransmitted + self.video.lost + self.video.nacks > 0 {
+            writeln!(
+                f,
+                "operator: video datagrams lost {:.1} %; frames repaired {}, completed by retransmission {} ({} NACKs), shown concealed {}, lost {}",
+                100.0 * self.video.datagram_loss,
+                self.video.repaired,
+                self.video.retransmitted,
+                self.video.nacks,
+                self.video.concealed,
+                self.video.lost
+            )?;
+        }
         write!(
             f,
             "operator: decode median {:.2} ms (p95 {:.2}), glass-to-glass median {:.1} ms (p95 {:.1}), round trip median {:.1} ms",
@@ -370,6 +396,7 @@ pub fn run_operator<T: Transport>(
             // The transport's count (by source) includes what the wire format rejected; over the
             // emulated link only the wire format counts.
             srv.note_rejected(site.transport().rejected_total().max(site.rejected()));
+            srv.note_video(site.video_counts());
         }
         if let (Some(srv), Some(f)) = (&server, tick.vr) {
             let g2g = station.site().latest().and_then(|d| d.glass_to_glass_s);
@@ -392,6 +419,7 @@ pub fn run_operator<T: Transport>(
         shown: s.shown,
         skipped: s.skipped,
         keyframe_requests: s.keyframe_requests,
+        video: site.video_counts(),
         rejected: site.rejected(),
         rejected_by_reason: site.rejected_by_reason().clone(),
         rejected_sources: site.transport().rejected_sources(),

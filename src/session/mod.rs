@@ -40,7 +40,7 @@ use crate::vr::server::ServerError;
 use crate::vr::VrError;
 
 pub use operator::{Displayed, HorizonSource, OperatorSite, OperatorSiteConfig, OperatorStats};
-pub use remote::{EncodedFrame, RemoteSite, RemoteSiteConfig, RemoteStats};
+pub use remote::{EncodedFrame, FecMode, RemoteSite, RemoteSiteConfig, RemoteStats};
 pub use station::{Station, Tick};
 
 /// Errors of a session: its sites, its station and its loops. Each keeps its cause.
@@ -56,6 +56,9 @@ pub enum SessionError {
     /// The codec failed.
     #[error(transparent)]
     Codec(#[from] CodecError),
+    /// The video's repair could not be made.
+    #[error(transparent)]
+    Fec(#[from] crate::net::fec::FecError),
     /// The renderer failed.
     #[error(transparent)]
     Render(#[from] RenderError),

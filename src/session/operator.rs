@@ -3,9 +3,14 @@
 //!
 //! Each `step(t, hand)` does one 1 ms tick at loop time `t`: until the session is established,
 //! say hello (the handshake, [`crate::net::handshake`]); once per frame predict the hand one
-//! horizon ahead and send it up (once the session is established); receive: reassemble and decode video frames in order, match each
-//! with its state, and display it; after a lost frame or a decoding error ask for a keyframe
-//! (again every 250 ms until one comes) and show nothing undecodable meanwhile; render the
+//! horizon ahead and send it up (once the session is established); receive: assemble video
+//! frames in order from their fragments and repairs ([`crate::net::fec::Assembler`]), ask again
+//! (NACK) for what is missing when the measured round trip leaves time before the frame's display
+//! deadline, decode, match each frame with its state, and display it; every 250 ms report the
+//! video datagrams lost, so the remote sizes its repair. After a frame that never completed,
+//! [`Recovery`] says what happens: ask for a keyframe (again every 250 ms until one comes) and
+//! show nothing undecodable meanwhile, or keep decoding (the decoder conceals; the encoder's
+//! intra refresh heals the picture) and ask for a keyframe only when decoding fails. Render the
 //! feedback as vibration. Every displayed frame's glass-to-glass latency — from the operator
 //! input it reflects to its display — is measured.
 
@@ -18,10 +23,11 @@ use crate::haptics::vibration::{Vibration, VibrationConfig};
 use crate::haptics::DeviceState;
 use crate::media::codec::Decoder;
 use crate::media::Image;
+use crate::net::fec::{Assembler, AssemblyStats, Frame, LossMeter};
 use crate::net::handshake::{Keying, Link, Opened, Role};
 use crate::net::transport::Transport;
 use crate::net::wire::{
-    Control, Feedback, Header, Kind, Reassembler, StateFrame, FLAG_KEYFRAME, MAX_DATAGRAM,
+    Control, Feedback, Header, Kind, Nack, StateFrame, FLAG_KEYFRAME, MAX_DATAGRAM,
 };
 
 /// What the operator site sends and how.
@@ -45,6 +51,31 @@ pub struct OperatorSiteConfig {
     /// Whether a frame is displayed when decoding it is done (default) or at its tick (see
     /// [`super::RemoteSiteConfig::charge_compute`]).
     pub charge_compute: bool,
+    /// Ask again for missing fragments when the round trip leaves time (default true).
+    pub nack: bool,
+    /// How long after a frame's first datagram it may still be shown, seconds: the display
+    /// deadline a retransmission must meet (default: one frame interval).
+    pub nack_budget_s: Option<f64>,
+    /// What follows a frame that never completed (default: ask for a keyframe).
+    pub recovery: Recovery,
+}
+
+/// What the operator site does after a video frame that never completed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub enum Recovery {
+    /// Ask for a keyframe and show nothing until it comes (a clean picture, a frozen display).
+    #[default]
+    #[serde(rename = "keyframe")]
+    Keyframe,
+    /// Keep decoding the frames that follow: the decoder conceals what they reference of the
+    /// lost one, and the encoder's intra refresh (which the remote must run) heals the picture
+    /// within `heal_frames`; the frames until then are shown and counted concealed. A keyframe
+    /// is asked for only when decoding fails.
+    #[serde(rename = "refresh")]
+    Refresh {
+        /// Frames after the loss until the picture is taken as healed (two refresh periods).
+        heal_frames: u32,
+    },
 }
 
 impl Default for OperatorSiteConfig {
@@ -58,6 +89,9 @@ impl Default for OperatorSiteConfig {
             video: true,
             vibration: VibrationConfig::default(),
             charge_compute: true,
+            nack: true,
+            nack_budget_s: None,
+            recovery: Recovery::default(),
         }
     }
 }
@@ -113,6 +147,17 @@ pub struct OperatorStats {
     pub shown: u64,
     /// Frames skipped: lost, undecodable, or waiting for a keyframe.
     pub skipped: u64,
+    /// Frames shown while the picture may still show a lost frame's damage
+    /// ([`Recovery::Refresh`]).
+    pub concealed: u64,
+    /// The frame assembly: frames complete, repaired, completed by retransmission, lost.
+    pub assembly: AssemblyStats,
+    /// NACKs sent.
+    pub nacks: u64,
+    /// Loss reports sent.
+    pub reports: u64,
+    /// Video datagrams (fragments and repairs) expected and lost, from their sequence numbers.
+    pub video_datagrams: crate::net::wire::LossReport,
     /// Keyframe requests sent.
     pub keyframe_requests: u64,
     /// Decoding errors.
@@ -138,10 +183,13 @@ pub struct OperatorSite<T: Transport> {
     hello_sent: Vec<u8>,
     config: OperatorSiteConfig,
     predictor: Box<dyn Predictor>,
-    reassembler: Reassembler,
+    assembler: Assembler,
+    meter: LossMeter,
+    next_report: f64,
+    nacked: BTreeMap<u32, f64>,
+    concealing_until: Option<u32>,
     decoder: Option<Decoder>,
     states: BTreeMap<u32, StateFrame>,
-    last_frame: Option<u32>,
     need_keyframe: bool,
     last_request: f64,
     next_up: f64,
@@ -157,6 +205,12 @@ pub struct OperatorSite<T: Transport> {
 
 /// How often a keyframe request is repeated while none comes, seconds.
 const KEYFRAME_RETRY_S: f64 = 0.25;
+/// How often the operator reports the video's loss, seconds.
+const REPORT_INTERVAL_S: f64 = 0.25;
+/// How long the newest frame must have been quiet before its gaps count as losses, seconds.
+const NACK_QUIET_S: f64 = 0.002;
+/// Time allowed beyond the round trip for a retransmission to be sent and arrive, seconds.
+const NACK_MARGIN_S: f64 = 0.003;
 
 impl<T: Transport> OperatorSite<T> {
     /// An operator site talking through `transport`, keyed by `keying`.
@@ -176,14 +230,17 @@ impl<T: Transport> OperatorSite<T> {
             link: Link::new(keying, Role::Operator).map_err(SessionError::Random)?,
             hello_sent: Vec::new(),
             predictor: filters::build(&config.filter, &config.predictors)?,
-            reassembler: Reassembler::new(),
+            assembler: Assembler::new(),
+            meter: LossMeter::new(),
+            next_report: REPORT_INTERVAL_S,
+            nacked: BTreeMap::new(),
+            concealing_until: None,
             decoder: if config.video {
                 Some(Decoder::new()?)
             } else {
                 None
             },
             states: BTreeMap::new(),
-            last_frame: None,
             need_keyframe: false,
             last_request: f64::NEG_INFINITY,
             next_up: 0.0,
@@ -219,6 +276,20 @@ impl<T: Transport> OperatorSite<T> {
     /// What it has done.
     pub fn stats(&self) -> &OperatorStats {
         &self.stats
+    }
+
+    /// The video's frames through the link so far.
+    pub fn video_counts(&self) -> crate::vr::server::VideoCounts {
+        let s = &self.stats;
+        crate::vr::server::VideoCounts {
+            shown: s.shown,
+            repaired: s.assembly.repaired,
+            retransmitted: s.assembly.retransmitted,
+            concealed: s.concealed,
+            lost: s.assembly.lost,
+            nacks: s.nacks,
+            datagram_loss: s.video_datagrams.loss(),
+        }
     }
 
     /// Datagrams it rejected.
@@ -382,10 +453,11 @@ impl<T: Transport> OperatorSite<T> {
                         }
                     }
                 }
-                Kind::Video => {
-                    if let Some((fh, au)) = self.reassembler.push(&h, payload) {
-                        shown |= self.video_frame(t, &fh, &au)?;
-                    }
+                Kind::Video | Kind::Repair => {
+                    self.meter.observe(h.kind, h.sequence);
+                    // A fragment or repair that contradicts its frame is dropped (counted by the
+                    // assembler); the frame may still complete from the rest.
+                    let _ = self.assembler.push(t, &h, payload);
                 }
                 Kind::Feedback => {
                     let Ok(fb) = Feedback::decode(&payload) else {
@@ -402,6 +474,22 @@ impl<T: Transport> OperatorSite<T> {
                 _ => {}
             }
         }
+        if self.decoder.is_some() {
+            self.ask_again(t)?;
+            while let Some(f) = self.assembler.pop(t) {
+                shown |= self.video_frame(t, f)?;
+            }
+            self.stats.assembly = self.assembler.stats().clone();
+            if t + 1e-9 >= self.next_report {
+                self.next_report += REPORT_INTERVAL_S;
+                let r = self.meter.take();
+                if r.expected > 0 {
+                    self.stats.reports +=
+                        self.send(t, Header::new(Kind::Report), &r.encode())? as u64;
+                }
+                self.stats.video_datagrams = self.meter.total();
+            }
+        }
         // Still waiting for a keyframe: ask again now and then.
         if self.need_keyframe && self.decoder.is_some() {
             self.request_keyframe(t)?;
@@ -409,18 +497,69 @@ impl<T: Transport> OperatorSite<T> {
         Ok(shown)
     }
 
-    fn video_frame(&mut self, t: f64, h: &Header, au: &[u8]) -> Result<bool, SessionError> {
+    /// The round trip, seconds: the smallest of the last second's echoes (an echo is late by
+    /// up to a control interval, as it carries the newest control applied).
+    fn round_trip_s(&self) -> Option<f64> {
+        let r = &self.stats.rtt_ms;
+        let recent = &r[r.len().saturating_sub(100)..];
+        recent.iter().copied().reduce(f64::min).map(|ms| ms * 1e-3)
+    }
+
+    /// Send a NACK for each frame that cannot complete, once per round trip, when the
+    /// retransmission can arrive before the frame's display deadline; hold the frame until then.
+    fn ask_again(&mut self, t: f64) -> Result<(), SessionError> {
+        let Some(rtt) = self.round_trip_s().filter(|_| self.config.nack) else {
+            return Ok(());
+        };
+        let budget = self.config.nack_budget_s.unwrap_or(1.0 / self.config.fps);
+        if let Some(d) = self.assembler.delivered() {
+            self.nacked = self.nacked.split_off(&d.wrapping_add(1));
+        }
+        for m in self.assembler.missing() {
+            let deadline = m.first_at + budget;
+            let newest = self.assembler.newest_seen() == Some(m.frame_id);
+            if (newest && t - m.last_at < NACK_QUIET_S) || t + rtt + NACK_MARGIN_S > deadline {
+                continue;
+            }
+            if self
+                .nacked
+                .get(&m.frame_id)
+                .is_some_and(|&at| t - at < rtt + NACK_MARGIN_S)
+            {
+                continue;
+            }
+            let nack = Nack {
+                missing: m.fragments.unwrap_or_default(),
+            };
+            let mut h = Header::new(Kind::Nack);
+            h.frame_id = m.frame_id;
+            if self.send(t, h, &nack.encode())? {
+                self.stats.nacks += 1;
+                self.nacked.insert(m.frame_id, t);
+                self.assembler.hold(t, m.frame_id, deadline);
+            }
+        }
+        Ok(())
+    }
+
+    fn video_frame(&mut self, t: f64, f: Frame) -> Result<bool, SessionError> {
+        let (h, au) = (&f.header, &f.data[..]);
         let keyframe = h.flags & FLAG_KEYFRAME != 0;
-        if let Some(last) = self.last_frame {
-            if h.frame_id != last.wrapping_add(1) {
-                // A frame was lost: what follows references it.
-                self.stats.skipped += h.frame_id.wrapping_sub(last).saturating_sub(1) as u64;
-                if !keyframe {
-                    self.request_keyframe(t)?;
+        if f.skipped > 0 {
+            // A frame was lost: what follows references it.
+            self.stats.skipped += f.skipped as u64;
+            if !keyframe {
+                match self.config.recovery {
+                    Recovery::Keyframe => self.request_keyframe(t)?,
+                    Recovery::Refresh { heal_frames } => {
+                        self.concealing_until = Some(h.frame_id.saturating_add(heal_frames))
+                    }
                 }
             }
         }
-        self.last_frame = Some(h.frame_id);
+        if keyframe {
+            self.concealing_until = None;
+        }
         if self.need_keyframe && !keyframe {
             self.stats.skipped += 1;
             return Ok(false);
@@ -443,6 +582,11 @@ impl<T: Transport> OperatorSite<T> {
         self.stats.decode_ms.push(spent * 1e3);
         if keyframe {
             self.need_keyframe = false;
+        }
+        match self.concealing_until {
+            Some(u) if h.frame_id <= u => self.stats.concealed += 1,
+            Some(_) => self.concealing_until = None,
+            None => {}
         }
         let state = self.states.remove(&h.frame_id);
         let at = if self.config.charge_compute {

@@ -5,13 +5,16 @@
 //! [`crate::net::handshake`]), apply arriving control datagrams (and keyframe requests), step the
 //! twin; once per frame (24 fps) send a state datagram (what the
 //! frame shows, with the operator time stamp of the newest control applied) and then, with video,
-//! render the twin over the background, encode it and send it as NAL-aligned fragments; at the
+//! render the twin over the background, encode it and send it as NAL-aligned fragments and the
+//! Reed–Solomon repairs the reported loss calls for ([`FecMode`], [`crate::net::fec`]); send
+//! again the fragments a NACK asks for (of the last 16 frames, at most 3 times a frame); at the
 //! feedback rate send the contacts and the echo. Nothing is sent, rendered or encoded before a
 //! session is established; a new session (an operator that joins or restarts) starts with a
 //! keyframe. Time comes from the caller; the site reads no
 //! clock except to measure its own compute time, which is added to the time its output leaves
 //! when [`RemoteSiteConfig::charge_compute`] is set (the wall clock's truth).
 
+use std::collections::VecDeque;
 use std::io::Write;
 use std::time::Instant;
 
@@ -20,10 +23,12 @@ use crate::media::codec::{CodecConfig, Encoder};
 use crate::media::render::{Poses, Renderer};
 use crate::media::source::VideoSource;
 use crate::media::Image;
+use crate::net::fec::{repair_count, Protector, FEC_FRAGMENT};
 use crate::net::handshake::{Keying, Link, Opened, Role};
 use crate::net::transport::Transport;
 use crate::net::wire::{
-    fragment_nal_aligned, Control, Feedback, Header, Kind, StateFrame, FLAG_KEYFRAME, MAX_DATAGRAM,
+    fragment_even, fragment_nal_aligned, Control, Feedback, Header, Kind, LossReport, Nack,
+    StateFrame, FLAG_KEYFRAME, FLAG_RETRANSMITTED, MAX_DATAGRAM, MAX_PAYLOAD,
 };
 use crate::sim::{Model, Scene, Twin};
 
@@ -39,6 +44,82 @@ pub struct RemoteSiteConfig {
     /// Whether a frame leaves when rendering and encoding it is done (the wall clock's truth;
     /// default) or at its tick (a virtual clock, so that the same seed gives the same run).
     pub charge_compute: bool,
+    /// Forward error correction of the video (default: sized to the loss the operator reports,
+    /// none while it reports none).
+    pub fec: FecMode,
+}
+
+/// How many Reed–Solomon repair datagrams go with each video frame ([`crate::net::fec`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum FecMode {
+    /// None; fragments fill whole datagrams (the thesis's stream).
+    Off,
+    /// Sized per frame to the loss and mean burst the operator reports, so that a frame is lost
+    /// with probability at most `residual` ([`crate::net::fec::repair_count`]).
+    Auto {
+        /// Target share of frames lost after repair (default 0.01).
+        residual: f64,
+    },
+    /// A fixed share of each frame's fragment count, rounded up (at least one).
+    Fixed(f64),
+}
+
+impl Default for FecMode {
+    fn default() -> Self {
+        FecMode::Auto { residual: 0.01 }
+    }
+}
+
+impl FecMode {
+    /// Check the domain.
+    pub fn validate(&self) -> Result<(), String> {
+        match *self {
+            FecMode::Auto { residual } if !(residual > 0.0 && residual < 1.0) => {
+                Err(format!("fec residual {residual} is not in (0, 1)"))
+            }
+            FecMode::Fixed(share) if !(share > 0.0 && share <= 2.0) => {
+                Err(format!("fec share {share} is not in (0, 2]"))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+impl std::str::FromStr for FecMode {
+    type Err = String;
+    /// `off`, `auto`, `auto:RESIDUAL` or a share such as `0.25`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let m = match s {
+            "off" => FecMode::Off,
+            "auto" => FecMode::default(),
+            _ => match s.strip_prefix("auto:") {
+                Some(r) => FecMode::Auto {
+                    residual: r.parse().map_err(|_| format!("`{r}` is not a number"))?,
+                },
+                None => FecMode::Fixed(s.parse().map_err(|_| {
+                    format!("fec `{s}`: expected off, auto, auto:RESIDUAL or a share like 0.25")
+                })?),
+            },
+        };
+        m.validate()?;
+        Ok(m)
+    }
+}
+
+/// The loss the repair is sized by until the operator's first report: the first keyframe, the
+/// frame most exposed to loss, is sent before any report can have come.
+pub const PRIOR_LOSS: f64 = 0.02;
+
+/// Frames kept for retransmission.
+const RESEND_FRAMES: usize = 16;
+/// Most times one frame is sent again.
+const MAX_RESENDS: u8 = 3;
+
+/// A frame's fragments as sent, kept for NACKs.
+struct SentFrame {
+    header: Header,
+    fragments: Vec<(u16, Vec<u8>)>,
+    resends: u8,
 }
 
 impl Default for RemoteSiteConfig {
@@ -48,6 +129,7 @@ impl Default for RemoteSiteConfig {
             feedback_hz: 100.0,
             video: Some(CodecConfig::default()),
             charge_compute: true,
+            fec: FecMode::default(),
         }
     }
 }
@@ -73,6 +155,20 @@ pub struct RemoteStats {
     pub render_ms: Vec<f64>,
     /// Encode time per frame, ms.
     pub encode_ms: Vec<f64>,
+    /// Repair datagrams sent.
+    pub repairs: u64,
+    /// Bytes of repair payload sent.
+    pub repair_bytes: u64,
+    /// NACKs received.
+    pub nacks: u64,
+    /// Fragments sent again for NACKs.
+    pub retransmitted: u64,
+    /// Loss reports received.
+    pub reports: u64,
+    /// The loss the newest report said (share of video datagrams).
+    pub reported_loss: f64,
+    /// The loss estimate the repair is sized by, and its mean burst.
+    pub loss_estimate: (f64, f64),
 }
 
 struct VideoOut {
@@ -100,6 +196,12 @@ pub struct RemoteSite<T: Transport> {
     save: Option<(std::path::PathBuf, Box<dyn Write + Send>)>,
     source: Option<VideoSource>,
     last_encoded: Option<EncodedFrame>,
+    protector: Protector,
+    sent: VecDeque<SentFrame>,
+    keep_rendered: bool,
+    last_rendered: Option<Image>,
+    /// Loss and mean burst the repair is sized by.
+    loss: (f64, f64),
     buf: Vec<u8>,
     rx_buf: Vec<u8>,
     stats: RemoteStats,
@@ -133,6 +235,7 @@ impl<T: Transport> RemoteSite<T> {
                 config.fps, config.feedback_hz
             )));
         }
+        config.fec.validate().map_err(SessionError::Config)?;
         let (video, source) = match &config.video {
             Some(c) => {
                 let mut renderer = Renderer::new(scene, model, c.width, c.height)?;
@@ -163,6 +266,11 @@ impl<T: Transport> RemoteSite<T> {
             save: None,
             source,
             last_encoded: None,
+            protector: Protector::new(),
+            keep_rendered: false,
+            last_rendered: None,
+            sent: VecDeque::with_capacity(RESEND_FRAMES + 1),
+            loss: (PRIOR_LOSS, 1.0),
             buf: Vec::with_capacity(MAX_DATAGRAM),
             rx_buf: Vec::with_capacity(MAX_DATAGRAM),
             stats: RemoteStats::default(),
@@ -204,6 +312,17 @@ impl<T: Transport> RemoteSite<T> {
     /// side foresees (trials' `--push`).
     pub fn push_object(&mut self, impulse_ns: [f64; 3]) {
         self.twin.push_object(impulse_ns);
+    }
+
+    /// Keep each frame's rendered picture before encoding ([`RemoteSite::last_rendered`]), for
+    /// measuring what the codec and the link did to it.
+    pub fn keep_rendered(&mut self, keep: bool) {
+        self.keep_rendered = keep;
+    }
+
+    /// The newest frame's rendered picture, if [`RemoteSite::keep_rendered`] is on.
+    pub fn last_rendered(&self) -> Option<&Image> {
+        self.last_rendered.as_ref()
     }
 
     /// The newest frame encoded and sent (None in state mode).
@@ -318,6 +437,19 @@ impl<T: Transport> RemoteSite<T> {
                         v.encoder.request_keyframe();
                     }
                 }
+                Kind::Nack => {
+                    if let Ok(n) = Nack::decode(&payload) {
+                        self.stats.nacks += 1;
+                        self.resend(t, h.frame_id, &n)?;
+                    }
+                }
+                Kind::Report => {
+                    if let Ok(r) = LossReport::decode(&payload) {
+                        self.stats.reports += 1;
+                        self.stats.reported_loss = r.loss();
+                        self.take_report(&r);
+                    }
+                }
                 _ => {}
             }
         }
@@ -338,6 +470,59 @@ impl<T: Transport> RemoteSite<T> {
                 echo_operator_t: self.applied_operator_t,
             };
             self.send(t, Header::new(Kind::Feedback), &fb.encode())?;
+        }
+        Ok(())
+    }
+
+    /// Fold a loss report into the estimate the repair is sized by: a report over too few
+    /// datagrams to say much moves it less.
+    fn take_report(&mut self, r: &LossReport) {
+        if r.expected == 0 {
+            return;
+        }
+        let weight = (r.expected as f64 / 50.0).min(1.0) * 0.5;
+        let (loss, burst) = &mut self.loss;
+        *loss += weight * (r.loss() - *loss);
+        if r.runs > 0 {
+            *burst += weight * (r.mean_burst() - *burst);
+        }
+        self.stats.loss_estimate = self.loss;
+    }
+
+    /// Send again the fragments of `frame_id` a NACK names (all of them for an empty list), if
+    /// the frame is still kept and has not been sent again too often.
+    fn resend(&mut self, t: f64, frame_id: u32, nack: &Nack) -> Result<(), SessionError> {
+        let Some(i) = self.sent.iter().position(|f| f.header.frame_id == frame_id) else {
+            return Ok(());
+        };
+        let f = &mut self.sent[i];
+        if f.resends >= MAX_RESENDS {
+            return Ok(());
+        }
+        f.resends += 1;
+        let n = f.fragments.len();
+        let wanted: Vec<usize> = if nack.missing.is_empty() {
+            (0..n).collect()
+        } else {
+            nack.missing
+                .iter()
+                .map(|&x| x as usize)
+                .filter(|&x| x < n)
+                .collect()
+        };
+        let base = f.header;
+        let mut out = Vec::with_capacity(wanted.len());
+        for j in wanted {
+            let (flags, payload) = &self.sent[i].fragments[j];
+            let mut vh = base;
+            vh.fragment = j as u16;
+            vh.fragments = n as u16;
+            vh.flags = base.flags | flags | FLAG_RETRANSMITTED;
+            out.push((vh, payload.clone()));
+        }
+        for (vh, payload) in out {
+            self.send(t, vh, &payload)?;
+            self.stats.retransmitted += 1;
         }
         Ok(())
     }
@@ -374,6 +559,9 @@ impl<T: Transport> RemoteSite<T> {
         let rendered = started.elapsed().as_secs_f64();
         let au = v.encoder.encode(&image)?;
         let spent = started.elapsed().as_secs_f64();
+        if self.keep_rendered {
+            self.last_rendered = Some(image);
+        }
         self.stats.render_ms.push(rendered * 1e3);
         self.stats.encode_ms.push((spent - rendered) * 1e3);
         // The frame leaves when it is ready.
@@ -395,17 +583,52 @@ impl<T: Transport> RemoteSite<T> {
         self.stats.frames += 1;
         self.stats.keyframes += au.keyframe as u64;
         self.stats.video_bytes += au.data.len() as u64;
-        let fragments = fragment_nal_aligned(&au.data);
+        // With repair, even fragments: a repair shard is as long as the longest.
+        let fragments = if self.config.fec == FecMode::Off {
+            fragment_nal_aligned(&au.data, MAX_PAYLOAD)
+        } else {
+            fragment_even(&au.data, FEC_FRAGMENT)
+        };
         let n = fragments.len() as u16;
-        for (i, (flags, payload)) in fragments.into_iter().enumerate() {
-            let mut vh = Header::new(Kind::Video);
-            vh.frame_id = frame_id;
+        let mut base = Header::new(Kind::Video);
+        base.frame_id = frame_id;
+        base.fragments = n;
+        base.flags = if au.keyframe { FLAG_KEYFRAME } else { 0 };
+        base.sim_time = h.sim_time;
+        base.state_id = h.state_id;
+        for (i, (flags, payload)) in fragments.iter().enumerate() {
+            let mut vh = base;
             vh.fragment = i as u16;
-            vh.fragments = n;
-            vh.flags = flags | if au.keyframe { FLAG_KEYFRAME } else { 0 };
-            vh.sim_time = h.sim_time;
-            vh.state_id = h.state_id;
-            self.send(t_out, vh, &payload)?;
+            vh.flags |= flags;
+            self.send(t_out, vh, payload)?;
+        }
+        let k = fragments.len();
+        let m = match self.config.fec {
+            FecMode::Off => 0,
+            FecMode::Auto { residual } => repair_count(k, self.loss.0, self.loss.1, residual),
+            FecMode::Fixed(share) => ((k as f64 * share).ceil() as usize).max(1),
+        };
+        if m > 0 {
+            let refs: Vec<&[u8]> = fragments.iter().map(|(_, p)| p.as_slice()).collect();
+            let repairs = self.protector.repairs(&refs, m)?;
+            let count = repairs.len() as u16;
+            for (j, r) in repairs.into_iter().enumerate() {
+                let mut rh = base;
+                rh.kind = Kind::Repair;
+                rh.fragment = j as u16;
+                rh.fragments = count;
+                self.stats.repairs += 1;
+                self.stats.repair_bytes += r.len() as u64;
+                self.send(t_out, rh, &r)?;
+            }
+        }
+        self.sent.push_back(SentFrame {
+            header: base,
+            fragments,
+            resends: 0,
+        });
+        while self.sent.len() > RESEND_FRAMES {
+            self.sent.pop_front();
         }
         // Kept (moved, not copied) as the newest frame sent, for whoever logs the stream.
         self.last_encoded = Some(EncodedFrame {

@@ -33,9 +33,10 @@ use crate::net::handshake::Keying;
 use crate::net::transport::{emulated_pair, NetemConfig, TransportError};
 use crate::session::clock::{Clock, VirtualClock};
 use crate::session::ghost::{Display, Ghost, GhostConfig, Overlay};
+use crate::session::operator::Recovery;
 use crate::session::station::OperatorDevice;
 use crate::session::{
-    Event, HorizonSource, OperatorSite, OperatorSiteConfig, RemoteObserver, RemoteSite,
+    Event, FecMode, HorizonSource, OperatorSite, OperatorSiteConfig, RemoteObserver, RemoteSite,
     RemoteSiteConfig, SessionError, Station, StationObserver,
 };
 use crate::sim::{Model, Scene};
@@ -109,6 +110,12 @@ pub struct TrialConfig {
     pub display: Display,
     /// A disturbance of the remote twin the operator's model knows nothing of (default none).
     pub push: Option<Push>,
+    /// Forward error correction of the video in full mode (default: sized to reported loss).
+    pub fec: FecMode,
+    /// Retransmission of missing fragments when the round trip leaves time (default on).
+    pub nack: bool,
+    /// What follows a lost video frame (default: a keyframe request).
+    pub recovery: Recovery,
 }
 
 /// A push on the remote twin's object: what the operator-side twin cannot foresee.
@@ -140,6 +147,9 @@ impl Default for TrialConfig {
             rrd: None,
             display: Display::Video,
             push: None,
+            fec: FecMode::default(),
+            nack: true,
+            recovery: Recovery::default(),
         }
     }
 }
@@ -158,6 +168,12 @@ pub struct TrialMetrics {
     /// Frames the operator never saw: lost on the way (a gap in the frame numbers), or, with
     /// video, undecodable or skipped while waiting for a keyframe.
     pub frames_lost: usize,
+    /// With video: frames shown after Reed–Solomon repair or a retransmission made them whole.
+    #[serde(default)]
+    pub frames_repaired: usize,
+    /// With video and intra-refresh recovery: frames shown while a lost frame's damage may show.
+    #[serde(default)]
+    pub frames_concealed: usize,
     /// Mean round trip measured from the feedback's echoed time stamps, milliseconds (it
     /// includes up to a control period of waiting at the remote site).
     pub rtt_ms: f64,
@@ -283,6 +299,7 @@ pub fn run_trial(
             feedback_hz: cfg.feedback_hz,
             video: full.then_some(codec),
             charge_compute: clock.is_real(),
+            fec: cfg.fec,
         },
         remote_end,
         &Keying::Session(key),
@@ -297,6 +314,9 @@ pub fn run_trial(
             video: full,
             vibration: cfg.vibration,
             charge_compute: clock.is_real(),
+            nack: cfg.nack,
+            nack_budget_s: None,
+            recovery: cfg.recovery,
         },
         op_end,
         &Keying::Session(key),
@@ -495,6 +515,8 @@ pub fn run_trial(
             submovements,
             frames,
             frames_lost: s.skipped as usize,
+            frames_repaired: (s.assembly.repaired + s.assembly.retransmitted) as usize,
+            frames_concealed: s.concealed as usize,
             rtt_ms: mean_finite(s.rtt_ms.iter().copied()),
             rejected: site.rejected() + remote.rejected(),
             compute_ms: s.predictor_time.as_secs_f64() * 1e3,

@@ -96,6 +96,9 @@ pub struct SweepRow {
     pub frames: f64,
     /// Mean frames lost (or dropped as out of order) per trial.
     pub frames_lost: f64,
+    /// Mean frames repaired (forward error correction or retransmission) per trial.
+    #[serde(default)]
+    pub frames_repaired: f64,
     /// Mean measured round trip, milliseconds.
     pub rtt_ms: f64,
     /// Mean glass-to-glass latency of the displayed frames, milliseconds.
@@ -232,6 +235,8 @@ pub fn summarize(
                         / trials.iter().map(|r| r.frames).sum::<usize>().max(1) as f64,
                     frames: trials.iter().map(|r| r.frames as f64).sum::<f64>() / n,
                     frames_lost: trials.iter().map(|r| r.frames_lost as f64).sum::<f64>() / n,
+                    frames_repaired: trials.iter().map(|r| r.frames_repaired as f64).sum::<f64>()
+                        / n,
                     rtt_ms: mean_finite(trials.iter().map(|r| r.rtt_ms)),
                     glass_to_glass_ms: mean_finite(trials.iter().map(|r| r.glass_to_glass_ms)),
                     horizon_ms: mean_finite(trials.iter().map(|r| r.horizon_ms)),
@@ -429,8 +434,13 @@ pub fn thesis_tables(rows: &[SweepRow]) -> String {
                     (Some(a), Some(p), Some(o)) => format!(", ghost {a:.2}° (p95 {p:.2}°) / {o:.1} mm"),
                     _ => String::new(),
                 };
+                let repaired = if r.frames_repaired > 0.0 {
+                    format!(" ({} repaired)", num(r.frames_repaired, 1))
+                } else {
+                    String::new()
+                };
                 format!(
-                    "{} / {}, {} lost, rtt {}, g2g {}, horizon {}{ghost}",
+                    "{} / {}, {} lost{repaired}, rtt {}, g2g {}, horizon {}{ghost}",
                     r.drops,
                     r.knock_overs,
                     num(r.frames_lost, 1),
@@ -466,12 +476,12 @@ pub fn write_sweep(
         ),
     )
     .map_err(io_err(&md))?;
-    let mut csv = String::from("filter,latency_ms,seed,completion_ms,success,submovements,frames,frames_lost,rtt_ms,sse_deg2,compute_ms,drops,knocked_over,glass_to_glass_ms,display,ghost_arm_deg,ghost_object_mm\n");
+    let mut csv = String::from("filter,latency_ms,seed,completion_ms,success,submovements,frames,frames_lost,rtt_ms,sse_deg2,compute_ms,drops,knocked_over,glass_to_glass_ms,display,ghost_arm_deg,ghost_object_mm,frames_repaired,frames_concealed\n");
     let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_default();
     for rec in records {
         let r = &rec.metrics;
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{:.1},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{:.1},{},{},{},{},{}\n",
             rec.filter,
             rec.latency_ms,
             rec.seed,
@@ -490,7 +500,9 @@ pub fn write_sweep(
             r.glass_to_glass_ms,
             rec.display,
             opt(r.ghost_arm_deg),
-            opt(r.ghost_object_mm)
+            opt(r.ghost_object_mm),
+            r.frames_repaired,
+            r.frames_concealed
         ));
     }
     let csv_path = out.join("trials.csv");

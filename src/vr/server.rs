@@ -169,6 +169,7 @@ struct Shared {
     pending: AtomicUsize,
     forbidden: AtomicU64,
     datagrams_rejected: AtomicU64,
+    video: Mutex<VideoCounts>,
     served: AtomicU64,
     published: AtomicU64,
     refused: AtomicU64,
@@ -195,6 +196,27 @@ pub struct ServerStats {
     /// Datagrams the session's operator site has rejected or dropped unread (its wire format's
     /// checks, strangers' datagrams), as the session reports them ([`MjpegServer::note_rejected`]).
     pub datagrams_rejected: u64,
+    /// The video through the link, as the session reports it ([`MjpegServer::note_video`]).
+    pub video: VideoCounts,
+}
+
+/// The video's frames through the link, as the operator site counted them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct VideoCounts {
+    /// Frames shown.
+    pub shown: u64,
+    /// Of which repaired by forward error correction.
+    pub repaired: u64,
+    /// Of which completed by a retransmission.
+    pub retransmitted: u64,
+    /// Of which shown while a lost frame's damage may show (intra refresh heals it).
+    pub concealed: u64,
+    /// Frames that never completed.
+    pub lost: u64,
+    /// NACKs sent.
+    pub nacks: u64,
+    /// Video datagrams (fragments and repairs) lost, as a share of those sent.
+    pub datagram_loss: f64,
 }
 
 /// Errors of the server.
@@ -242,6 +264,7 @@ impl MjpegServer {
             pending: AtomicUsize::new(0),
             forbidden: AtomicU64::new(0),
             datagrams_rejected: AtomicU64::new(0),
+            video: Mutex::new(VideoCounts::default()),
             served: AtomicU64::new(0),
             published: AtomicU64::new(0),
             refused: AtomicU64::new(0),
@@ -300,6 +323,11 @@ impl MjpegServer {
         self.shared.datagrams_rejected.store(n, Ordering::Release);
     }
 
+    /// Tell `/stats` what the video's frames met on the link so far.
+    pub fn note_video(&self, counts: VideoCounts) {
+        *self.shared.video.lock().unwrap_or_else(|e| e.into_inner()) = counts;
+    }
+
     /// The numbers `/stats` gives.
     pub fn stats(&self) -> ServerStats {
         stats(&self.shared)
@@ -342,6 +370,7 @@ fn stats(sh: &Shared) -> ServerStats {
         refused: sh.refused.load(Ordering::Acquire),
         forbidden: sh.forbidden.load(Ordering::Acquire),
         datagrams_rejected: sh.datagrams_rejected.load(Ordering::Acquire),
+        video: *sh.video.lock().unwrap_or_else(|e| e.into_inner()),
     }
 }
 
