@@ -283,10 +283,10 @@ pub struct LossCase {
 }
 
 /// The cases of the README's table: the emulated link at 640×480, 24 fps, 2 Mbit/s, 200 ms
-/// round trip, with 0, 1, 5 and 10 % random loss and 5 % in bursts of mean 3, all with the
-/// defaults (repair sized to the reported loss, keyframe recovery); then, at 5 % random loss, the
-/// stream without repair (as before), intra refresh with concealment instead of keyframes, and a
-/// 20 ms round trip where retransmission has time.
+/// round trip, with 0, 1, 5 and 10 % random loss and 5 % in bursts of mean 3, with the live
+/// defaults (repair sized to the reported loss, intra-refresh recovery every 12 frames); then the
+/// stream as it was (no repair, keyframe recovery), keyframe recovery with repair, a 2 % residual
+/// target, and a 20 ms round trip, where retransmission has time, with and without repair.
 pub fn loss_cases() -> Vec<LossCase> {
     let refresh = Recovery::Refresh { heal_frames: 24 };
     let case = |label: &str, rtt_ms, loss, burst| LossCase {

@@ -224,6 +224,9 @@ struct Pending {
     hold_until: f64,
     retransmitted: bool,
     done: Option<(Vec<u8>, bool)>,
+    /// Repairs that came (also after the frame completed), and how many the frame had.
+    repairs_seen: std::collections::BTreeSet<usize>,
+    repairs_sent: usize,
 }
 
 impl Pending {
@@ -241,6 +244,8 @@ impl Pending {
             hold_until: f64::NEG_INFINITY,
             retransmitted: false,
             done: None,
+            repairs_seen: Default::default(),
+            repairs_sent: 0,
         }
     }
 
@@ -253,6 +258,23 @@ impl Pending {
             }
             Some(have) if have == k => Ok(()),
             Some(_) => Err(WireError::Fragment(h.fragment, h.fragments)),
+        }
+    }
+
+    /// Add this frame's loss pattern to `tally`: its fragments, then its repairs, in the order
+    /// they were sent.
+    fn tally(&self, tally: &mut LossReport) {
+        let lost: Vec<bool> = self
+            .sources
+            .iter()
+            .map(Option::is_none)
+            .chain((0..self.repairs_sent).map(|j| !self.repairs_seen.contains(&j)))
+            .collect();
+        for w in lost.windows(2) {
+            if w[0] {
+                tally.followed += 1;
+                tally.again += w[1] as u32;
+            }
         }
     }
 }
@@ -278,6 +300,7 @@ pub struct Assembler {
     newest_seen: Option<u32>,
     cache: HashMap<(usize, usize), ReedSolomon>,
     stats: AssemblyStats,
+    bursts: LossReport,
 }
 
 impl Assembler {
@@ -289,6 +312,12 @@ impl Assembler {
     /// What it has done.
     pub fn stats(&self) -> &AssemblyStats {
         &self.stats
+    }
+
+    /// The loss runs within the frames given or passed over since the last call (`followed`
+    /// and `again` of a [`LossReport`]).
+    pub fn take_bursts(&mut self) -> LossReport {
+        std::mem::take(&mut self.bursts)
     }
 
     /// The newest frame any datagram came for, if any.
@@ -317,6 +346,10 @@ impl Assembler {
             .entry(h.frame_id)
             .or_insert_with(|| Pending::new(t));
         p.last_at = t;
+        if h.kind == Kind::Repair && (h.fragments as usize) < MAX_SHARDS {
+            p.repairs_sent = h.fragments as usize;
+            p.repairs_seen.insert(h.fragment as usize);
+        }
         if p.done.is_some() {
             return Ok(());
         }
@@ -468,9 +501,12 @@ impl Assembler {
         let skipped = expected.map_or(0, |e| id.saturating_sub(e));
         let older: Vec<u32> = self.frames.range(..id).map(|(k, _)| *k).collect();
         for k in older {
-            self.frames.remove(&k);
+            if let Some(p) = self.frames.remove(&k) {
+                p.tally(&mut self.bursts);
+            }
         }
         let p = self.frames.remove(&id)?;
+        p.tally(&mut self.bursts);
         let (data, repaired) = p.done?;
         let header = p.header?;
         self.delivered = Some(id);
@@ -521,8 +557,10 @@ fn recover(cache: &mut HashMap<(usize, usize), ReedSolomon>, p: &Pending) -> Opt
     Some(data)
 }
 
-/// Counts the video datagrams (fragments and repairs) expected and lost from their sequence
-/// numbers, per kind, for the operator's loss reports.
+/// Counts the video datagrams (fragments and repairs, which share one sequence count) expected
+/// and lost from their sequence numbers, for the operator's loss reports (the runs of losses come
+/// from the frames, [`Assembler::take_bursts`]: a run that goes on into the state and feedback
+/// datagrams between two frames looks shorter in the sequence numbers).
 #[derive(Debug, Default, Clone)]
 pub struct LossMeter {
     highest: HashMap<Kind, u64>,
@@ -536,9 +574,11 @@ impl LossMeter {
         Self::default()
     }
 
-    /// A datagram of `kind` with sequence number `seq` arrived (authenticated).
+    /// A datagram of `kind` with sequence number `seq` arrived (authenticated; only video
+    /// fragments and repairs should be given).
     pub fn observe(&mut self, kind: Kind, seq: u64) {
         let (w, tot) = (&mut self.window, &mut self.total);
+        let kind = kind.counter();
         match self.highest.get_mut(&kind) {
             None => {
                 self.highest.insert(kind, seq);
@@ -552,14 +592,12 @@ impl LossMeter {
                 for r in [&mut *w, &mut *tot] {
                     r.expected = r.expected.saturating_add(span);
                     r.lost = r.lost.saturating_add(gap);
-                    r.runs += (gap > 0) as u32;
                 }
             }
             Some(_) => {
                 // A late arrival counted lost when it was passed.
                 for r in [&mut *w, &mut *tot] {
                     r.lost = r.lost.saturating_sub(1);
-                    r.runs = r.runs.min(r.lost);
                 }
             }
         }
@@ -739,6 +777,24 @@ mod tests {
     }
 
     #[test]
+    fn loss_runs_are_counted_within_frames_across_fragments_and_repairs() {
+        let dgs = frame(3, &access_unit(5000), 2);
+        let k = dgs.len() - 2;
+        let mut a = Assembler::new();
+        // The last fragment and the first repair lost: one run of two.
+        for (i, (h, p)) in dgs.iter().enumerate() {
+            if i != k - 1 && i != k {
+                a.push(0.0, h, p.clone()).unwrap();
+            }
+        }
+        a.pop(0.0).unwrap();
+        let b = a.take_bursts();
+        assert_eq!((b.followed, b.again), (2, 1));
+        assert_eq!(b.mean_burst(), Some(2.0));
+        assert_eq!(a.take_bursts(), LossReport::default());
+    }
+
+    #[test]
     fn repair_grows_with_loss_and_burst_and_is_zero_without_loss() {
         assert_eq!(repair_count(10, 0.0, 1.0, 0.01), 0);
         assert_eq!(repair_count(10, f64::NAN, 1.0, 0.01), 0);
@@ -762,19 +818,21 @@ mod tests {
     }
 
     #[test]
-    fn the_meter_counts_losses_runs_and_late_arrivals() {
+    fn the_meter_counts_losses_and_late_arrivals() {
         let mut m = LossMeter::new();
-        for s in [1u64, 2, 5, 6, 7, 10] {
+        // Fragments 1–7 and repairs 8–10 of one count: 3–4 lost, and 7–8 (a fragment and a
+        // repair: one run).
+        for s in [1u64, 2, 5, 6] {
             m.observe(Kind::Video, s);
         }
-        m.observe(Kind::Repair, 1);
-        m.observe(Kind::Repair, 2);
+        m.observe(Kind::Repair, 9);
+        m.observe(Kind::Repair, 10);
         let r = m.take();
-        assert_eq!((r.expected, r.lost, r.runs), (12, 4, 2));
-        m.observe(Kind::Video, 9); // late: was counted lost
+        assert_eq!((r.expected, r.lost), (10, 4));
+        m.observe(Kind::Video, 7); // late: was counted lost
         m.observe(Kind::Video, 11);
         let r = m.take();
-        assert_eq!((r.expected, r.lost, r.runs), (1, 0, 0));
+        assert_eq!((r.expected, r.lost), (1, 0));
         assert_eq!(m.total().lost, 3);
         assert!(LossReport::decode(&m.total().encode()).is_ok());
     }

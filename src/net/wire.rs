@@ -13,7 +13,7 @@
 //! | 3      | 1    | kind       | 1 video fragment, 2 control (uplink), 3 feedback (downlink), 4 keyframe request, 5 twin state (downlink), 6 hello (uplink), 7 welcome (downlink), 8 repair (downlink), 9 NACK (uplink), 10 loss report (uplink) |
 //! | 4      | 2    | stream     | stream id (several cameras or operators)                        |
 //! | 6      | 2    | flags      | bit 0 keyframe, bit 1 the fragment continues a NAL unit, bit 2 retransmitted |
-//! | 8      | 8    | sequence   | per sender, kind and stream, strictly increasing                |
+//! | 8      | 8    | sequence   | per sender, kind and stream, strictly increasing (repairs share the video fragments' count) |
 //! | 16     | 4    | frame id   | video frame number (0 for other kinds)                          |
 //! | 20     | 2    | fragment   | index of this fragment in its frame                             |
 //! | 22     | 2    | fragments  | number of fragments of the frame (≥ 1)                          |
@@ -85,6 +85,15 @@ pub enum Kind {
 }
 
 impl Kind {
+    /// The kind whose sequence numbers this kind shares: a frame's repairs are numbered with its
+    /// fragments, so that a receiver sees a run of losses across both as one run.
+    pub fn counter(self) -> Kind {
+        match self {
+            Kind::Repair => Kind::Video,
+            k => k,
+        }
+    }
+
     fn from_u8(v: u8) -> Option<Kind> {
         Some(match v {
             1 => Kind::Video,
@@ -240,7 +249,7 @@ impl Sender {
         }
         let seq = self
             .next
-            .entry((header.kind, header.stream))
+            .entry((header.kind.counter(), header.stream))
             .or_insert(self.first);
         header.sequence = *seq;
         *seq = seq.wrapping_add(1).max(1);
@@ -827,23 +836,27 @@ impl Nack {
 }
 
 /// The operator's loss report over the video datagrams (fragments and repairs) since its last
-/// one: how many the sequence numbers say were sent, how many of those never came, and in how
-/// many runs of consecutive losses (so the mean burst is `lost / runs`).
+/// one: how many the sequence numbers say were sent and how many of those never came; and, within
+/// the frames given since, how many lost datagrams had a next one in their frame (`followed`)
+/// and how often that next one was lost too (`again`), from which the mean run of losses follows.
+/// Payload: the four counts, u32 each (16 bytes); `lost ≤ expected` and `again ≤ followed`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct LossReport {
     /// Datagrams expected (sequence numbers spanned).
     pub expected: u32,
     /// Of which lost.
     pub lost: u32,
-    /// Runs of consecutive losses.
-    pub runs: u32,
+    /// Lost datagrams with a next datagram in their frame.
+    pub followed: u32,
+    /// Of which the next was lost too.
+    pub again: u32,
 }
 
 impl LossReport {
-    /// Its payload bytes (12).
+    /// Its payload bytes (16).
     pub fn encode(&self) -> Vec<u8> {
-        let mut b = Vec::with_capacity(12);
-        for v in [self.expected, self.lost, self.runs] {
+        let mut b = Vec::with_capacity(16);
+        for v in [self.expected, self.lost, self.followed, self.again] {
             b.extend_from_slice(&v.to_le_bytes());
         }
         b
@@ -851,19 +864,20 @@ impl LossReport {
 
     /// Parse a payload.
     pub fn decode(b: &[u8]) -> Result<Self, WireError> {
-        if b.len() != 12 {
-            return Err(WireError::Payload(Kind::Report, "length is not 12 bytes"));
+        if b.len() != 16 {
+            return Err(WireError::Payload(Kind::Report, "length is not 16 bytes"));
         }
         let at = |o: usize| u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]);
         let r = LossReport {
             expected: at(0),
             lost: at(4),
-            runs: at(8),
+            followed: at(8),
+            again: at(12),
         };
-        if r.lost > r.expected || r.runs > r.lost {
+        if r.lost > r.expected || r.again > r.followed {
             return Err(WireError::Payload(
                 Kind::Report,
-                "lost exceeds expected, or runs exceed lost",
+                "lost exceeds expected, or again exceeds followed",
             ));
         }
         Ok(r)
@@ -878,13 +892,11 @@ impl LossReport {
         }
     }
 
-    /// The mean run of consecutive losses (1 when none).
-    pub fn mean_burst(&self) -> f64 {
-        if self.runs == 0 {
-            1.0
-        } else {
-            self.lost as f64 / self.runs as f64
-        }
+    /// The mean run of consecutive losses within frames, `1 / P(a run ends)` (None without a
+    /// lost datagram that had a next one).
+    pub fn mean_burst(&self) -> Option<f64> {
+        (self.followed > 0)
+            .then(|| self.followed as f64 / (self.followed - self.again).max(1) as f64)
     }
 }
 
@@ -1088,18 +1100,20 @@ mod tests {
         let r = LossReport {
             expected: 200,
             lost: 10,
-            runs: 4,
+            followed: 8,
+            again: 4,
         };
         assert_eq!(LossReport::decode(&r.encode()).unwrap(), r);
-        assert!((r.loss() - 0.05).abs() < 1e-12 && (r.mean_burst() - 2.5).abs() < 1e-12);
+        assert!((r.loss() - 0.05).abs() < 1e-12 && r.mean_burst() == Some(2.0));
+        assert_eq!(LossReport::default().mean_burst(), None);
         let bad = LossReport {
             expected: 1,
             lost: 2,
-            runs: 1,
+            ..Default::default()
         };
         let e = LossReport::decode(&bad.encode()).unwrap_err();
         assert!(e.to_string().contains("lost exceeds expected"), "{e}");
-        assert!(LossReport::decode(&[0; 11]).is_err());
+        assert!(LossReport::decode(&[0; 12]).is_err());
     }
 
     #[test]

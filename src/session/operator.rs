@@ -27,7 +27,7 @@ use crate::net::fec::{Assembler, AssemblyStats, Frame, LossMeter};
 use crate::net::handshake::{Keying, Link, Opened, Role};
 use crate::net::transport::Transport;
 use crate::net::wire::{
-    Control, Feedback, Header, Kind, Nack, StateFrame, FLAG_KEYFRAME, MAX_DATAGRAM,
+    Control, Feedback, Header, Kind, LossReport, Nack, StateFrame, FLAG_KEYFRAME, MAX_DATAGRAM,
 };
 
 /// What the operator site sends and how.
@@ -482,12 +482,22 @@ impl<T: Transport> OperatorSite<T> {
             self.stats.assembly = self.assembler.stats().clone();
             if t + 1e-9 >= self.next_report {
                 self.next_report += REPORT_INTERVAL_S;
-                let r = self.meter.take();
+                let b = self.assembler.take_bursts();
+                let r = LossReport {
+                    followed: b.followed,
+                    again: b.again,
+                    ..self.meter.take()
+                };
                 if r.expected > 0 {
                     self.stats.reports +=
                         self.send(t, Header::new(Kind::Report), &r.encode())? as u64;
                 }
-                self.stats.video_datagrams = self.meter.total();
+                let total = &mut self.stats.video_datagrams;
+                *total = LossReport {
+                    followed: total.followed + b.followed,
+                    again: total.again + b.again,
+                    ..self.meter.total()
+                };
             }
         }
         // Still waiting for a keyframe: ask again now and then.

@@ -475,7 +475,7 @@ impl<T: Transport> RemoteSite<T> {
     }
 
     /// Fold a loss report into the estimate the repair is sized by: a report over too few
-    /// datagrams to say much moves it less.
+    /// datagrams (or too few losses, for the burst) to say much moves it less.
     fn take_report(&mut self, r: &LossReport) {
         if r.expected == 0 {
             return;
@@ -483,8 +483,9 @@ impl<T: Transport> RemoteSite<T> {
         let weight = (r.expected as f64 / 50.0).min(1.0) * 0.5;
         let (loss, burst) = &mut self.loss;
         *loss += weight * (r.loss() - *loss);
-        if r.runs > 0 {
-            *burst += weight * (r.mean_burst() - *burst);
+        if let Some(b) = r.mean_burst() {
+            let weight = (r.followed as f64 / 10.0).min(1.0) * 0.5;
+            *burst += weight * (b - *burst);
         }
         self.stats.loss_estimate = self.loss;
     }
