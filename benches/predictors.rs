@@ -75,6 +75,7 @@ fn predictors(c: &mut Criterion) {
         "adaptive",
         "imm",
         "ar",
+        "nn",
         "sg-lkf",
         "sg-ukf",
         "sg-adaptive",

@@ -98,3 +98,79 @@ fn the_imm_never_loses_to_hold_and_beats_the_smoothed_lkf_from_400_ms() {
         }
     }
 }
+
+/// The shared trace `rel` at 24 fps, loaded.
+fn loaded(rel: &str) -> trace::Trace {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data")
+        .join(rel);
+    trace::load(&path, TraceFormat::Auto, &LoadOptions::default())
+        .unwrap()
+        .resample(24.0)
+        .unwrap()
+}
+
+#[test]
+fn the_network_held_out_never_loses_to_hold_and_beats_the_linear_model_on_heads() {
+    use teletwin::filters::{ar, nn, Angles};
+    let traces: Vec<trace::Trace> = TRACES.iter().map(|r| loaded(r)).collect();
+    let runs: Vec<Vec<Vec<Angles>>> = traces
+        .iter()
+        .map(|t| {
+            t.segments
+                .iter()
+                .map(|s| s.samples.iter().map(|x| x.q).collect())
+                .collect()
+        })
+        .collect();
+    let names: Vec<String> = ["hold", "ar", "nn"].iter().map(|s| s.to_string()).collect();
+    for (i, rel) in TRACES.iter().enumerate() {
+        // Trained on the other three traces only (fewer steps than the shipped model's).
+        let segs: Vec<&[Angles]> = (0..TRACES.len())
+            .filter(|&j| j != i)
+            .flat_map(|j| runs[j].iter().map(|s| s.as_slice()))
+            .collect();
+        let cfg = PredictorConfig {
+            ar: ar::train(&segs, 24.0, 1e-4, &[]).unwrap(),
+            nn: nn::train(
+                &segs,
+                24.0,
+                &[],
+                &nn::TrainConfig {
+                    steps: 3000,
+                    ..Default::default()
+                },
+            )
+            .unwrap(),
+            ..Default::default()
+        };
+        let e = teletwin::evaluate::evaluate(
+            &traces[i],
+            rel,
+            &names,
+            &cfg,
+            &[200.0, 400.0, 800.0],
+            24.0,
+        )
+        .unwrap();
+        for lat in [200.0, 400.0, 800.0] {
+            let get = |n: &str| {
+                e.scores
+                    .iter()
+                    .find(|s| s.filter == n && s.latency_ms == lat)
+                    .unwrap()
+                    .sse_deg2
+            };
+            let (hold, ar, nn) = (get("hold"), get("ar"), get("nn"));
+            println!(
+                "{rel} {lat} ms held out: nn {:.3}, ar {:.3} of hold",
+                nn / hold,
+                ar / hold
+            );
+            assert!(nn < hold, "{rel} {lat} ms: nn {nn} vs hold {hold}");
+            if rel.starts_with("multiviewpoint360") {
+                assert!(nn < ar, "{rel} {lat} ms: nn {nn} vs ar {ar}");
+            }
+        }
+    }
+}

@@ -621,11 +621,12 @@ pub(crate) struct PredictArgs {
     /// Print the complete predictor configuration as TOML and exit.
     #[arg(long)]
     pub(crate) print_config: bool,
-    /// The `ar` predictor's model (as `teletwin train` writes it; default: the shipped one).
+    /// The `ar` or `nn` predictor's model (as `teletwin train` writes it; default: the shipped
+    /// ones).
     #[arg(long)]
     pub(crate) model: Option<PathBuf>,
-    /// Score `ar` on each trace with a model trained on the other traces only (leave one trace
-    /// out), instead of the configured model.
+    /// Score `ar` and `nn` on each trace with models trained on the other traces only (leave one
+    /// trace out), instead of the configured models (`nn` with the configured model's steps).
     #[arg(long)]
     pub(crate) leave_one_out: bool,
 }
@@ -638,9 +639,15 @@ pub(crate) struct TrainArgs {
     /// Trace format.
     #[arg(long, value_enum, default_value_t = Format::Auto)]
     pub(crate) format: Format,
-    /// The predictor to train (`ar`).
+    /// The predictor to train (`ar` or `nn`).
     #[arg(long, default_value = "ar")]
     pub(crate) filter: String,
+    /// `nn`: training steps (mini-batches of 512 rows).
+    #[arg(long, default_value_t = 20000)]
+    pub(crate) steps: usize,
+    /// `nn`: seed of the initial weights and the batches.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) seed: u64,
     /// Frame rate the traces are resampled to, and the model's.
     #[arg(long, default_value_t = 24.0)]
     pub(crate) fps: f64,

@@ -288,9 +288,27 @@ fn train_ar(
     filters::ar::train(&segs, fps, lambda, &prints).map_err(|e| anyhow::anyhow!("training ar: {e}"))
 }
 
+/// Learn the `nn` model from `runs` (the traces' angle runs).
+fn train_nn(
+    runs: &[&Vec<Vec<filters::Angles>>],
+    fps: f64,
+    config: &filters::nn::TrainConfig,
+) -> Result<filters::nn::NnModel> {
+    let segs: Vec<&[filters::Angles]> = runs
+        .iter()
+        .flat_map(|t| t.iter().map(|s| s.as_slice()))
+        .collect();
+    let prints: Vec<u64> = runs.iter().map(|t| fingerprint_of(t)).collect();
+    filters::nn::train(&segs, fps, &prints, config).map_err(|e| anyhow::anyhow!("training nn: {e}"))
+}
+
 pub(crate) fn train(a: TrainArgs) -> Result<()> {
-    if a.filter.trim() != "ar" {
-        bail!("--filter {}: only `ar` is trained", a.filter);
+    let filter = a.filter.trim();
+    if filter != "ar" && filter != "nn" {
+        bail!("--filter {}: `ar` and `nn` are trained", a.filter);
+    }
+    if a.steps == 0 {
+        bail!("--steps must be at least 1");
     }
     if !(a.fps > 0.0 && a.fps.is_finite() && a.lambda.is_finite() && a.lambda >= 0.0) {
         bail!("--fps must be > 0 and --lambda >= 0");
@@ -310,31 +328,65 @@ pub(crate) fn train(a: TrainArgs) -> Result<()> {
         ));
     }
     let refs: Vec<&Vec<Vec<filters::Angles>>> = runs.iter().collect();
-    let model = train_ar(&refs, a.fps, a.lambda)?;
-    #[derive(serde::Serialize)]
-    struct File<'a> {
-        ar: &'a filters::ar::ArModel,
-    }
-    let body = toml::to_string(&File { ar: &model }).context("writing the model")?;
-    let header =
-        format!(
-        "# The `ar` predictor's model (src/filters/ar.rs): ridge regression of the displacement\n\
-         # 1-{} frames ahead on the last {} displacements, per joint, at {} fps, lambda {}.\n\
-         # Trained on {} rows from: {}.\n\
-         # Made by: teletwin train --filter ar{} --out FILE\n",
-        filters::ar::HORIZONS,
-        filters::ar::WINDOW,
-        a.fps,
-        a.lambda,
-        model.rows,
-        names.join(", "),
-        names.iter().map(|n| format!(" --trace {n}")).collect::<String>()
-    );
+    let traces: String = names.iter().map(|n| format!(" --trace {n}")).collect();
+    let (body, header, rows) = if filter == "ar" {
+        let model = train_ar(&refs, a.fps, a.lambda)?;
+        #[derive(serde::Serialize)]
+        struct File<'a> {
+            ar: &'a filters::ar::ArModel,
+        }
+        let header = format!(
+            "# The `ar` predictor's model (src/filters/ar.rs): ridge regression of the displacement\n\
+             # 1-{} frames ahead on the last {} displacements, per joint, at {} fps, lambda {}.\n\
+             # Trained on {} rows from: {}.\n\
+             # Made by: teletwin train --filter ar{traces} --out FILE\n",
+            filters::ar::HORIZONS,
+            filters::ar::WINDOW,
+            a.fps,
+            a.lambda,
+            model.rows,
+            names.join(", "),
+        );
+        let body = toml::to_string(&File { ar: &model }).context("writing the model")?;
+        (body, header, model.rows)
+    } else {
+        let config = filters::nn::TrainConfig {
+            steps: a.steps,
+            seed: a.seed,
+            ..Default::default()
+        };
+        let started = std::time::Instant::now();
+        let model = train_nn(&refs, a.fps, &config)?;
+        #[derive(serde::Serialize)]
+        struct File<'a> {
+            nn: &'a filters::nn::NnModel,
+        }
+        let header = format!(
+            "# The `nn` predictor's model (src/filters/nn.rs): the ar model's linear map plus {} tanh\n\
+             # units, the displacement 1-{} frames ahead from the last {} displacements, per joint, at\n\
+             # {} fps; candle, AdamW, {} steps of {} rows, seed {}.\n\
+             # Trained on {} rows from: {}.\n\
+             # Made by: teletwin train --filter nn --steps {} --seed {}{traces} --out FILE\n",
+            filters::nn::HIDDEN,
+            filters::ar::HORIZONS,
+            filters::ar::WINDOW,
+            a.fps,
+            a.steps,
+            filters::nn::BATCH,
+            a.seed,
+            model.rows,
+            names.join(", "),
+            a.steps,
+            a.seed,
+        );
+        println!("trained in {:.1} s", started.elapsed().as_secs_f64());
+        let body = toml::to_string(&File { nn: &model }).context("writing the model")?;
+        (body, header, model.rows)
+    };
     std::fs::write(&a.out, header + &body)
         .with_context(|| format!("writing {}", a.out.display()))?;
     println!(
-        "trained ar on {} rows of {} traces; wrote {}",
-        model.rows,
+        "trained {filter} on {rows} rows of {} traces; wrote {}",
         names.len(),
         a.out.display()
     );
@@ -344,7 +396,9 @@ pub(crate) fn train(a: TrainArgs) -> Result<()> {
 pub(crate) fn predict(a: PredictArgs) -> Result<()> {
     let mut config = load_config(a.config.as_deref())?;
     if let Some(m) = &a.model {
-        config.ar = load_config(Some(m))?.ar;
+        let file = load_config(Some(m))?;
+        config.ar = file.ar;
+        config.nn = file.nn;
     }
     if a.list {
         for n in filters::BASE_NAMES {
@@ -384,19 +438,20 @@ pub(crate) fn predict(a: PredictArgs) -> Result<()> {
         loaded.push((tr, name, runs));
     }
     let uses_ar = names.iter().any(|n| n == "ar" || n == "sg-ar");
+    let uses_nn = names.iter().any(|n| n == "nn" || n == "sg-nn");
     if a.leave_one_out && loaded.len() < 2 {
         bail!("--leave-one-out needs at least two traces");
     }
     let mut evals = Vec::new();
     for (i, (tr, name, runs)) in loaded.iter().enumerate() {
         let mut cfg = config;
+        let others: Vec<&Vec<Vec<filters::Angles>>> = loaded
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, l)| &l.2)
+            .collect();
         if a.leave_one_out && uses_ar {
-            let others: Vec<&Vec<Vec<filters::Angles>>> = loaded
-                .iter()
-                .enumerate()
-                .filter(|(j, _)| *j != i)
-                .map(|(_, l)| &l.2)
-                .collect();
             cfg.ar = train_ar(&others, a.fps, config.ar.lambda)?;
             println!(
                 "# {name}: ar trained on the other {} traces ({} rows), not on this one",
@@ -406,6 +461,24 @@ pub(crate) fn predict(a: PredictArgs) -> Result<()> {
         } else if uses_ar && cfg.ar.trained_on_trace(fingerprint_of(runs)) {
             println!(
                 "# warning: the ar model was trained on {name}: its scores there are not held out \
+                 (--leave-one-out trains one without it)"
+            );
+        }
+        if a.leave_one_out && uses_nn {
+            let steps = config.nn.steps.max(1) as usize;
+            let tc = filters::nn::TrainConfig {
+                steps,
+                ..Default::default()
+            };
+            cfg.nn = train_nn(&others, a.fps, &tc)?;
+            println!(
+                "# {name}: nn trained on the other {} traces ({} rows, {steps} steps), not on this one",
+                others.len(),
+                cfg.nn.rows
+            );
+        } else if uses_nn && cfg.nn.trained_on_trace(fingerprint_of(runs)) {
+            println!(
+                "# warning: the nn model was trained on {name}: its scores there are not held out \
                  (--leave-one-out trains one without it)"
             );
         }

@@ -138,16 +138,55 @@ impl ArModel {
     pub fn trained_on_trace(&self, fingerprint: u64) -> bool {
         fingerprint != 0 && self.trained_on.contains(&fingerprint)
     }
+}
 
-    /// The displacement predicted `k` frames ahead (fractional) from the window `x`.
-    fn displacement(&self, x: &[f64; WINDOW], k: f64) -> f64 {
-        let dot =
-            |row: usize| -> f64 { self.weights[row].iter().zip(x).map(|(w, xi)| w * xi).sum() };
-        let k = k.clamp(0.0, HORIZONS as f64);
-        let lo = k.floor() as usize;
-        let frac = k - lo as f64;
-        let at = |n: usize| if n == 0 { 0.0 } else { dot(n - 1) };
-        let hi = (lo + 1).min(HORIZONS);
+impl WindowModel for ArModel {
+    fn name(&self) -> &'static str {
+        "ar"
+    }
+
+    fn fps(&self) -> f64 {
+        self.fps
+    }
+
+    fn ahead(&self, x: &[f64; WINDOW], n: usize) -> f64 {
+        self.weights[n - 1]
+            .iter()
+            .zip(x)
+            .map(|(w, xi)| w * xi)
+            .sum()
+    }
+
+    fn check(&self) -> Result<(), String> {
+        self.validate()
+    }
+}
+
+/// A model that predicts a joint's displacement from its window of past displacements
+/// ([`WINDOW`] of them, newest first), for each horizon of 1 … [`HORIZONS`] frames: what the
+/// [`Windowed`] predictor runs (the `ar` and `nn` predictors).
+pub trait WindowModel: Clone + std::fmt::Debug + Send + 'static {
+    /// The predictor's name.
+    fn name(&self) -> &'static str;
+    /// The frame rate the model expects its samples at.
+    fn fps(&self) -> f64;
+    /// The displacement `n` frames ahead (1 ≤ n ≤ [`HORIZONS`]).
+    fn ahead(&self, x: &[f64; WINDOW], n: usize) -> f64;
+    /// Check the model's values.
+    fn check(&self) -> Result<(), String>;
+}
+
+/// The displacement `k` frames ahead (fractional): between two learned horizons, the two
+/// neighbouring predictions interpolated; beyond the last, the last.
+fn displacement<M: WindowModel>(m: &M, x: &[f64; WINDOW], k: f64) -> f64 {
+    let k = k.clamp(0.0, HORIZONS as f64);
+    let lo = k.floor() as usize;
+    let frac = k - lo as f64;
+    let at = |n: usize| if n == 0 { 0.0 } else { m.ahead(x, n) };
+    let hi = (lo + 1).min(HORIZONS);
+    if frac == 0.0 {
+        at(lo)
+    } else {
         at(lo) * (1.0 - frac) + at(hi) * frac
     }
 }
@@ -213,10 +252,13 @@ pub fn train(
     Ok(m)
 }
 
-/// The autoregressive predictor (see the module docs).
+/// A predictor that runs a [`WindowModel`] on each joint's window of past displacements: it
+/// holds the last sample until the window is full (after a start, a gap, a jump or samples off
+/// the model's rate) and bounds the predicted displacement by the speed bound × horizon.
+/// Allocation-free: a fixed ring of past angles.
 #[derive(Debug, Clone)]
-pub struct Ar {
-    model: ArModel,
+pub struct Windowed<M: WindowModel> {
+    model: M,
     robust: RobustConfig,
     timeline: Timeline,
     /// The last WINDOW + 1 samples' angles, newest at `head`.
@@ -225,12 +267,15 @@ pub struct Ar {
     filled: usize,
 }
 
-impl Ar {
+/// The autoregressive predictor (see the module docs).
+pub type Ar = Windowed<ArModel>;
+
+impl<M: WindowModel> Windowed<M> {
     /// A predictor with `model`.
-    pub fn new(model: &ArModel, robust: &RobustConfig) -> Result<Self, FilterError> {
-        model.validate().map_err(FilterError::InvalidConfig)?;
-        Ok(Ar {
-            model: *model,
+    pub fn new(model: &M, robust: &RobustConfig) -> Result<Self, FilterError> {
+        model.check().map_err(FilterError::InvalidConfig)?;
+        Ok(Windowed {
+            model: model.clone(),
             robust: *robust,
             timeline: Timeline::default(),
             ring: [[0.0; 3]; WINDOW + 1],
@@ -250,13 +295,13 @@ impl Ar {
     }
 }
 
-impl Predictor for Ar {
+impl<M: WindowModel> Predictor for Windowed<M> {
     fn name(&self) -> &str {
-        "ar"
+        self.model.name()
     }
 
     fn observe(&mut self, s: &Sample) -> Result<(), FilterError> {
-        robust::require_finite(s, "ar")?;
+        robust::require_finite(s, self.model.name())?;
         match self.timeline.step(s.t, &self.robust) {
             Step::Init => {
                 self.timeline.inits += 1;
@@ -265,7 +310,7 @@ impl Predictor for Ar {
             Step::Advance(dt) => {
                 let innov: Angles = std::array::from_fn(|j| s.q[j] - self.at(0)[j]);
                 // A jump, or samples at another rate than the model's: start the window again.
-                let off_rate = (dt * self.model.fps - 1.0).abs() > 0.25;
+                let off_rate = (dt * self.model.fps() - 1.0).abs() > 0.25;
                 if robust::is_jump(&innov, &self.robust) || off_rate {
                     self.timeline.inits += 1;
                     self.filled = 0;
@@ -286,10 +331,10 @@ impl Predictor for Ar {
         }
         let h = horizon.max(0.0);
         let bound = self.robust.max_speed() * h;
-        let k = h * self.model.fps;
+        let k = h * self.model.fps();
         std::array::from_fn(|j| {
             let x: [f64; WINDOW] = std::array::from_fn(|i| now[j] - self.at(i + 1)[j]);
-            now[j] + self.model.displacement(&x, k).clamp(-bound, bound)
+            now[j] + displacement(&self.model, &x, k).clamp(-bound, bound)
         })
     }
 

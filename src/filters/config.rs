@@ -13,6 +13,7 @@ use super::desp::DespConfig;
 use super::ekf::EkfConfig;
 use super::imm::ImmConfig;
 use super::lkf::CvNoise;
+use super::nn::NnModel;
 use super::robust::RobustConfig;
 use super::savgol::SavgolConfig;
 use super::ukf::UkfConfig;
@@ -42,6 +43,8 @@ pub struct PredictorConfig {
     pub imm: ImmConfig,
     /// The autoregressive predictor's learned model (default: the shipped one).
     pub ar: ArModel,
+    /// The neural-network predictor's learned model (default: the shipped one).
+    pub nn: NnModel,
 }
 
 impl PredictorConfig {
@@ -78,6 +81,7 @@ impl PredictorConfig {
             self.adaptive.validate()?;
             self.imm.validate()?;
             self.ar.validate()?;
+            self.nn.validate()?;
             Ok(())
         })();
         r.map_err(FilterError::InvalidConfig)

@@ -31,6 +31,7 @@ pub mod ekf;
 pub mod hold;
 pub mod imm;
 pub mod lkf;
+pub mod nn;
 pub mod omni;
 pub mod robust;
 pub mod savgol;
@@ -182,8 +183,8 @@ pub fn latency_frames(latency_ms: f64, fps: f64) -> u32 {
 
 /// The names of every predictor `build` knows, base predictors first, then their
 /// Savitzky–Golay-smoothed compositions.
-pub const BASE_NAMES: [&str; 9] = [
-    "hold", "lkf", "ukf", "ekf", "cakf", "desp", "adaptive", "imm", "ar",
+pub const BASE_NAMES: [&str; 10] = [
+    "hold", "lkf", "ukf", "ekf", "cakf", "desp", "adaptive", "imm", "ar", "nn",
 ];
 
 /// One line of description per base predictor, for `teletwin predict --list`.
@@ -199,6 +200,8 @@ pub fn describe(name: &str) -> &'static str {
         "imm" => {
             "interacting multiple model: stop, constant-velocity and constant-acceleration modes"
         }
+        "ar" => "ridge autoregression of the displacement ahead on the last 8, learned from traces",
+        "nn" => "the ar model plus a 32-unit hidden layer, learned from traces (candle)",
         _ => "",
     }
 }
@@ -244,6 +247,7 @@ pub fn build(name: &str, config: &PredictorConfig) -> Result<Box<dyn Predictor>,
             "adaptive" => sg(adaptive::Adaptive::new(&c.adaptive, r)?, s),
             "imm" => sg(imm::Imm::new(&c.imm, r)?, s),
             "ar" => sg(ar::Ar::new(&c.ar, r)?, s),
+            "nn" => sg(nn::Nn::new(&c.nn, r)?, s),
             _ => Err(FilterError::UnknownName(format!("sg-{inner}"))),
         }
     };
@@ -260,6 +264,7 @@ pub fn build(name: &str, config: &PredictorConfig) -> Result<Box<dyn Predictor>,
         "adaptive" => Box::new(adaptive::Adaptive::new(&config.adaptive, &config.robust)?),
         "imm" => Box::new(imm::Imm::new(&config.imm, &config.robust)?),
         "ar" => Box::new(ar::Ar::new(&config.ar, &config.robust)?),
+        "nn" => Box::new(nn::Nn::new(&config.nn, &config.robust)?),
         other => return Err(FilterError::UnknownName(other.to_string())),
     })
 }
