@@ -17,9 +17,11 @@
 //! | `adaptive`  | LKF whose extrapolation is chosen online from a bank of dampings | [`adaptive`] |
 //! | `imm`       | interacting multiple model: stop, constant velocity, constant acceleration | [`imm`] |
 //! | `ar`        | autoregressive, ridge-regressed on recorded motion (a learned model)  | [`ar`]     |
+//! | `nn`        | `ar`'s linear map plus a hidden layer, trained with candle (learned) | [`nn`]     |
 //! | `sg-<name>` | any of the above, smoothed by Savitzky–Golay (thesis 3.4)        | [`savgol`] |
 //!
-//! The filters depend on nalgebra only, use fixed-size matrices and allocate nothing per step.
+//! The filters depend on nalgebra only (the network's training on candle), use fixed-size
+//! matrices and allocate nothing per step.
 //! Time is given to them (sample time stamps); none reads a clock.
 
 pub mod adaptive;
