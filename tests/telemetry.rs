@@ -362,13 +362,27 @@ fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
         text.contains("Rerun: logging to viewer at rerun+http://127.0.0.1:"),
         "{text}"
     );
-    // Stop the server; it closes its file.
+    // Stop the server; it closes its file. SIGINT first; a process started as a background job
+    // of a shell without job control ignores SIGINT (POSIX), so SIGTERM after 10 s.
     let ok = Command::new("kill")
         .args(["-INT", &server.0.id().to_string()])
         .status()
         .unwrap();
     assert!(ok.success());
-    let status = server.0.wait().unwrap();
+    let asked = std::time::Instant::now();
+    let status = loop {
+        if let Some(st) = server.0.try_wait().unwrap() {
+            break st;
+        }
+        if asked.elapsed().as_secs() >= 10 {
+            Command::new("kill")
+                .args(["-TERM", &server.0.id().to_string()])
+                .status()
+                .unwrap();
+            break server.0.wait().unwrap();
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    };
     let mut err = String::new();
     if let Some(mut e) = server.0.stderr.take() {
         std::io::Read::read_to_string(&mut e, &mut err).unwrap();
