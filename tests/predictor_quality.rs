@@ -18,14 +18,16 @@ const TRACES: [&str; 4] = [
 
 /// The shared trace `rel`, at 24 fps, scored for `names` at 200, 400 and 800 ms.
 fn evaluated(rel: &str, names: &[String], cfg: &PredictorConfig) -> teletwin::evaluate::Evaluation {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/data")
-        .join(rel);
-    let tr = trace::load(&path, TraceFormat::Auto, &LoadOptions::default())
+    evaluate(&loaded(rel), rel, names, cfg, &[200.0, 400.0, 800.0], 24.0).unwrap()
+}
+
+/// The SSE of predictor `name` at `lat` ms in `e`.
+fn sse(e: &teletwin::evaluate::Evaluation, name: &str, lat: f64) -> f64 {
+    e.scores
+        .iter()
+        .find(|s| s.filter == name && s.latency_ms == lat)
         .unwrap()
-        .resample(24.0)
-        .unwrap();
-    evaluate(&tr, rel, names, cfg, &[200.0, 400.0, 800.0], 24.0).unwrap()
+        .sse_deg2
 }
 
 #[test]
@@ -82,13 +84,7 @@ fn the_imm_never_loses_to_hold_and_beats_the_smoothed_lkf_from_400_ms() {
     for rel in TRACES {
         let e = evaluated(rel, &names, &cfg);
         for lat in [200.0, 400.0, 800.0] {
-            let get = |n: &str| {
-                e.scores
-                    .iter()
-                    .find(|s| s.filter == n && s.latency_ms == lat)
-                    .unwrap()
-                    .sse_deg2
-            };
+            let get = |n: &str| sse(&e, n, lat);
             let (hold, slkf, imm) = (get("hold"), get("sg-lkf"), get("imm"));
             println!("{rel} {lat} ms: imm {:.3} of hold", imm / hold);
             assert!(imm < hold, "{rel} {lat} ms: imm {imm} vs hold {hold}");
@@ -144,23 +140,9 @@ fn the_network_held_out_never_loses_to_hold_and_beats_the_linear_model_on_heads(
             .unwrap(),
             ..Default::default()
         };
-        let e = teletwin::evaluate::evaluate(
-            &traces[i],
-            rel,
-            &names,
-            &cfg,
-            &[200.0, 400.0, 800.0],
-            24.0,
-        )
-        .unwrap();
+        let e = evaluate(&traces[i], rel, &names, &cfg, &[200.0, 400.0, 800.0], 24.0).unwrap();
         for lat in [200.0, 400.0, 800.0] {
-            let get = |n: &str| {
-                e.scores
-                    .iter()
-                    .find(|s| s.filter == n && s.latency_ms == lat)
-                    .unwrap()
-                    .sse_deg2
-            };
+            let get = |n: &str| sse(&e, n, lat);
             let (hold, ar, nn) = (get("hold"), get("ar"), get("nn"));
             println!(
                 "{rel} {lat} ms held out: nn {:.3}, ar {:.3} of hold",

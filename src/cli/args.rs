@@ -102,23 +102,38 @@ pub(crate) struct RepairArgs {
     pub(crate) refresh_frames: u32,
 }
 
-impl RepairArgs {
-    /// The operator's recovery.
-    pub(crate) fn recovery(&self) -> Recovery {
-        match self.recovery {
+impl RecoveryArg {
+    /// The operator's recovery with an intra-refresh period of `refresh_frames`: healed after
+    /// two periods.
+    pub(crate) fn recovery(self, refresh_frames: u32) -> Recovery {
+        match self {
             RecoveryArg::Keyframe => Recovery::Keyframe,
             RecoveryArg::Refresh => Recovery::Refresh {
-                heal_frames: 2 * self.refresh_frames.max(1),
+                heal_frames: 2 * refresh_frames.max(1),
             },
         }
     }
 
+    /// The codec's keyframe interval and intra refresh: periodic keyframes every `keyint`, or
+    /// intra refresh every `refresh_frames`.
+    pub(crate) fn keyint_and_refresh(self, keyint: u32, refresh_frames: u32) -> (u32, bool) {
+        match self {
+            RecoveryArg::Keyframe => (keyint, false),
+            RecoveryArg::Refresh => (refresh_frames.max(1), true),
+        }
+    }
+}
+
+impl RepairArgs {
+    /// The operator's recovery.
+    pub(crate) fn recovery(&self) -> Recovery {
+        self.recovery.recovery(self.refresh_frames)
+    }
+
     /// The codec's keyframe interval and intra refresh, given the periodic interval `keyint`.
     pub(crate) fn keyint_and_refresh(&self, keyint: u32) -> (u32, bool) {
-        match self.recovery {
-            RecoveryArg::Keyframe => (keyint, false),
-            RecoveryArg::Refresh => (self.refresh_frames.max(1), true),
-        }
+        self.recovery
+            .keyint_and_refresh(keyint, self.refresh_frames)
     }
 }
 

@@ -12,7 +12,6 @@ use teletwin::net::handshake::Keying;
 use teletwin::net::transport::{NetemConfig, UdpTransport};
 use teletwin::session::ghost::{Ghost, GhostConfig, Overlay};
 use teletwin::session::live::{self, Outputs};
-use teletwin::session::operator::Recovery;
 use teletwin::session::station::OperatorDevice;
 use teletwin::session::{OperatorSiteConfig, RemoteSiteConfig};
 use teletwin::sim::{Model, Scene};
@@ -66,6 +65,10 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         })
         .transpose()?;
     let video: VideoMode = a.video.into();
+    let (keyint, intra_refresh) = a.recovery.keyint_and_refresh(
+        teletwin::media::codec::CodecConfig::default().keyint,
+        TRIAL_REFRESH_FRAMES,
+    );
     let base = TrialConfig {
         predictors: load_config(a.config.as_deref())?,
         operator: a.operator_model.config(a.seed),
@@ -75,17 +78,10 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         network: lossy_link(a.jitter_ms, a.loss, a.burst)?,
         fec: a.fec,
         nack: !a.no_nack,
-        recovery: match a.recovery {
-            RecoveryArg::Keyframe => Recovery::Keyframe,
-            RecoveryArg::Refresh => Recovery::Refresh { heal_frames: 24 },
-        },
+        recovery: a.recovery.recovery(TRIAL_REFRESH_FRAMES),
         codec: teletwin::media::codec::CodecConfig {
-            intra_refresh: a.recovery == RecoveryArg::Refresh,
-            keyint: if a.recovery == RecoveryArg::Refresh {
-                12
-            } else {
-                48
-            },
+            keyint,
+            intra_refresh,
             ..Default::default()
         },
         ..TrialConfig::default()
@@ -129,6 +125,9 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// The intra-refresh period of trials with `--recovery refresh`, frames.
+const TRIAL_REFRESH_FRAMES: u32 = 12;
 
 /// The rest of a trial's link: jitter, and loss independent (`burst` 1) or in bursts.
 fn lossy_link(jitter_ms: f64, loss: f64, burst: f64) -> Result<NetemConfig> {
@@ -274,17 +273,24 @@ fn fingerprint_of(runs: &[Vec<filters::Angles>]) -> u64 {
     filters::ar::fingerprint(&v)
 }
 
+/// The traces' angle runs as one list of segments, and each trace's fingerprint.
+fn training_set<'a>(
+    runs: &[&'a Vec<Vec<filters::Angles>>],
+) -> (Vec<&'a [filters::Angles]>, Vec<u64>) {
+    let segs = runs
+        .iter()
+        .flat_map(|t| t.iter().map(|s| s.as_slice()))
+        .collect();
+    (segs, runs.iter().map(|t| fingerprint_of(t)).collect())
+}
+
 /// Learn the `ar` model from `runs` (the traces' angle runs) with `lambda`.
 fn train_ar(
     runs: &[&Vec<Vec<filters::Angles>>],
     fps: f64,
     lambda: f64,
 ) -> Result<filters::ar::ArModel> {
-    let segs: Vec<&[filters::Angles]> = runs
-        .iter()
-        .flat_map(|t| t.iter().map(|s| s.as_slice()))
-        .collect();
-    let prints: Vec<u64> = runs.iter().map(|t| fingerprint_of(t)).collect();
+    let (segs, prints) = training_set(runs);
     filters::ar::train(&segs, fps, lambda, &prints).map_err(|e| anyhow::anyhow!("training ar: {e}"))
 }
 
@@ -294,11 +300,7 @@ fn train_nn(
     fps: f64,
     config: &filters::nn::TrainConfig,
 ) -> Result<filters::nn::NnModel> {
-    let segs: Vec<&[filters::Angles]> = runs
-        .iter()
-        .flat_map(|t| t.iter().map(|s| s.as_slice()))
-        .collect();
-    let prints: Vec<u64> = runs.iter().map(|t| fingerprint_of(t)).collect();
+    let (segs, prints) = training_set(runs);
     filters::nn::train(&segs, fps, &prints, config).map_err(|e| anyhow::anyhow!("training nn: {e}"))
 }
 
@@ -458,11 +460,6 @@ pub(crate) fn predict(a: PredictArgs) -> Result<()> {
                 others.len(),
                 cfg.ar.rows
             );
-        } else if uses_ar && cfg.ar.trained_on_trace(fingerprint_of(runs)) {
-            println!(
-                "# warning: the ar model was trained on {name}: its scores there are not held out \
-                 (--leave-one-out trains one without it)"
-            );
         }
         if a.leave_one_out && uses_nn {
             let steps = config.nn.steps.max(1) as usize;
@@ -476,11 +473,19 @@ pub(crate) fn predict(a: PredictArgs) -> Result<()> {
                 others.len(),
                 cfg.nn.rows
             );
-        } else if uses_nn && cfg.nn.trained_on_trace(fingerprint_of(runs)) {
-            println!(
-                "# warning: the nn model was trained on {name}: its scores there are not held out \
-                 (--leave-one-out trains one without it)"
-            );
+        }
+        if !a.leave_one_out {
+            let print = fingerprint_of(runs);
+            let trained_on = [
+                ("ar", uses_ar && cfg.ar.trained_on_trace(print)),
+                ("nn", uses_nn && cfg.nn.trained_on_trace(print)),
+            ];
+            for (model, _) in trained_on.iter().filter(|(_, on)| *on) {
+                println!(
+                    "# warning: the {model} model was trained on {name}: its scores there are not \
+                     held out (--leave-one-out trains one without it)"
+                );
+            }
         }
         evals.push(evaluate::evaluate(
             tr,
@@ -681,18 +686,14 @@ pub(crate) fn operator(a: OperatorArgs) -> Result<()> {
 pub(crate) fn session(a: RunArgs) -> Result<()> {
     let (scene, model, remote) = video_setup(&a.video)?;
     let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
-    let link = |seed: u64| {
-        NetemConfig {
-            delay_ms: a.side.latency_ms / 2.0,
-            jitter_ms: a.jitter_ms,
-            rate_bps: a.rate_kbps * 1000.0,
-            seed,
-            ..Default::default()
-        }
-        .with_loss(a.loss, a.burst)
-        .with_context(|| format!("--loss {} --burst {}", a.loss, a.burst))
+    let lossy = lossy_link(a.jitter_ms, a.loss, a.burst)?;
+    let link = |seed: u64| NetemConfig {
+        delay_ms: a.side.latency_ms / 2.0,
+        rate_bps: a.rate_kbps * 1000.0,
+        seed,
+        ..lossy
     };
-    let (up, down) = (link(1)?, link(2)?);
+    let (up, down) = (link(1), link(2));
     up.validate()?;
     let record = match &a.record {
         Some(p) => {

@@ -172,6 +172,12 @@ pub trait WindowModel: Clone + std::fmt::Debug + Send + 'static {
     fn fps(&self) -> f64;
     /// The displacement `n` frames ahead (1 ≤ n ≤ [`HORIZONS`]).
     fn ahead(&self, x: &[f64; WINDOW], n: usize) -> f64;
+    /// The displacements `lo` and `hi` frames ahead (each 0 for no frames), for a model that can
+    /// share the work between them.
+    fn ahead_pair(&self, x: &[f64; WINDOW], lo: usize, hi: usize) -> (f64, f64) {
+        let at = |n: usize| if n == 0 { 0.0 } else { self.ahead(x, n) };
+        (at(lo), at(hi))
+    }
     /// Check the model's values.
     fn check(&self) -> Result<(), String>;
 }
@@ -182,13 +188,11 @@ fn displacement<M: WindowModel>(m: &M, x: &[f64; WINDOW], k: f64) -> f64 {
     let k = k.clamp(0.0, HORIZONS as f64);
     let lo = k.floor() as usize;
     let frac = k - lo as f64;
-    let at = |n: usize| if n == 0 { 0.0 } else { m.ahead(x, n) };
-    let hi = (lo + 1).min(HORIZONS);
     if frac == 0.0 {
-        at(lo)
-    } else {
-        at(lo) * (1.0 - frac) + at(hi) * frac
+        return if lo == 0 { 0.0 } else { m.ahead(x, lo) };
     }
+    let (a, b) = m.ahead_pair(x, lo, (lo + 1).min(HORIZONS));
+    a * (1.0 - frac) + b * frac
 }
 
 /// Learn a model at `fps` from `segments` (each a gap-free run of angles at that rate) with the

@@ -136,6 +136,18 @@ impl NnModel {
         fingerprint != 0 && self.trained_on.contains(&fingerprint)
     }
 
+    fn normalised(&self, x: &[f64; WINDOW]) -> [f64; WINDOW] {
+        std::array::from_fn(|i| x[i] / self.in_scale)
+    }
+
+    /// The displacement `n` frames ahead from the normalised window and its hidden layer.
+    fn output(&self, u: &[f64; WINDOW], h: &[f64; HIDDEN], n: usize) -> f64 {
+        let k = n - 1;
+        let lin: f64 = self.skip[k].iter().zip(u).map(|(w, x)| w * x).sum();
+        let hid: f64 = self.w2[k].iter().zip(h).map(|(w, x)| w * x).sum();
+        self.out_scale[k] * (lin + hid + self.b2[k])
+    }
+
     fn hidden(&self, u: &[f64; WINDOW]) -> [f64; HIDDEN] {
         std::array::from_fn(|i| {
             let z: f64 = self.w1[i].iter().zip(u).map(|(w, x)| w * x).sum();
@@ -154,12 +166,16 @@ impl WindowModel for NnModel {
     }
 
     fn ahead(&self, x: &[f64; WINDOW], n: usize) -> f64 {
-        let u: [f64; WINDOW] = std::array::from_fn(|i| x[i] / self.in_scale);
+        let u = self.normalised(x);
+        self.output(&u, &self.hidden(&u), n)
+    }
+
+    /// One hidden layer for both horizons.
+    fn ahead_pair(&self, x: &[f64; WINDOW], lo: usize, hi: usize) -> (f64, f64) {
+        let u = self.normalised(x);
         let h = self.hidden(&u);
-        let k = n - 1;
-        let lin: f64 = self.skip[k].iter().zip(&u).map(|(w, x)| w * x).sum();
-        let hid: f64 = self.w2[k].iter().zip(&h).map(|(w, x)| w * x).sum();
-        self.out_scale[k] * (lin + hid + self.b2[k])
+        let at = |n: usize| if n == 0 { 0.0 } else { self.output(&u, &h, n) };
+        (at(lo), at(hi))
     }
 
     fn check(&self) -> Result<(), String> {
