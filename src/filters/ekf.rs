@@ -10,7 +10,7 @@
 //! P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ      (Joseph form, as filterpy's ExtendedKalmanFilter)
 //! ```
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
 use super::lkf::CvNoise;
@@ -76,11 +76,9 @@ impl Ekf {
     fn update(&mut self, z: &Vector3<f64>, t: f64) -> Result<(), FilterError> {
         let th = [self.x[0], self.x[1], self.x[2]];
         let j = omni::jacobian(&th);
-        let mut h = SMatrix::<f64, 3, 6>::zeros();
-        h.fixed_view_mut::<3, 3>(0, 0).copy_from(&j);
         let r = Matrix3::identity() * (self.config.noise.sigma_r * self.config.noise.sigma_r);
         let y = z - Vector3::from(omni::forward_kinematics(&th));
-        joseph_update(&mut self.x, &mut self.p, &h, &r, &y, "ekf", t)
+        joseph_update(&mut self.x, &mut self.p, &j, &r, &y, "ekf", t)
     }
 }
 

@@ -189,13 +189,15 @@ impl Ukf {
     /// The unscented measurement update with the stylus position `z`.
     fn update(&mut self, z: &Vector3<f64>, t: f64) -> Result<(), FilterError> {
         let w = self.weights;
-        let chol = (self.p * w.scale)
-            .cholesky()
-            .ok_or(FilterError::NotPositiveDefinite {
-                filter: "ukf",
-                matrix: "P (sigma points)",
-                t,
-            })?;
+        // Only the angle rows of the sigma offsets enter h, and the leading 3×3 block of the
+        // lower Cholesky factor of (n+λ)P is the factor of the leading block of (n+λ)P: the
+        // angle block is all that is factored.
+        let p_theta: Matrix3<f64> = self.p.fixed_view::<3, 3>(0, 0) * w.scale;
+        let chol = p_theta.cholesky().ok_or(FilterError::NotPositiveDefinite {
+            filter: "ukf",
+            matrix: "P (sigma points)",
+            t,
+        })?;
         let l = chol.l();
         // Sines and cosines of the centre's angles; offsets come from the first three columns.
         let base: [(f64, f64); 3] = [
@@ -249,7 +251,7 @@ impl Ukf {
         for i in 0..3 {
             r_eff[(i, i)] += r;
         }
-        let l_theta: Matrix3<f64> = l.fixed_view::<3, 3>(0, 0).into_owned();
+        let l_theta = l;
         // Hθᵀ = Lθ⁻ᵀ (½ Dᵀ): an upper-triangular solve.
         let h_theta_t = l_theta
             .transpose()
@@ -259,27 +261,37 @@ impl Ukf {
                 matrix: "P (sigma points)",
                 t,
             })?;
-        let mut h = SMatrix::<f64, 3, 6>::zeros();
-        h.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&h_theta_t.transpose());
-        joseph_update(&mut self.x, &mut self.p, &h, &r_eff, &(z - zhat), "ukf", t)
+        joseph_update(
+            &mut self.x,
+            &mut self.p,
+            &h_theta_t.transpose(),
+            &r_eff,
+            &(z - zhat),
+            "ukf",
+            t,
+        )
     }
 }
 
-/// The Kalman measurement update of a 6-state filter with a linear(ised) measurement matrix `h`
-/// and noise `r`, for the innovation `y`, in Joseph form:
-/// S = H P Hᵀ + R, K = P Hᵀ S⁻¹, x += K y, P = (I − K H) P (I − K H)ᵀ + K R Kᵀ (symmetrised).
+/// The Kalman measurement update of a 6-state filter whose linear(ised) measurement depends on
+/// the angles only, H = [Hθ 0] (`h_theta` = Hθ), with noise `r`, for the innovation `y`, in
+/// Joseph form: S = H P Hᵀ + R, K = P Hᵀ S⁻¹, x += K y,
+/// P = (I − K H) P (I − K H)ᵀ + K R Kᵀ (symmetrised).
+///
+/// The zero half of H is used: P Hᵀ = P[:, θ] Hθᵀ, and I − K H differs from I only in its first
+/// three columns, I − [A 0] with A = K Hθ, so (I − K H) P = P − A P[θ, :] and
+/// M (I − K H)ᵀ = M − M[:, θ] Aᵀ — half the products of the dense form, the same numbers.
 pub(crate) fn joseph_update(
     x: &mut Vector6<f64>,
     p: &mut Matrix6<f64>,
-    h: &SMatrix<f64, 3, 6>,
+    h_theta: &Matrix3<f64>,
     r: &Matrix3<f64>,
     y: &Vector3<f64>,
     filter: &'static str,
     t: f64,
 ) -> Result<(), FilterError> {
-    let pht = *p * h.transpose();
-    let s = h * pht + r;
+    let pht: SMatrix<f64, 6, 3> = p.fixed_view::<6, 3>(0, 0) * h_theta.transpose();
+    let s = h_theta * pht.fixed_view::<3, 3>(0, 0) + r;
     let s_inv = s
         .cholesky()
         .ok_or(FilterError::NotPositiveDefinite {
@@ -290,9 +302,11 @@ pub(crate) fn joseph_update(
         .inverse();
     let k = pht * s_inv;
     *x += k * y;
-    let ikh = Matrix6::identity() - k * h;
-    *p = ikh * *p * ikh.transpose() + k * r * k.transpose();
-    *p = (*p + p.transpose()) * 0.5;
+    let a = k * h_theta;
+    let m = *p - a * p.fixed_view::<3, 6>(0, 0);
+    let mut next = m - m.fixed_view::<6, 3>(0, 0) * a.transpose();
+    next += k * r * k.transpose();
+    *p = (next + next.transpose()) * 0.5;
     Ok(())
 }
 
