@@ -1,6 +1,7 @@
 //! The `teletwin bench …` measurements, in one place: each stage of the video path per frame
 //! (`video`), the VR stage and its MJPEG server (`vr`), trials against real time (`trials`), and
-//! the video through a lossy link (`loss`).
+//! the video through a lossy link (`loss`), and the physics twin's step, split by what it
+//! simulates and by solver settings (`physics`).
 //! The criterion benchmarks of the predictors and the physics are under `benches/`.
 
 use std::time::Instant;
@@ -19,7 +20,9 @@ use crate::session::operator::Recovery;
 use crate::session::{
     FecMode, OperatorSite, OperatorSiteConfig, RemoteSite, RemoteSiteConfig, SessionError,
 };
-use crate::sim::physics::PhysicsError;
+use crate::sim::physics::{PhysicsError, StageTimes};
+use crate::sim::scene::Physics;
+use crate::sim::script::{carry_swing, Script, Swing};
 use crate::sim::{Model, Scene, Twin};
 use crate::stats::Percentiles;
 use crate::trial::{run_trial, TrialConfig, TrialError, VideoMode};
@@ -262,6 +265,218 @@ pub fn trials(scene: &Scene, model: &Model) -> Result<Vec<TrialBench>, BenchErro
         }
     }
     Ok(rows)
+}
+
+/// One case of `teletwin bench physics`: a simulated second of the pick-and-place scene.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PhysicsCase {
+    /// The arm holds its home pose, the cube rests on the table (0.5–1.5 s).
+    AtRest,
+    /// The script's carry (6.2–7.2 s) with the cube taken out of the scene first: the arm alone.
+    ArmMoving,
+    /// The script's carry (6.2–7.2 s): the arm moving with the cube grasped.
+    Carrying,
+}
+
+impl PhysicsCase {
+    /// All cases, in the order printed.
+    pub const ALL: [PhysicsCase; 3] = [
+        PhysicsCase::AtRest,
+        PhysicsCase::ArmMoving,
+        PhysicsCase::Carrying,
+    ];
+
+    /// Its row label.
+    pub fn label(&self) -> &'static str {
+        match self {
+            PhysicsCase::AtRest => "arm at rest, cube on the table",
+            PhysicsCase::ArmMoving => "arm moving, no object",
+            PhysicsCase::Carrying => "arm moving, cube grasped",
+        }
+    }
+}
+
+/// One solver setting measured by `teletwin bench physics`.
+#[derive(Debug, Clone)]
+pub struct PhysicsSetting {
+    /// Its label.
+    pub label: String,
+    /// The settings.
+    pub physics: Physics,
+    /// Wall time of one simulated second of each case (the best of the repeats), seconds, in
+    /// [`PhysicsCase::ALL`]'s order.
+    pub wall_s: Vec<f64>,
+    /// The 10 s carry-swing test ([`carry_swing`]).
+    pub swing: Swing,
+    /// Where the carry's steps went (built with `physics-profile` only).
+    pub stages: Option<StageTimes>,
+}
+
+/// `teletwin bench physics`: for the former settings and the scene's, one simulated second of
+/// each [`PhysicsCase`] timed `repeats` times (the best kept: the machine's noise only adds), and
+/// the swing test's creep. Both settings are measured in the same run, so their ratio holds on
+/// a noisy machine.
+pub fn physics(
+    scene: &Scene,
+    model: &Model,
+    script: &Script,
+    repeats: usize,
+) -> Result<Vec<PhysicsSetting>, BenchError> {
+    let mut settings = vec![
+        (
+            "former: 2 substeps × 2 iterations, recycling".to_string(),
+            Physics::previous(),
+        ),
+        (
+            format!(
+                "scene: {} substep{} × {} iterations{}",
+                scene.physics.substeps,
+                if scene.physics.substeps == 1 { "" } else { "s" },
+                scene.physics.pgs_iterations,
+                if scene.physics.contact_recycling {
+                    ", recycling"
+                } else {
+                    ""
+                }
+            ),
+            scene.physics.clone(),
+        ),
+    ];
+    if settings[0].1 == settings[1].1 {
+        settings.truncate(1);
+    }
+    let home = scene.arm.home_rad;
+    let wrist = model.link("wrist_link");
+    let mut out = Vec::new();
+    for (label, physics) in settings {
+        let mut sc = scene.clone();
+        sc.physics = physics.clone();
+        let mut wall_s = vec![f64::INFINITY; PhysicsCase::ALL.len()];
+        let mut stages = None;
+        for _ in 0..repeats.max(1) {
+            for (k, case) in PhysicsCase::ALL.iter().enumerate() {
+                let mut t = Twin::new(&sc, model)?;
+                let (from, to) = match case {
+                    PhysicsCase::AtRest => (0.5, 1.5),
+                    PhysicsCase::ArmMoving | PhysicsCase::Carrying => (6.2, 7.2),
+                };
+                script.drive(&mut t, &home, from);
+                if *case == PhysicsCase::ArmMoving {
+                    t.shift_object([5.0, 0.0, 0.0]);
+                }
+                t.take_stage_times();
+                let started = Instant::now();
+                script.drive(&mut t, &home, to);
+                wall_s[k] = wall_s[k].min(started.elapsed().as_secs_f64());
+                if *case == PhysicsCase::Carrying {
+                    stages = t.take_stage_times();
+                }
+            }
+        }
+        let mut t = Twin::new(&sc, model)?;
+        let swing = match wrist {
+            Some(w) => carry_swing(&mut t, script, &home, 4.3, w, 10.0),
+            None => {
+                return Err(BenchError::HeldBack(
+                    "the scene's arm has no link `wrist_link` for the swing test",
+                ))
+            }
+        };
+        out.push(PhysicsSetting {
+            label,
+            physics,
+            wall_s,
+            swing,
+            stages,
+        });
+    }
+    Ok(out)
+}
+
+/// The table of `teletwin bench physics`.
+pub fn physics_table(settings: &[PhysicsSetting]) -> String {
+    use std::fmt::Write;
+    let mut s =
+        String::from("| settings | case | µs per 1 ms step | × real time |\n|---|---|---:|---:|\n");
+    for set in settings {
+        for (case, wall) in PhysicsCase::ALL.iter().zip(&set.wall_s) {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.2} | {:.0}× |",
+                set.label,
+                case.label(),
+                wall * 1e3,
+                1.0 / wall
+            );
+        }
+    }
+    s.push_str("\n| settings | carried 10 s while swinging: creep | turned | held |\n|---|---:|---:|---|\n");
+    for set in settings {
+        let w = &set.swing;
+        let _ = writeln!(
+            s,
+            "| {} | {:.2} mm/s | {:.3} rad | {} |",
+            set.label,
+            w.creep_m_per_s() * 1e3,
+            w.turned_rad,
+            if w.dropped_at_s.is_none() && w.grasped_at_end {
+                "yes".to_string()
+            } else {
+                format!("no (fell at {:?} s)", w.dropped_at_s)
+            }
+        );
+    }
+    for set in settings {
+        let Some(st) = set.stages else { continue };
+        let n = st.steps.max(1) as f64;
+        let us = |v: f64| v / n * 1e6;
+        let _ = write!(
+            s,
+            "\nwhere a carrying step goes ({}; rapier's stage timers, µs a step):\n\
+             | stage | µs | share |\n|---|---:|---:|\n",
+            set.label
+        );
+        let rows = [
+            (
+                "velocity assembly (multibody mass matrix, Jacobians, constraint setup)",
+                st.assembly_s,
+            ),
+            (
+                "velocity resolution (PGS iterations, integration)",
+                st.resolution_s,
+            ),
+            ("narrow phase (contacts)", st.narrow_phase_s),
+            ("broad phase", st.broad_phase_s),
+            ("island construction", st.islands_s),
+            ("user changes (servo targets)", st.user_changes_s),
+            ("CCD", st.ccd_s),
+            (
+                "rest of rapier's step",
+                st.rapier_s
+                    - st.assembly_s
+                    - st.resolution_s
+                    - st.narrow_phase_s
+                    - st.broad_phase_s
+                    - st.islands_s
+                    - st.user_changes_s
+                    - st.ccd_s,
+            ),
+            (
+                "teletwin's code around it (servos, contact read-out)",
+                st.total_s - st.rapier_s,
+            ),
+        ];
+        for (name, v) in rows {
+            let _ = writeln!(
+                s,
+                "| {name} | {:.2} | {:.0} % |",
+                us(v),
+                100.0 * v / st.total_s.max(1e-12)
+            );
+        }
+        let _ = writeln!(s, "| total | {:.2} | 100 % |", us(st.total_s));
+    }
+    s
 }
 
 /// One link condition of `teletwin bench loss`.

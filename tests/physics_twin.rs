@@ -214,49 +214,20 @@ fn a_scene_naming_a_missing_joint_is_an_error() {
 fn a_cube_carried_by_a_moving_arm_for_10_s_does_not_creep_out() {
     let s = scene();
     let mut t = twin(&s);
-    let plan = pick_place();
-    let home = s.arm.home_rad;
-    plan.drive(&mut t, &home, 4.3);
     let wrist = t.model().link("wrist_link").unwrap();
-    let rel = |t: &Twin| {
-        (t.link_pose(wrist).inverse() * t.object_pose())
-            .translation
-            .vector
-    };
-    let (lift, _) = plan.at(4.3, &home);
-    let r0 = rel(&t);
-    let p0 = t.link_pose(wrist).inverse() * t.object_pose();
-    let t0 = t.time();
-    // Swing the base ±0.5 rad at 0.5 Hz and the shoulder ±0.15 rad at 0.3 Hz for 10 s.
-    while t.time() < t0 + 10.0 {
-        let u = t.time() - t0;
-        let w = (u / 1.0).min(1.0);
-        let q = [
-            lift[0] + w * 0.5 * (std::f64::consts::TAU * 0.5 * u).sin(),
-            lift[1] + w * 0.15 * (std::f64::consts::TAU * 0.3 * u).sin(),
-            lift[2],
-        ];
-        t.set_arm_targets(&q);
-        t.step();
-        assert!(
-            t.object_pose().translation.z > 0.05,
-            "dropped at {:.2} s",
-            t.time() - t0
-        );
-    }
-    let creep = (rel(&t) - r0).norm();
-    let turned = (p0.inverse() * (t.link_pose(wrist).inverse() * t.object_pose()))
-        .rotation
-        .angle();
+    let swing = script::carry_swing(&mut t, &pick_place(), &s.arm.home_rad, 4.3, wrist, 10.0);
     println!(
-        "creep while carried: {:.1} mm over 10 s ({:.2} mm/s), turned {:.2} rad in the fingers",
-        creep * 1e3,
-        creep * 1e2,
-        turned
+        "creep while carried: {:.1} mm over 10 s ({:.2} mm/s), turned {:.3} rad in the fingers",
+        swing.creep_m * 1e3,
+        swing.creep_m_per_s() * 1e3,
+        swing.turned_rad
     );
-    // Held all the way (checked every step above), and it creeps by well under its half size.
-    assert!(t.grasped());
-    assert!(creep < 0.02, "crept {creep} m in 10 s");
+    // Held all the way, creeping less than 1 mm/s and turning less than 0.1 rad (the
+    // settings used before the solver was chosen by measurement: 1.7 mm/s, 0.43 rad).
+    assert_eq!(swing.dropped_at_s, None, "{swing:?}");
+    assert!(swing.grasped_at_end, "{swing:?}");
+    assert!(swing.creep_m_per_s() < 1e-3, "{swing:?}");
+    assert!(swing.turned_rad < 0.1, "{swing:?}");
 }
 
 /// Regression: a gripper command given while the arm's targets did not change was never applied

@@ -5,9 +5,10 @@
 //! the command below and says why.
 //!
 //! - `tests/fixtures/sweep_summary.json`: the calibrated operator (the default);
-//! - `tests/fixtures/sweep_summary_legacy.json`: the first operator model, recorded before the
-//!   loop moved to `session/` and kept since: the move and the operator's new code left that
-//!   model's trials exactly as they were.
+//! - `tests/fixtures/sweep_summary_legacy.json`: the first operator model. The loop's move to
+//!   `session/` and the operator's new code left that model's trials exactly as they were; both
+//!   files were re-recorded when the physics' solver settings changed (one substep of 6
+//!   iterations, no contact recycling: the twin itself moves differently).
 //!
 //! Re-record: `teletwin trials --filter hold,sg-lkf --latency-ms 0,400 --repeats 2 --out DIR
 //! [--operator-model legacy]`, then copy `DIR/summary.json` here.

@@ -168,11 +168,19 @@ fn the_stream_recovers_within_a_second_of_random_loss_ending() {
     });
     let s = op.stats();
     println!(
-        "{} shown, {} skipped, {} keyframe requests",
-        s.shown, s.skipped, s.keyframe_requests
+        "{} shown, {} skipped, {} keyframe requests, {} of {} video datagrams lost, {} frames repaired",
+        s.shown,
+        s.skipped,
+        s.keyframe_requests,
+        s.video_datagrams.lost,
+        s.video_datagrams.expected,
+        s.assembly.repaired
     );
     in_order(&shown);
-    assert!(s.keyframe_requests > 0, "losses were noticed");
+    // The losses were noticed; whether the repair datagrams made up for all of them (no keyframe
+    // asked for) depends on where they fell.
+    assert!(s.video_datagrams.lost > 0, "losses were noticed");
+    assert!(s.assembly.repaired + s.keyframe_requests > 0, "{s:?}");
     // After the loss ends (plus the link's delay), frames flow again within a second, and keep
     // flowing to the end.
     let after: Vec<f64> = shown.iter().map(|x| x.0).filter(|t| *t > 3.05).collect();

@@ -167,6 +167,10 @@ pub(crate) enum BenchWhat {
     /// The video through a lossy link: frames shown, repaired, concealed and lost, their PSNR,
     /// glass-to-glass latency and the repair's bit rate.
     Loss,
+    /// The physics twin: one simulated second at rest, with the arm moving, and carrying the
+    /// cube, under the former and the scene's solver settings, and the carried cube's creep
+    /// (build with `--features physics-profile` for rapier's stage timers).
+    Physics,
 }
 
 #[derive(Parser)]
@@ -263,6 +267,12 @@ pub(crate) struct BenchArgs {
     /// Frames to measure.
     #[arg(long, default_value_t = 240)]
     pub(crate) frames: usize,
+    /// `physics`: times each case is measured (the best is kept).
+    #[arg(long, default_value_t = 10)]
+    pub(crate) repeats: usize,
+    /// `physics`: the scripted joint trajectory (grasped by 4.3 s, carrying 6.2–7.2 s).
+    #[arg(long, default_value = "scenes/pick_place_script.csv")]
+    pub(crate) script: PathBuf,
     #[command(flatten)]
     pub(crate) video: VideoArgs,
 }

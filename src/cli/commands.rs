@@ -777,6 +777,9 @@ pub(crate) fn bench(a: BenchArgs) -> Result<()> {
     if a.frames == 0 {
         bail!("--frames must be at least 1");
     }
+    if let BenchWhat::Physics = a.what {
+        return bench_physics(&a);
+    }
     let (scene, model, remote) = video_setup(&a.video)?;
     match a.what {
         BenchWhat::Video => {
@@ -810,6 +813,22 @@ pub(crate) fn bench(a: BenchArgs) -> Result<()> {
             }
             print!("{}", benches::loss_table(&rows));
         }
+        BenchWhat::Physics => bench_physics(&a)?,
+    }
+    Ok(())
+}
+
+fn bench_physics(a: &BenchArgs) -> Result<()> {
+    let (scene, model) = load_scene(&a.video.scene)?;
+    let script = teletwin::sim::script::Script::from_file(&a.script)?;
+    let rows = benches::physics(&scene, &model, &script, a.repeats)?;
+    println!(
+        "one simulated second at 1 kHz, best of {} runs, one core\n",
+        a.repeats.max(1)
+    );
+    print!("{}", benches::physics_table(&rows));
+    if rows.iter().all(|r| r.stages.is_none()) {
+        println!("\n(build with `--features physics-profile` for where a step's time goes)");
     }
     Ok(())
 }

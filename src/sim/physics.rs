@@ -90,6 +90,50 @@ pub struct JointState {
     pub effort: f64,
 }
 
+/// Where a step's time went, summed over steps: rapier's stage timers and this module's own
+/// code around them. Only built with the `physics-profile` feature ([`Twin::take_stage_times`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimes {
+    /// Steps summed.
+    pub steps: u64,
+    /// The whole of `Twin::step`, seconds.
+    pub total_s: f64,
+    /// rapier's step, seconds.
+    pub rapier_s: f64,
+    /// Applying user changes (servo targets) inside rapier, seconds.
+    pub user_changes_s: f64,
+    /// Broad phase, seconds.
+    pub broad_phase_s: f64,
+    /// Narrow phase (contact generation), seconds.
+    pub narrow_phase_s: f64,
+    /// Island construction, seconds.
+    pub islands_s: f64,
+    /// Velocity assembly: the multibody's mass matrix, its Jacobians and every constraint's
+    /// setup, seconds.
+    pub assembly_s: f64,
+    /// Velocity resolution: the PGS iterations and position integration, seconds.
+    pub resolution_s: f64,
+    /// Continuous collision detection, seconds.
+    pub ccd_s: f64,
+}
+
+impl StageTimes {
+    #[cfg(feature = "physics-profile")]
+    fn add(&mut self, c: &rapier3d::counters::Counters, total_s: f64) {
+        let s = |t: &rapier3d::counters::Timer| t.time().as_secs_f64();
+        self.steps += 1;
+        self.total_s += total_s;
+        self.rapier_s += s(&c.step_time);
+        self.user_changes_s += s(&c.stages.user_changes);
+        self.broad_phase_s += s(&c.cd.broad_phase_time) + s(&c.cd.final_broad_phase_time);
+        self.narrow_phase_s += s(&c.cd.narrow_phase_time);
+        self.islands_s += s(&c.stages.island_construction_time);
+        self.assembly_s += s(&c.solver.velocity_assembly_time);
+        self.resolution_s += s(&c.solver.velocity_resolution_time);
+        self.ccd_s += s(&c.stages.ccd_time);
+    }
+}
+
 struct Servo {
     joint: usize,
     handle: MultibodyJointHandle,
@@ -125,6 +169,8 @@ pub struct Twin {
     pub grasp_force_n: f64,
     gripper_open: f64,
     gripper_closed: f64,
+    #[cfg(feature = "physics-profile")]
+    stage_times: StageTimes,
 }
 
 fn v3(v: nalgebra::Vector3<f64>) -> Vec3 {
@@ -160,12 +206,18 @@ impl Twin {
         // centimetres (a 4 cm cube, 1 cm fingers): without this, 2 cm speculative contacts and
         // 5 mm allowed penetration make fingers push an object they do not touch.
         world.integration_parameters.length_unit = LENGTH_UNIT as f32;
-        // Substeps per 1 ms step (rapier's "solver iterations"): at 1 kHz, 2 keep the grasp and
-        // the servos stable at half the multibody work of rapier's default 4.
+        // Substeps per 1 ms step (rapier's "solver iterations") and velocity iterations per
+        // substep. Measured (`teletwin bench physics`): the multibody's mass matrix and
+        // constraint Jacobians are rebuilt every substep and cost most of a step, while each
+        // velocity iteration costs little; one substep of 6 iterations holds a carried cube
+        // better (creep 0.16 mm/s) than rapier's default 4 × 1 or the former 2 × 2, in less time.
         world.integration_parameters.num_solver_iterations = scene.physics.substeps;
-        // Velocity iterations per substep: 2 rather than 1 cut the creep of a held object 6-fold
-        // (5.5 mm → 0.8 mm over a 2 s hold) for about 10 % more time.
         world.integration_parameters.num_internal_pgs_iterations = scene.physics.pgs_iterations;
+        // Contact recycling keeps a pair's contact points while the two shapes moved less than
+        // a recycle distance relative to each other: for a held cube that is always, and the
+        // stale points let it creep (1.7 mm/s in the swing test, 0.47 mm/s without recycling,
+        // other settings equal).
+        world.integration_parameters.contact_recycling = scene.physics.contact_recycling;
 
         // Table: a fixed box whose top face is at top_z.
         let t = &scene.table;
@@ -513,6 +565,8 @@ impl Twin {
             grasp_force_n: 1.0,
             gripper_open: arm.gripper_open_m,
             gripper_closed: arm.gripper_closed_m,
+            #[cfg(feature = "physics-profile")]
+            stage_times: StageTimes::default(),
         };
         Ok(twin)
     }
@@ -563,6 +617,8 @@ impl Twin {
 
     /// Advance the simulation by one 1 ms step.
     pub fn step(&mut self) {
+        #[cfg(feature = "physics-profile")]
+        let started = std::time::Instant::now();
         if self.servos_dirty {
             self.apply_servos();
             self.servos_dirty = false;
@@ -596,6 +652,24 @@ impl Twin {
         if g != self.grasp {
             self.grasp = g;
             self.grasp_events.push((self.time, g));
+        }
+        #[cfg(feature = "physics-profile")]
+        self.stage_times.add(
+            &self.world.physics_pipeline.counters,
+            started.elapsed().as_secs_f64(),
+        );
+    }
+
+    /// Where the steps' time went since the last call (and resets the sums): `None` unless
+    /// built with the `physics-profile` feature.
+    pub fn take_stage_times(&mut self) -> Option<StageTimes> {
+        #[cfg(feature = "physics-profile")]
+        {
+            Some(std::mem::take(&mut self.stage_times))
+        }
+        #[cfg(not(feature = "physics-profile"))]
+        {
+            None
         }
     }
 

@@ -181,32 +181,58 @@ pub struct Background {
     pub source: String,
 }
 
-/// Settings of the physics engine.
+/// Settings of the physics engine. The defaults were chosen by measurement
+/// (`teletwin bench physics`, README "The physics twin"): one substep of 6 velocity iterations
+/// per 1 ms step, and no contact recycling.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Physics {
-    /// Solver substeps per 1 ms step (default: 2).
-    #[serde(default = "default_two")]
+    /// Solver substeps per 1 ms step (default: 1).
+    #[serde(default = "default_substeps")]
     pub substeps: usize,
-    /// Velocity (PGS) iterations per substep (default: 2).
-    #[serde(default = "default_two")]
+    /// Velocity (PGS) iterations per substep (default: 6).
+    #[serde(default = "default_pgs_iterations")]
     pub pgs_iterations: usize,
+    /// Whether rapier may keep a contact pair's points while the two shapes moved less than its
+    /// recycle distance relative to each other (default: false). A held object barely moves
+    /// in the fingers, so with recycling its contact points go stale and it creeps.
+    #[serde(default)]
+    pub contact_recycling: bool,
     /// What to do with a URDF inertia off the triangle inequality: `strict` refuses it (default),
     /// `balance` sets its principal moments to their mean, noted.
     #[serde(default)]
     pub inertia: super::urdf::InertiaRepair,
 }
 
-fn default_two() -> usize {
-    2
+fn default_substeps() -> usize {
+    1
+}
+
+fn default_pgs_iterations() -> usize {
+    6
 }
 
 impl Default for Physics {
     fn default() -> Self {
         Physics {
+            substeps: default_substeps(),
+            pgs_iterations: default_pgs_iterations(),
+            contact_recycling: false,
+            inertia: super::urdf::InertiaRepair::Strict,
+        }
+    }
+}
+
+impl Physics {
+    /// The solver settings used before they were chosen by measurement (2 substeps of 2
+    /// velocity iterations, contact recycling on): kept so that the benchmark can measure both
+    /// side by side.
+    pub fn previous() -> Self {
+        Physics {
             substeps: 2,
             pgs_iterations: 2,
-            inertia: super::urdf::InertiaRepair::Strict,
+            contact_recycling: true,
+            ..Physics::default()
         }
     }
 }

@@ -172,6 +172,70 @@ pub fn run(twin: &mut Twin, scene: &Scene, script: &Script, settle_s: f64) -> Re
     }
 }
 
+/// What [`carry_swing`] measured: how the object moved in the fingers while carried.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Swing {
+    /// Seconds swung.
+    pub seconds: f64,
+    /// How far the object's centre moved in the wrist's frame, metres.
+    pub creep_m: f64,
+    /// How far the object turned in the wrist's frame, radians.
+    pub turned_rad: f64,
+    /// Sim time (since the swing began) at which the object fell below 5 cm, if it did.
+    pub dropped_at_s: Option<f64>,
+    /// Whether it was grasped at the end.
+    pub grasped_at_end: bool,
+}
+
+impl Swing {
+    /// Mean creep speed, m/s.
+    pub fn creep_m_per_s(&self) -> f64 {
+        self.creep_m / self.seconds
+    }
+}
+
+/// The carry test of the grasp: grasp and lift with `script` until `lift_s`, then swing the
+/// base ±0.5 rad at 0.5 Hz and the shoulder ±0.15 rad at 0.3 Hz about the lift pose (amplitudes
+/// ramped in over the first second) for `seconds`, and measure how the object moved relative to
+/// the link `wrist`.
+pub fn carry_swing(
+    twin: &mut Twin,
+    script: &Script,
+    home: &[f64; 3],
+    lift_s: f64,
+    wrist: usize,
+    seconds: f64,
+) -> Swing {
+    use std::f64::consts::TAU;
+    script.drive(twin, home, lift_s);
+    let (lift, _) = script.at(lift_s, home);
+    let in_wrist = |t: &Twin| t.link_pose(wrist).inverse() * t.object_pose();
+    let p0 = in_wrist(twin);
+    let t0 = twin.time();
+    let mut dropped_at_s = None;
+    while twin.time() < t0 + seconds {
+        let u = twin.time() - t0;
+        let w = u.min(1.0);
+        twin.set_arm_targets(&[
+            lift[0] + w * 0.5 * (TAU * 0.5 * u).sin(),
+            lift[1] + w * 0.15 * (TAU * 0.3 * u).sin(),
+            lift[2],
+        ]);
+        twin.step();
+        if dropped_at_s.is_none() && twin.object_pose().translation.z < 0.05 {
+            dropped_at_s = Some(twin.time() - t0);
+        }
+    }
+    let p1 = in_wrist(twin);
+    Swing {
+        seconds,
+        creep_m: (p1.translation.vector - p0.translation.vector).norm(),
+        turned_rad: (p0.inverse() * p1).rotation.angle(),
+        dropped_at_s,
+        grasped_at_end: twin.grasped(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
