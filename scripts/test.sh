@@ -6,6 +6,7 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 # The Rerun SDK for Python that reads the .rrd files back (tests/telemetry.rs).
 bash scripts/setup_rerun_sdk.sh
+bash scripts/setup_pybullet_data.sh
 cargo fmt --check
 cargo clippy --all-targets --quiet -- -D warnings
 cargo test --quiet --benches

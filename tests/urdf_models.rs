@@ -203,6 +203,23 @@ fn malformed_urdfs_name_the_link_or_joint() {
         "{two}<joint name=\"j1\" type=\"revolute\"><parent link=\"a\"/><child link=\"b\"/><axis xyz=\"0 0 0\"/><limit lower=\"0\" upper=\"1\" effort=\"1\" velocity=\"1\"/></joint>"
     ));
     assert_eq!(e.to_string(), "joint `j1`: axis [0.0, 0.0, 0.0] is zero");
+    // A fixed joint has no axis to check (pybullet_data's Panda gives its flange a zero one).
+    let m = Model::parse_str(&urdf(&format!(
+        "{two}<joint name=\"j1\" type=\"fixed\"><parent link=\"a\"/><child link=\"b\"/><axis xyz=\"0 0 0\"/></joint>"
+    )))
+    .unwrap();
+    assert_eq!(m.joints[0].kind, teletwin::sim::urdf::JointKind::Fixed);
+    // A lower limit above the upper one means no limit (Bullet's rule), noted.
+    let m = Model::parse_str(&urdf(&format!(
+        "{two}<joint name=\"j1\" type=\"prismatic\"><parent link=\"a\"/><child link=\"b\"/><axis xyz=\"1 0 0\"/><limit lower=\"1\" upper=\"-1\" effort=\"1\" velocity=\"1\"/></joint>"
+    )))
+    .unwrap();
+    assert_eq!(m.joints[0].limits, (f64::NEG_INFINITY, f64::INFINITY));
+    assert!(
+        m.notes.iter().any(|n| n.contains("taken as no limit")),
+        "{:?}",
+        m.notes
+    );
     let e = err(&format!("{two}{}", joint("j1", "screw", "a", "b")));
     assert_eq!(
         e.to_string(),
@@ -372,6 +389,47 @@ fn massless_links_are_frames_and_bad_inertias_can_be_balanced_with_a_note() {
         "{:?}",
         m.notes
     );
+    // From the geometry: a 1 kg link whose inertia is all zeros, with a 0.1 × 0.2 × 0.3 m box
+    // centred 5 cm along x from its centre of mass, takes the box's inertia about that centre
+    // (m/12 (b² + c²) and so on, plus m d² about the axes across the offset).
+    let zero = format!(
+        "{}<link name=\"b\"><inertial><mass value=\"1\"/><inertia ixx=\"0\" ixy=\"0\" ixz=\"0\" iyy=\"0\" iyz=\"0\" izz=\"0\"/></inertial><collision><origin xyz=\"0.05 0 0\"/><geometry><box size=\"0.1 0.2 0.3\"/></geometry></collision></link>{}",
+        link("a"),
+        joint("j1", "revolute", "a", "b")
+    );
+    std::fs::write(&p, urdf(&zero)).unwrap();
+    assert!(
+        Model::load(&p, &balanced).is_err(),
+        "zeros have no mean to balance to"
+    );
+    let from_geometry = LoadOptions {
+        inertia: InertiaRepair::FromGeometry,
+        ..Default::default()
+    };
+    let m = Model::load(&p, &from_geometry).unwrap();
+    let i = m.links[1].inertia;
+    let want = [
+        (0.04 + 0.09) / 12.0,
+        (0.01 + 0.09) / 12.0 + 0.0025,
+        (0.01 + 0.04) / 12.0 + 0.0025,
+    ];
+    for k in 0..3 {
+        assert!((i[(k, k)] - want[k]).abs() < 1e-6, "{i} against {want:?}");
+    }
+    assert!(i[(0, 1)].abs() < 1e-9 && i[(1, 2)].abs() < 1e-9, "{i}");
+    assert!(
+        m.notes.iter().any(|n| n.contains("collision shapes")),
+        "{:?}",
+        m.notes
+    );
+    // Without collision shapes there is nothing to take it from: still the error.
+    let bare = zero.replace(
+        "<collision><origin xyz=\"0.05 0 0\"/><geometry><box size=\"0.1 0.2 0.3\"/></geometry></collision>",
+        "",
+    );
+    std::fs::write(&p, urdf(&bare)).unwrap();
+    let e = Model::load(&p, &from_geometry).unwrap_err().to_string();
+    assert!(e.contains("from-geometry"), "{e}");
     // The scene key does the same.
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(root.join("scenes/pick_place.toml")).unwrap();

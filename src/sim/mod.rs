@@ -10,6 +10,7 @@
 //! - [`script`]: waypoint scripts (`teletwin sim`); [`ik`]: position IK on a model.
 
 pub mod ik;
+pub mod inertia;
 pub mod mesh;
 pub mod physics;
 pub mod scene;

@@ -173,11 +173,11 @@ pub struct Twin {
     stage_times: StageTimes,
 }
 
-fn v3(v: nalgebra::Vector3<f64>) -> Vec3 {
+pub(crate) fn v3(v: nalgebra::Vector3<f64>) -> Vec3 {
     Vec3::new(v.x as f32, v.y as f32, v.z as f32)
 }
 
-fn to_pose(iso: &Isometry3<f64>) -> Pose {
+pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
     let q = iso.rotation.quaternion();
     Pose::from_parts(
         v3(iso.translation.vector),
@@ -344,45 +344,20 @@ impl Twin {
         for (li, link) in model.links.iter().enumerate() {
             let body = bodies[carrier[li]];
             for c in &link.collisions {
-                let turn_z_to_y = Isometry3::from_parts(
-                    Translation3::identity(),
-                    UnitQuaternion::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.0),
-                );
-                let (builder, local) = match &c.shape {
-                    Shape::Box(s) => (
-                        ColliderBuilder::cuboid(
-                            s[0] as f32 / 2.0,
-                            s[1] as f32 / 2.0,
-                            s[2] as f32 / 2.0,
-                        ),
-                        c.pose,
-                    ),
-                    Shape::Cylinder { radius, length } => (
-                        ColliderBuilder::cylinder(*length as f32 / 2.0, *radius as f32),
-                        c.pose * turn_z_to_y,
-                    ),
-                    Shape::Capsule { radius, length } => (
-                        ColliderBuilder::capsule_z(*length as f32 / 2.0, *radius as f32),
-                        c.pose,
-                    ),
-                    Shape::Sphere(r) => (ColliderBuilder::ball(*r as f32), c.pose),
-                    Shape::Mesh { path, scale } => {
-                        let err = |message: String| PhysicsError::MeshCollision {
-                            link: link.name.clone(),
-                            message,
-                        };
-                        let v =
-                            super::mesh::vertices(path, *scale).map_err(|e| err(e.to_string()))?;
-                        let pts: Vec<Vec3> = v
-                            .iter()
-                            .map(|p| Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32))
-                            .collect();
-                        let hull = ColliderBuilder::convex_hull(&pts).ok_or_else(|| {
-                            err(format!("{}: the vertices span no volume", path.display()))
-                        })?;
-                        (hull, c.pose)
+                let (shape, local) = super::inertia::rapier_shape(c).ok_or_else(|| {
+                    let message = match &c.shape {
+                        Shape::Mesh { path, scale } => match super::mesh::vertices(path, *scale) {
+                            Err(e) => e.to_string(),
+                            Ok(_) => format!("{}: the vertices span no volume", path.display()),
+                        },
+                        _ => "the shape has no volume".to_string(),
+                    };
+                    PhysicsError::MeshCollision {
+                        link: link.name.clone(),
+                        message,
                     }
-                };
+                })?;
+                let builder = ColliderBuilder::new(shape);
                 let is_finger = finger_links.contains(&li);
                 let friction = if is_finger { arm.finger_friction } else { 0.5 };
                 let h = world.insert_collider(
@@ -423,7 +398,10 @@ impl Twin {
                 .local_frame1(to_pose(&(offset[j.parent] * j.origin * axis_frame)))
                 .local_frame2(to_pose(&axis_frame))
                 .contacts_enabled(false);
-            if matches!(j.kind, JointKind::Revolute | JointKind::Prismatic) {
+            if matches!(j.kind, JointKind::Revolute | JointKind::Prismatic)
+                && j.limits.0.is_finite()
+                && j.limits.1.is_finite()
+            {
                 b = b.limits(axis, [j.limits.0 as f32, j.limits.1 as f32]);
             }
             let h = world

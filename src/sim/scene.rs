@@ -198,8 +198,9 @@ pub struct Physics {
     /// in the fingers, so with recycling its contact points go stale and it creeps.
     #[serde(default)]
     pub contact_recycling: bool,
-    /// What to do with a URDF inertia off the triangle inequality: `strict` refuses it (default),
-    /// `balance` sets its principal moments to their mean, noted.
+    /// What to do with a URDF inertia off the triangle inequality or not positive definite:
+    /// `strict` refuses it (default), `balance` sets its principal moments to their mean,
+    /// `from-geometry` takes the inertia of the link's collision shapes; each change noted.
     #[serde(default)]
     pub inertia: super::urdf::InertiaRepair,
 }

@@ -86,7 +86,7 @@ pub enum UrdfError {
         mass: f64,
     },
     /// A link's inertia is not physical.
-    #[error("link `{link}`: inertia is not positive definite or violates the triangle inequality (principal moments {moments:?}); a scene's `[physics] inertia = \"balance\"` sets such moments to their mean")]
+    #[error("link `{link}`: inertia is not positive definite or violates the triangle inequality (principal moments {moments:?}); a scene's `[physics] inertia = \"balance\"` sets such moments to their mean, `inertia = \"from-geometry\"` takes the inertia of the link's collision shapes")]
     BadInertia {
         /// The link.
         link: String,
@@ -141,6 +141,11 @@ pub enum InertiaRepair {
     /// Replace its principal moments by their mean where they violate the triangle inequality
     /// (or are not positive), as MuJoCo's `balanceinertia` does; each change is noted.
     Balance,
+    /// Replace such an inertia by that of the link's collision shapes at uniform density, with
+    /// the file's mass and centre of mass ([`super::inertia`]; MuJoCo's `inertiafromgeom` does
+    /// the like); each change is noted. A link without collision shapes stays an error.
+    #[serde(rename = "from-geometry")]
+    FromGeometry,
 }
 
 /// How a URDF is read: where `package://` meshes are looked for, and what to repair.
@@ -446,6 +451,7 @@ fn check_inertia(
     mass: f64,
     i: &urdf_rs::Inertia,
     repair: InertiaRepair,
+    from_geometry: impl FnOnce() -> Option<Matrix3<f64>>,
     notes: &mut Vec<String>,
 ) -> Result<Matrix3<f64>, UrdfError> {
     let m = Matrix3::new(
@@ -477,6 +483,16 @@ fn check_inertia(
                 "link `{link}`: principal moments {moments:?} violate the triangle inequality: set to their mean {mean:.6} (inertia = \"balance\")"
             ));
             return Ok(Matrix3::identity() * mean);
+        }
+        if repair == InertiaRepair::FromGeometry {
+            if let Some(g) = from_geometry() {
+                let mut ge: Vec<f64> = g.symmetric_eigen().eigenvalues.iter().copied().collect();
+                ge.sort_by(|a, b| a.total_cmp(b));
+                notes.push(format!(
+                    "link `{link}`: principal moments {moments:?} are not physical: set to its collision shapes' at uniform density, {ge:.6?} (inertia = \"from-geometry\")"
+                ));
+                return Ok(g);
+            }
         }
         return Err(UrdfError::BadInertia {
             link: link.to_string(),
@@ -528,8 +544,6 @@ impl Model {
         let mut notes = Vec::new();
         for l in &robot.links {
             let mass = l.inertial.mass.value;
-            let inertia =
-                check_inertia(&l.name, mass, &l.inertial.inertia, opts.inertia, &mut notes)?;
             let mut visuals = Vec::new();
             for v in &l.visual {
                 visuals.push(Placed {
@@ -558,12 +572,21 @@ impl Model {
                     rgba: None,
                 });
             }
+            let inertial_pose = pose(&l.inertial.origin);
+            let inertia = check_inertia(
+                &l.name,
+                mass,
+                &l.inertial.inertia,
+                opts.inertia,
+                || super::inertia::from_geometry(&collisions, mass, &inertial_pose),
+                &mut notes,
+            )?;
             link_index.insert(l.name.as_str(), links.len());
             links.push(Link {
                 name: l.name.clone(),
                 mass,
                 inertia,
-                inertial_pose: pose(&l.inertial.origin),
+                inertial_pose,
                 visuals,
                 collisions,
             });
@@ -610,19 +633,36 @@ impl Model {
                 }
             };
             let a = Vector3::from(j.axis.xyz.0);
-            let axis = Unit::try_new(a, 1e-12).ok_or_else(|| UrdfError::BadJoint {
-                joint: j.name.clone(),
-                message: format!("axis {:?} is zero", j.axis.xyz.0),
-            })?;
-            let limits = match kind {
+            // A fixed joint has no axis (the URDF spec ignores it; pybullet_data's Panda gives
+            // its flange joint a zero one).
+            let axis = match Unit::try_new(a, 1e-12) {
+                Some(axis) => axis,
+                None if kind == JointKind::Fixed => Vector3::x_axis(),
+                None => {
+                    return Err(UrdfError::BadJoint {
+                        joint: j.name.clone(),
+                        message: format!("axis {:?} is zero", j.axis.xyz.0),
+                    })
+                }
+            };
+            let mut limits = match kind {
                 JointKind::Revolute | JointKind::Prismatic => (j.limit.lower, j.limit.upper),
                 _ => (f64::NEG_INFINITY, f64::INFINITY),
             };
-            if limits.0.is_nan() || limits.1.is_nan() || limits.0 > limits.1 {
+            if limits.0.is_nan() || limits.1.is_nan() {
                 return Err(UrdfError::BadJoint {
                     joint: j.name.clone(),
-                    message: format!("lower limit {} is above upper limit {}", limits.0, limits.1),
+                    message: format!("limit {} to {} is not a number", limits.0, limits.1),
                 });
+            }
+            if limits.0 > limits.1 {
+                // Bullet's rule, which pybullet's URDFs rely on: a lower limit above the upper
+                // one means the joint is not limited.
+                notes.push(format!(
+                    "joint `{}`: lower limit {} is above upper limit {}: taken as no limit (as Bullet does)",
+                    j.name, limits.0, limits.1
+                ));
+                limits = (f64::NEG_INFINITY, f64::INFINITY);
             }
             let mimic = match &j.mimic {
                 None => None,

@@ -1,0 +1,83 @@
+//! A link's rotational inertia from its collision geometry, for `[physics] inertia =
+//! "from-geometry"` (MuJoCo's `inertiafromgeom` does the like): every collision shape of the link
+//! (boxes, cylinders, spheres, capsules, and meshes as their convex hulls, as the twin collides
+//! them) at uniform density, scaled to the mass the URDF gives, about the centre of mass and in
+//! the inertial frame the URDF gives. The mass and the centre of mass stay the file's; only the
+//! inertia tensor comes from the shapes. The shapes' mass properties are parry's (f32).
+
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+use rapier3d::dynamics::MassProperties;
+use rapier3d::geometry::SharedShape;
+use rapier3d::glamx::Vec3;
+
+use super::physics::to_pose;
+use super::urdf::{Placed, Shape};
+
+/// The shape of one URDF collision and its pose in the link's frame, as rapier takes it (URDF
+/// cylinders lie along z, rapier's along y); `None` for a mesh whose vertices cannot be read
+/// or span no volume.
+pub(crate) fn rapier_shape(c: &Placed) -> Option<(SharedShape, Isometry3<f64>)> {
+    let turn_z_to_y = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.0),
+    );
+    Some(match &c.shape {
+        Shape::Box(s) => (
+            SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0),
+            c.pose,
+        ),
+        Shape::Cylinder { radius, length } => (
+            SharedShape::cylinder(*length as f32 / 2.0, *radius as f32),
+            c.pose * turn_z_to_y,
+        ),
+        Shape::Capsule { radius, length } => (
+            SharedShape::capsule_z(*length as f32 / 2.0, *radius as f32),
+            c.pose,
+        ),
+        Shape::Sphere(r) => (SharedShape::ball(*r as f32), c.pose),
+        Shape::Mesh { path, scale } => {
+            let v = super::mesh::vertices(path, *scale).ok()?;
+            let pts: Vec<Vec3> = v
+                .iter()
+                .map(|p| Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32))
+                .collect();
+            (SharedShape::convex_hull(&pts)?, c.pose)
+        }
+    })
+}
+
+/// The inertia (kg·m², in the frame `inertial`, about its origin) of the shapes `collisions` at
+/// uniform density with total mass `mass`; `None` when they have no volume.
+pub(crate) fn from_geometry(
+    collisions: &[Placed],
+    mass: f64,
+    inertial: &Isometry3<f64>,
+) -> Option<Matrix3<f64>> {
+    let mut total: Option<MassProperties> = None;
+    for c in collisions {
+        let (shape, pose) = rapier_shape(c)?;
+        let mp = shape.mass_properties(1.0).transform_by(&to_pose(&pose));
+        total = Some(match total {
+            Some(t) => t + mp,
+            None => mp,
+        });
+    }
+    let t = total?;
+    let volume = t.mass() as f64;
+    if !(volume.is_finite() && volume > 0.0) {
+        return None;
+    }
+    let m = t.reconstruct_inertia_matrix();
+    let cols = [m.x_axis, m.y_axis, m.z_axis];
+    let i_com = Matrix3::from_fn(|r, c| cols[c][r] as f64) * (mass / volume);
+    // About the URDF's centre of mass (parallel axes), then in its inertial frame.
+    let com = Vector3::new(
+        t.local_com.x as f64,
+        t.local_com.y as f64,
+        t.local_com.z as f64,
+    );
+    let d = com - inertial.translation.vector;
+    let i_p = i_com + (Matrix3::identity() * d.dot(&d) - d * d.transpose()) * mass;
+    let r = inertial.rotation.to_rotation_matrix();
+    Some(r.matrix().transpose() * i_p * r.matrix())
+}

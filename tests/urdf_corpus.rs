@@ -1,0 +1,150 @@
+//! Every URDF that pybullet ships (`pybullet_data`, 1 095 files; `scripts/setup_pybullet_data.sh`
+//! unpacks the pybullet 3.2.7 wheel's copy into `target/pybullet_data`, and scripts/test.sh runs
+//! it): each loads, or fails with one of the loader's errors, which names the link, joint or file
+//! at fault. None panics. The tally, strict and with the inertia repair, is printed
+//! (`cargo test --release --test urdf_corpus -- --nocapture`).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use teletwin::sim::urdf::{InertiaRepair, LoadOptions, Model, UrdfError};
+
+fn corpus() -> PathBuf {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/pybullet_data");
+    assert!(
+        dir.join(".pybullet-3.2.7").exists(),
+        "pybullet_data is not unpacked: run `bash scripts/setup_pybullet_data.sh` (scripts/test.sh does)"
+    );
+    dir
+}
+
+fn urdfs(dir: &Path, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut entries: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
+    entries.sort();
+    for p in entries {
+        if p.is_dir() {
+            urdfs(&p, out);
+        } else if p
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("urdf"))
+        {
+            out.push(p);
+        }
+    }
+}
+
+/// The kind of an error, and whether its message names what is at fault.
+fn kind(e: &UrdfError) -> (&'static str, bool) {
+    let msg = e.to_string();
+    match e {
+        UrdfError::Io { .. } => ("file unreadable", true),
+        UrdfError::Parse { origin, .. } => (
+            "not a valid URDF (parser)",
+            msg.starts_with(origin.as_str()),
+        ),
+        UrdfError::MissingLink { joint, .. } => {
+            ("joint names a missing link", msg.contains(joint.as_str()))
+        }
+        UrdfError::TwoParents { link, .. } => {
+            ("link with two parents", msg.contains(link.as_str()))
+        }
+        UrdfError::Cycle { joint } => ("cycle", msg.contains(joint.as_str())),
+        UrdfError::Roots(_) => ("not one root link", true),
+        UrdfError::BadMass { link, .. } => ("unusable mass", msg.contains(link.as_str())),
+        UrdfError::BadInertia { link, .. } => ("inertia not physical", msg.contains(link.as_str())),
+        UrdfError::UnsupportedJoint { joint, .. } => {
+            ("joint type not supported", msg.contains(joint.as_str()))
+        }
+        UrdfError::BadJoint { joint, .. } => {
+            ("bad joint axis or limits", msg.contains(joint.as_str()))
+        }
+        UrdfError::MissingMesh { link, mesh, .. } => (
+            "mesh not found",
+            msg.contains(link.as_str()) && msg.contains(mesh.as_str()),
+        ),
+        _ => ("other", !msg.is_empty()),
+    }
+}
+
+/// Load every file with `inertia`; returns (loaded, tally of failures by kind), asserting that
+/// none panics and every error names what is at fault.
+fn sweep(files: &[PathBuf], inertia: InertiaRepair) -> (usize, BTreeMap<&'static str, usize>) {
+    let opts = LoadOptions {
+        inertia,
+        ..LoadOptions::default()
+    };
+    let mut loaded = 0;
+    let mut tally = BTreeMap::new();
+    for f in files {
+        let r = std::panic::catch_unwind(|| Model::load(f, &opts));
+        match r {
+            Err(_) => panic!("{}: the loader panicked", f.display()),
+            Ok(Ok(_)) => loaded += 1,
+            Ok(Err(e)) => {
+                let (k, names) = kind(&e);
+                assert!(
+                    names,
+                    "{}: `{e}` does not name what is at fault",
+                    f.display()
+                );
+                *tally.entry(k).or_insert(0) += 1;
+            }
+        }
+    }
+    (loaded, tally)
+}
+
+#[test]
+fn every_pybullet_data_urdf_loads_or_says_why() {
+    let dir = corpus();
+    let mut files = Vec::new();
+    urdfs(&dir, &mut files);
+    assert_eq!(files.len(), 1095, "pybullet 3.2.7 ships 1 095 URDFs");
+    let random = |f: &PathBuf| f.components().any(|c| c.as_os_str() == "random_urdfs");
+    let (outside, inside): (Vec<PathBuf>, Vec<PathBuf>) =
+        files.iter().cloned().partition(|f| !random(f));
+    for (name, set) in [
+        ("outside random_urdfs/", &outside),
+        ("random_urdfs/", &inside),
+    ] {
+        for inertia in [
+            InertiaRepair::Strict,
+            InertiaRepair::Balance,
+            InertiaRepair::FromGeometry,
+        ] {
+            let (loaded, tally) = sweep(set, inertia);
+            println!(
+                "{name} ({} files), inertia {inertia:?}: {loaded} load; {tally:?}",
+                set.len()
+            );
+        }
+    }
+    // The Panda and the iiwa load as they are; the xArm6's link2 is off the triangle inequality
+    // by 1 %: an error that names the fix, and it loads with `inertia = "balance"`.
+    for arm in ["franka_panda/panda.urdf", "kuka_iiwa/model.urdf"] {
+        let m = Model::load(&dir.join(arm), &LoadOptions::default());
+        assert!(
+            m.is_ok(),
+            "{arm}: {}",
+            m.err().map(|e| e.to_string()).unwrap_or_default()
+        );
+    }
+    let xarm = dir.join("xarm/xarm6_robot.urdf");
+    let e = Model::load(&xarm, &LoadOptions::default())
+        .err()
+        .map(|e| e.to_string());
+    assert!(
+        e.as_deref()
+            .is_some_and(|e| e.contains("link `link2`") && e.contains("\"balance\"")),
+        "{e:?}"
+    );
+    let balanced = LoadOptions {
+        inertia: InertiaRepair::Balance,
+        ..LoadOptions::default()
+    };
+    let m = Model::load(&xarm, &balanced);
+    assert!(m.is_ok(), "{:?}", m.err().map(|e| e.to_string()));
+}
