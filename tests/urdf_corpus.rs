@@ -148,3 +148,104 @@ fn every_pybullet_data_urdf_loads_or_says_why() {
     let m = Model::load(&xarm, &balanced);
     assert!(m.is_ok(), "{:?}", m.err().map(|e| e.to_string()));
 }
+
+/// Every link's pose in the root's frame from yourdfpy (an independent URDF parser, in the
+/// virtual environment `scripts/setup_pybullet_data.sh` makes) at the joint values `cfg`.
+fn yourdfpy_poses(urdf: &Path, cfg: &serde_json::Value) -> serde_json::Value {
+    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/urdf-venv/bin/python");
+    assert!(
+        python.exists(),
+        "yourdfpy is not installed: run `bash scripts/setup_pybullet_data.sh` (scripts/test.sh does)"
+    );
+    let script = r#"
+import json, sys
+import yourdfpy
+path, cfgs = sys.argv[1], json.load(sys.stdin)
+r = yourdfpy.URDF.load(path, build_scene_graph=True, load_meshes=False, load_collision_meshes=False)
+out = []
+for cfg in cfgs:
+    r.update_cfg(cfg)
+    out.append({l: r.get_transform(l, r.base_link).tolist() for l in r.link_map})
+print(json.dumps(out))
+"#;
+    let mut child = std::process::Command::new(python)
+        .args(["-c", script])
+        .arg(urdf)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write;
+        let mut stdin = child.stdin.take().unwrap();
+        stdin.write_all(cfg.to_string().as_bytes()).unwrap();
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "yourdfpy failed on {}",
+        urdf.display()
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn the_three_arms_forward_kinematics_agree_with_yourdfpy() {
+    use teletwin::sim::urdf::JointKind;
+    let dir = corpus();
+    let balanced = LoadOptions {
+        inertia: InertiaRepair::Balance,
+        ..LoadOptions::default()
+    };
+    for arm in [
+        "franka_panda/panda.urdf",
+        "kuka_iiwa/model.urdf",
+        "xarm/xarm6_robot.urdf",
+    ] {
+        let path = dir.join(arm);
+        let model = Model::load(&path, &balanced).unwrap();
+        // 20 random configurations within the limits (±π for unlimited joints), seeded.
+        let mut rng = teletwin::rng::SplitMix::new(7);
+        let mut qs = Vec::new();
+        let mut cfgs = Vec::new();
+        for _ in 0..20 {
+            let mut q = vec![0.0; model.joints.len()];
+            let mut cfg = serde_json::Map::new();
+            for (i, j) in model.joints.iter().enumerate() {
+                if j.kind == JointKind::Fixed || j.mimic.is_some() {
+                    continue;
+                }
+                let (lo, hi) = if j.limits.0.is_finite() && j.limits.1.is_finite() {
+                    j.limits
+                } else {
+                    (-std::f64::consts::PI, std::f64::consts::PI)
+                };
+                q[i] = lo + (hi - lo) * rng.uniform();
+                cfg.insert(j.name.clone(), q[i].into());
+            }
+            qs.push(q);
+            cfgs.push(serde_json::Value::Object(cfg));
+        }
+        let theirs = yourdfpy_poses(&path, &serde_json::Value::Array(cfgs));
+        let mut worst: f64 = 0.0;
+        for (q, t) in qs.iter().zip(theirs.as_array().unwrap()) {
+            let ours = model.link_poses(q);
+            let root = ours[model.root].inverse();
+            for (li, l) in model.links.iter().enumerate() {
+                let m = (root * ours[li]).to_homogeneous();
+                let want = &t[l.name.as_str()];
+                for r in 0..4 {
+                    for c in 0..4 {
+                        let w = want[r][c].as_f64().unwrap();
+                        worst = worst.max((m[(r, c)] - w).abs());
+                    }
+                }
+            }
+        }
+        println!(
+            "{arm}: {} links, 20 configurations, largest difference {worst:.1e}",
+            model.links.len()
+        );
+        assert!(worst < 1e-9, "{arm}: forward kinematics differ by {worst}");
+    }
+}
