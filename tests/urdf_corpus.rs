@@ -18,7 +18,7 @@ fn corpus() -> PathBuf {
     dir
 }
 
-fn urdfs(dir: &Path, out: &mut Vec<PathBuf>) {
+fn files_with(dir: &Path, ext: &str, out: &mut Vec<PathBuf>) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
     };
@@ -26,11 +26,8 @@ fn urdfs(dir: &Path, out: &mut Vec<PathBuf>) {
     entries.sort();
     for p in entries {
         if p.is_dir() {
-            urdfs(&p, out);
-        } else if p
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("urdf"))
-        {
+            files_with(&p, ext, out);
+        } else if p.extension().is_some_and(|e| e.eq_ignore_ascii_case(ext)) {
             out.push(p);
         }
     }
@@ -101,7 +98,7 @@ fn sweep(files: &[PathBuf], inertia: InertiaRepair) -> (usize, BTreeMap<&'static
 fn every_pybullet_data_urdf_loads_or_says_why() {
     let dir = corpus();
     let mut files = Vec::new();
-    urdfs(&dir, &mut files);
+    files_with(&dir, "urdf", &mut files);
     assert_eq!(files.len(), 1095, "pybullet 3.2.7 ships 1 095 URDFs");
     let random = |f: &PathBuf| f.components().any(|c| c.as_os_str() == "random_urdfs");
     let (outside, inside): (Vec<PathBuf>, Vec<PathBuf>) =
@@ -248,4 +245,23 @@ fn the_three_arms_forward_kinematics_agree_with_yourdfpy() {
         );
         assert!(worst < 1e-9, "{arm}: forward kinematics differ by {worst}");
     }
+}
+
+/// The COLLADA meshes pybullet ships (the racecar's visuals and others) read to solids.
+#[test]
+fn every_pybullet_data_collada_mesh_reads() {
+    let dir = corpus();
+    let mut files = Vec::new();
+    files_with(&dir, "dae", &mut files);
+    assert!(files.len() >= 10, "{} .dae files", files.len());
+    for f in &files {
+        let v = teletwin::sim::mesh::vertices(f, [1.0; 3]);
+        assert!(
+            v.is_ok(),
+            "{}: {}",
+            f.display(),
+            v.err().map(|e| e.to_string()).unwrap_or_default()
+        );
+    }
+    println!("{} COLLADA meshes read", files.len());
 }

@@ -1,5 +1,7 @@
-//! Triangle-mesh files for collision geometry: STL (binary and ASCII, read by `stl_io`) and
-//! Wavefront OBJ (read by `tobj`).
+//! Triangle-mesh files for collision and visual geometry: STL (binary and ASCII, read by
+//! `stl_io`), Wavefront OBJ (read by `tobj`) and COLLADA (`.dae`, the visuals of most ROS
+//! description packages; read by `mesh-loader`, with the document's unit and node transforms
+//! applied).
 //!
 //! The physics twin gives a link with a mesh `<collision>` the convex hull of the mesh's
 //! vertices (the usual treatment of robot link meshes: a dynamic body's collider must be convex to
@@ -37,8 +39,8 @@ fn format_err(path: &Path, message: impl Into<String>) -> MeshError {
     }
 }
 
-/// The vertices of a mesh file (STL or OBJ, by extension; STL binary or ASCII by content), each
-/// scaled by `scale`.
+/// The vertices of a mesh file (STL, OBJ or COLLADA, by extension; STL binary or ASCII by
+/// content), each scaled by `scale`.
 pub fn vertices(path: &Path, scale: [f64; 3]) -> Result<Vec<[f64; 3]>, MeshError> {
     let bytes = std::fs::read(path).map_err(|source| MeshError::Io {
         path: path.to_path_buf(),
@@ -51,11 +53,12 @@ pub fn vertices(path: &Path, scale: [f64; 3]) -> Result<Vec<[f64; 3]>, MeshError
     let v = match ext.as_deref() {
         Some("stl") => stl(path, &bytes)?,
         Some("obj") => obj(path, &bytes)?,
+        Some("dae") => dae(path, &bytes)?,
         other => {
             return Err(format_err(
                 path,
                 format!(
-                    "unsupported mesh format {:?} (use .stl or .obj)",
+                    "unsupported mesh format {:?} (use .stl, .obj or .dae)",
                     other.unwrap_or("")
                 ),
             ))
@@ -99,6 +102,17 @@ fn obj(path: &Path, b: &[u8]) -> Result<Vec<[f64; 3]>, MeshError> {
         .iter()
         .flat_map(|m| m.mesh.positions.chunks_exact(3))
         .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64])
+        .collect())
+}
+
+fn dae(path: &Path, b: &[u8]) -> Result<Vec<[f64; 3]>, MeshError> {
+    let scene = mesh_loader::collada::from_slice(b)
+        .map_err(|e| format_err(path, format!("not a COLLADA file: {e}")))?;
+    Ok(scene
+        .meshes
+        .iter()
+        .flat_map(|m| m.vertices.iter())
+        .map(|v| [v[0] as f64, v[1] as f64, v[2] as f64])
         .collect())
 }
 
@@ -181,5 +195,80 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("m.dae"), "{e}");
+        let bad = dir.path().join("bad.dae");
+        std::fs::write(&bad, b"<robot/>").unwrap();
+        let e = vertices(&bad, [1.0; 3]).unwrap_err().to_string();
+        assert!(e.contains("bad.dae") && e.contains("not a COLLADA"), "{e}");
+    }
+
+    /// A COLLADA cube (2 units a side) in a document of unit `meter` whose node has `matrix`
+    /// (row-major, as COLLADA writes it).
+    fn collada_cube(meter: f64, matrix: &str) -> String {
+        let tris = cube_triangles();
+        let floats: Vec<String> = tris
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|c| (c * 2.0).to_string())
+            .collect();
+        let n = floats.len();
+        let idx: Vec<String> = (0..n / 3).map(|i| i.to_string()).collect();
+        format!(
+            r##"<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><unit meter="{meter}"/><up_axis>Z_UP</up_axis></asset>
+  <library_geometries>
+    <geometry id="cube" name="cube"><mesh>
+      <source id="cube-pos">
+        <float_array id="cube-pos-array" count="{n}">{}</float_array>
+        <technique_common><accessor source="#cube-pos-array" count="{}" stride="3">
+          <param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/>
+        </accessor></technique_common>
+      </source>
+      <vertices id="cube-vtx"><input semantic="POSITION" source="#cube-pos"/></vertices>
+      <triangles count="{}"><input semantic="VERTEX" source="#cube-vtx" offset="0"/><p>{}</p></triangles>
+    </mesh></geometry>
+  </library_geometries>
+  <library_visual_scenes>
+    <visual_scene id="scene"><node id="n"><matrix>{matrix}</matrix><instance_geometry url="#cube"/></node></visual_scene>
+  </library_visual_scenes>
+  <scene><instance_visual_scene url="#scene"/></scene>
+</COLLADA>"##,
+            floats.join(" "),
+            n / 3,
+            tris.len(),
+            idx.join(" ")
+        )
+    }
+
+    /// COLLADA: the document's unit scales the vertices, and a node's transform moves them.
+    /// (mesh-loader 0.1.13 leaves a node's translation unscaled by a unit other than the metre,
+    /// so the two are tested apart: a unit with a rotation, which commutes with it, and a
+    /// translation in metres.)
+    #[test]
+    fn collada_with_its_unit_and_node_transform() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("cube.dae");
+        // Centimetres, turned 90° about z: (x, y) → (−y, x), every coordinate ±0.01 m.
+        std::fs::write(&p, collada_cube(0.01, "0 -1 0 0 1 0 0 0 0 0 1 0 0 0 0 1")).unwrap();
+        let v = vertices(&p, [1.0; 3]).unwrap();
+        assert!(!v.is_empty());
+        assert!(
+            v.iter().flatten().all(|x| (x.abs() - 0.01).abs() < 1e-7),
+            "{v:?}"
+        );
+        // Metres, moved 1 m along x: x = 1 ± 1, y and z ±1.
+        std::fs::write(&p, collada_cube(1.0, "1 0 0 1 0 1 0 0 0 0 1 0 0 0 0 1")).unwrap();
+        let v = vertices(&p, [1.0; 3]).unwrap();
+        for q in &v {
+            assert!(
+                (q[0] - 1.0).abs() - 1.0 < 1e-6 && (q[0] - 1.0).abs() > 0.99,
+                "{q:?}"
+            );
+            assert!(
+                (q[1].abs() - 1.0).abs() < 1e-6 && (q[2].abs() - 1.0).abs() < 1e-6,
+                "{q:?}"
+            );
+        }
     }
 }
