@@ -265,3 +265,66 @@ fn every_pybullet_data_collada_mesh_reads() {
     }
     println!("{} COLLADA meshes read", files.len());
 }
+
+/// Damped-least-squares IK on the Panda (7 joints): from a configuration, reach the pose of a
+/// configuration up to 0.3 rad away in every joint (position and orientation), within the limits;
+/// then follow a 5 cm circle warm-started tick by tick, as a control loop would.
+#[test]
+fn the_panda_reaches_poses_by_chain_ik() {
+    use teletwin::sim::ik::ChainIk;
+    let dir = corpus();
+    let model = Model::load(
+        &dir.join("franka_panda/panda.urdf"),
+        &LoadOptions::default(),
+    )
+    .unwrap();
+    let hand = model.link("panda_hand").unwrap();
+    let ik = ChainIk::new(&model, hand);
+    assert_eq!(ik.joints.len(), 7);
+    let mut rng = teletwin::rng::SplitMix::new(11);
+    let mut iterations = Vec::new();
+    for _ in 0..30 {
+        let mut q0 = ik.rest.clone();
+        let mut q1 = ik.rest.clone();
+        for &j in &ik.joints {
+            let (lo, hi) = model.joints[j].limits;
+            q0[j] = lo + (hi - lo) * (0.2 + 0.6 * rng.uniform());
+            q1[j] = (q0[j] + 0.6 * (rng.uniform() - 0.5)).clamp(lo, hi);
+        }
+        let target = ik.pose(&q1);
+        let s = ik.solve(&q0, &target, true, (1e-5, 1e-4), 200).unwrap();
+        let reached = ik.pose(&s.q);
+        assert!((reached.translation.vector - target.translation.vector).norm() < 1e-5);
+        assert!((reached.rotation.inverse() * target.rotation).angle() < 1e-4);
+        for &j in &ik.joints {
+            let (lo, hi) = model.joints[j].limits;
+            assert!(s.q[j] >= lo && s.q[j] <= hi);
+        }
+        iterations.push(s.iterations);
+    }
+    iterations.sort();
+    // Tracking: a 5 cm circle in the horizontal plane at 1 kHz over 2 s, orientation held.
+    let mut q = ik.rest.clone();
+    let start = ik.pose(&q);
+    let mut worst: f64 = 0.0;
+    let mut per_tick = Vec::new();
+    for k in 0..2000 {
+        let a = std::f64::consts::TAU * k as f64 / 2000.0;
+        let mut target = start;
+        target.translation.vector +=
+            nalgebra::Vector3::new(0.05 * (a.cos() - 1.0), 0.05 * a.sin(), 0.0);
+        let s = ik.solve(&q, &target, true, (1e-5, 1e-4), 50).unwrap();
+        worst = worst.max((ik.pose(&s.q).translation.vector - target.translation.vector).norm());
+        per_tick.push(s.iterations);
+        q = s.q;
+    }
+    per_tick.sort();
+    println!(
+        "panda IK: reaching, iterations median {} max {}; tracking, iterations a tick median {} max {}, worst error {worst:.1e} m",
+        iterations[iterations.len() / 2],
+        iterations[iterations.len() - 1],
+        per_tick[per_tick.len() / 2],
+        per_tick[per_tick.len() - 1]
+    );
+    assert!(worst < 1e-5);
+}

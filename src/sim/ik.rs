@@ -4,7 +4,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 
-use super::urdf::Model;
+use super::urdf::{JointKind, Model};
 
 /// Why no solution was found.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -71,6 +71,184 @@ impl PointIk<'_> {
             for (c, &j) in self.joints.iter().enumerate() {
                 let (lo, hi) = self.model.joints[j].limits;
                 q[j] = (q[j] + step[c].clamp(-0.3, 0.3)).clamp(lo, hi);
+            }
+        }
+        Err(IkError {
+            tolerance_m,
+            residual_m: best,
+        })
+    }
+}
+
+/// Pose inverse kinematics of a URDF chain with any number of joints (the arms people have: a
+/// Panda's 7, an xArm's 6): the joint positions that put a link's frame at a target position and,
+/// optionally, orientation, by damped least squares on the model's analytic Jacobian, within the
+/// joint limits, with the redundancy resolved toward a rest pose (a null-space step).
+///
+/// Each iteration: the error e = [p* − p; w·θ] (θ the rotation vector from the link's orientation
+/// to the target's, w in metres per radian), the Jacobian J = [Jv; w·Jω] of the chain's joints
+/// (revolute: Jv = a × (p − pj), Jω = a; prismatic: Jv = a), the step
+/// Δq = Jᵀ(JJᵀ + λ²I)⁻¹ e + (I − J⁺J)·k·(q_rest − q) (J⁺ the exact pseudo-inverse, so that the
+/// rest step leaves the task alone), each joint's step bounded and its position clamped to its
+/// limits. Warm-started from the previous solution, a control tick needs a few
+/// iterations.
+#[derive(Debug, Clone)]
+pub struct ChainIk<'a> {
+    /// The model.
+    pub model: &'a Model,
+    /// The link whose frame is placed (the end effector).
+    pub link: usize,
+    /// The chain's moved joints, root outwards (revolute, continuous and prismatic, not mimics).
+    pub joints: Vec<usize>,
+    /// The rest pose the redundancy is drawn to (all joints).
+    pub rest: Vec<f64>,
+    /// The damping λ (default 0.02).
+    pub damping: f64,
+    /// Metres per radian of orientation error (default 0.2: a radian counts as 20 cm).
+    pub orientation_weight: f64,
+    /// Gain of the step toward the rest pose (default 0.1).
+    pub rest_gain: f64,
+}
+
+/// What [`ChainIk::solve`] reached.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChainSolution {
+    /// All joints, the chain's solved.
+    pub q: Vec<f64>,
+    /// Iterations taken.
+    pub iterations: usize,
+    /// Remaining position error, metres.
+    pub position_error_m: f64,
+    /// Remaining orientation error, radians (0 when orientation was not asked for).
+    pub orientation_error_rad: f64,
+}
+
+impl<'a> ChainIk<'a> {
+    /// The chain from the model's root to `link`, resting at the middle of each limited joint's
+    /// range (0 for an unlimited one).
+    pub fn new(model: &'a Model, link: usize) -> Self {
+        let mut joints = Vec::new();
+        let mut at = link;
+        while let Some(ji) = model.joints.iter().position(|j| j.child == at) {
+            let j = &model.joints[ji];
+            if j.kind != JointKind::Fixed && j.mimic.is_none() {
+                joints.push(ji);
+            }
+            at = j.parent;
+        }
+        joints.reverse();
+        let rest = model
+            .joints
+            .iter()
+            .map(|j| {
+                if j.limits.0.is_finite() && j.limits.1.is_finite() {
+                    0.5 * (j.limits.0 + j.limits.1)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        ChainIk {
+            model,
+            link,
+            joints,
+            rest,
+            damping: 0.02,
+            orientation_weight: 0.2,
+            rest_gain: 0.1,
+        }
+    }
+
+    /// The link's pose in the model's root frame for joint positions `q` (all joints).
+    pub fn pose(&self, q: &[f64]) -> Isometry3<f64> {
+        self.model.link_poses(q)[self.link]
+    }
+
+    /// Solve from `start` (all joints) for `target` (in the root frame), its orientation too
+    /// when `orientation` is set, to within `tolerance_m` and `tolerance_rad`, in at most
+    /// `max_iterations`; the best reached is in the error when it does not get there.
+    pub fn solve(
+        &self,
+        start: &[f64],
+        target: &Isometry3<f64>,
+        orientation: bool,
+        (tolerance_m, tolerance_rad): (f64, f64),
+        max_iterations: usize,
+    ) -> Result<ChainSolution, IkError> {
+        use nalgebra::{DMatrix, DVector};
+        let n = self.joints.len();
+        let rows = if orientation { 6 } else { 3 };
+        let w = self.orientation_weight;
+        let mut q = start.to_vec();
+        let mut best = f64::INFINITY;
+        for it in 0..=max_iterations {
+            let poses = self.model.link_poses(&q);
+            let ee = poses[self.link];
+            let ep = target.translation.vector - ee.translation.vector;
+            let ew = if orientation {
+                (target.rotation * ee.rotation.inverse()).scaled_axis()
+            } else {
+                Vector3::zeros()
+            };
+            best = best.min(ep.norm());
+            if ep.norm() < tolerance_m && ew.norm() < tolerance_rad {
+                return Ok(ChainSolution {
+                    q,
+                    iterations: it,
+                    position_error_m: ep.norm(),
+                    orientation_error_rad: ew.norm(),
+                });
+            }
+            if it == max_iterations {
+                break;
+            }
+            let mut jac = DMatrix::<f64>::zeros(rows, n);
+            for (c, &ji) in self.joints.iter().enumerate() {
+                let j = &self.model.joints[ji];
+                let frame = poses[j.child];
+                let a = frame.rotation * j.axis.into_inner();
+                let (jv, jw) = match j.kind {
+                    JointKind::Prismatic => (a, Vector3::zeros()),
+                    _ => (
+                        a.cross(&(ee.translation.vector - frame.translation.vector)),
+                        a,
+                    ),
+                };
+                for r in 0..3 {
+                    jac[(r, c)] = jv[r];
+                    if orientation {
+                        jac[(r + 3, c)] = w * jw[r];
+                    }
+                }
+            }
+            let mut e = DVector::<f64>::zeros(rows);
+            for r in 0..3 {
+                e[r] = ep[r];
+                if orientation {
+                    e[r + 3] = w * ew[r];
+                }
+            }
+            let jt = jac.transpose();
+            let mut m = &jac * &jt;
+            for r in 0..rows {
+                m[(r, r)] += self.damping * self.damping;
+            }
+            let Some(m_inv) = m.try_inverse() else { break };
+            let pinv = &jt * m_inv;
+            let mut dq = &pinv * e;
+            let mut to_rest = DVector::<f64>::zeros(n);
+            for (c, &ji) in self.joints.iter().enumerate() {
+                to_rest[c] = self.rest_gain * (self.rest[ji] - q[ji]);
+            }
+            // The rest step projected on the Jacobian's null space with the exact (undamped)
+            // pseudo-inverse: with the damped one it leaks into the task and leaves an error.
+            let Ok(exact) = jac.clone().svd(true, true).pseudo_inverse(1e-9) else {
+                break;
+            };
+            dq += &to_rest - &exact * (&jac * &to_rest);
+            for (c, &ji) in self.joints.iter().enumerate() {
+                let (lo, hi) = self.model.joints[ji].limits;
+                q[ji] = (q[ji] + dq[c].clamp(-0.2, 0.2)).clamp(lo, hi);
             }
         }
         Err(IkError {
