@@ -346,7 +346,9 @@ pub fn physics(
         settings.truncate(1);
     }
     let home = scene.arm.home_rad;
-    let wrist = model.link("wrist_link");
+    let wrist = model.link("wrist_link").ok_or(BenchError::HeldBack(
+        "the scene's arm has no link `wrist_link` for the swing test",
+    ))?;
     let mut out = Vec::new();
     for (label, physics) in settings {
         let mut sc = scene.clone();
@@ -374,14 +376,7 @@ pub fn physics(
             }
         }
         let mut t = Twin::new(&sc, model)?;
-        let swing = match wrist {
-            Some(w) => carry_swing(&mut t, script, &home, 4.3, w, 10.0),
-            None => {
-                return Err(BenchError::HeldBack(
-                    "the scene's arm has no link `wrist_link` for the swing test",
-                ))
-            }
-        };
+        let swing = carry_swing(&mut t, script, &home, 4.3, wrist, 10.0);
         out.push(PhysicsSetting {
             label,
             physics,

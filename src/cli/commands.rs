@@ -777,19 +777,22 @@ pub(crate) fn bench(a: BenchArgs) -> Result<()> {
     if a.frames == 0 {
         bail!("--frames must be at least 1");
     }
-    if let BenchWhat::Physics = a.what {
-        return bench_physics(&a);
-    }
-    let (scene, model, remote) = video_setup(&a.video)?;
+    let setup = || video_setup(&a.video);
     match a.what {
+        BenchWhat::Physics => bench_physics(&a)?,
         BenchWhat::Video => {
+            let (scene, model, remote) = setup()?;
             let Some(codec) = remote.video else {
                 bail!("--state-only has no video to measure")
             };
             println!("{}", benches::video(&scene, &model, &codec, a.frames)?);
         }
-        BenchWhat::Vr => println!("{}", benches::vr(&scene, &model, a.frames)?),
+        BenchWhat::Vr => {
+            let (scene, model, _) = setup()?;
+            println!("{}", benches::vr(&scene, &model, a.frames)?)
+        }
         BenchWhat::Trials => {
+            let (scene, model, _) = setup()?;
             println!("| mode | latency | predictor | sim time (s) | wall time (s) | faster than real time |\n|---|---:|---|---:|---:|---:|");
             for r in benches::trials(&scene, &model)? {
                 let (mode, speed) = (format!("{:?}", r.video), r.sim_s / r.wall_s);
@@ -800,6 +803,7 @@ pub(crate) fn bench(a: BenchArgs) -> Result<()> {
             }
         }
         BenchWhat::Loss => {
+            let (scene, model, _) = setup()?;
             let secs = a.frames as f64 / 24.0;
             println!(
                 "the emulated link, {}×{} at 24 fps and {} kbit/s, {secs:.0} s a case (virtual clock)\n",
@@ -813,7 +817,6 @@ pub(crate) fn bench(a: BenchArgs) -> Result<()> {
             }
             print!("{}", benches::loss_table(&rows));
         }
-        BenchWhat::Physics => bench_physics(&a)?,
     }
     Ok(())
 }

@@ -68,15 +68,27 @@ impl PointIk<'_> {
                 Some(inv) => jt * inv * e,
                 None => break,
             };
-            for (c, &j) in self.joints.iter().enumerate() {
-                let (lo, hi) = self.model.joints[j].limits;
-                q[j] = (q[j] + step[c].clamp(-0.3, 0.3)).clamp(lo, hi);
-            }
+            step_within_limits(self.model, &self.joints, &mut q, |c| step[c], 0.3);
         }
         Err(IkError {
             tolerance_m,
             residual_m: best,
         })
+    }
+}
+
+/// Move each of `joints` (indices into `q`, all joints) by its `step` (by its position in
+/// `joints`), bounded to ±`bound`, and clamp it to its limits.
+fn step_within_limits(
+    model: &Model,
+    joints: &[usize],
+    q: &mut [f64],
+    step: impl Fn(usize) -> f64,
+    bound: f64,
+) {
+    for (c, &j) in joints.iter().enumerate() {
+        let (lo, hi) = model.joints[j].limits;
+        q[j] = (q[j] + step(c).clamp(-bound, bound)).clamp(lo, hi);
     }
 }
 
@@ -246,10 +258,7 @@ impl<'a> ChainIk<'a> {
                 break;
             };
             dq += &to_rest - &exact * (&jac * &to_rest);
-            for (c, &ji) in self.joints.iter().enumerate() {
-                let (lo, hi) = self.model.joints[ji].limits;
-                q[ji] = (q[ji] + dq[c].clamp(-0.2, 0.2)).clamp(lo, hi);
-            }
+            step_within_limits(self.model, &self.joints, &mut q, |c| dq[c], 0.2);
         }
         Err(IkError {
             tolerance_m,

@@ -14,14 +14,14 @@ use super::physics::to_pose;
 use super::urdf::{Placed, Shape};
 
 /// The shape of one URDF collision and its pose in the link's frame, as rapier takes it (URDF
-/// cylinders lie along z, rapier's along y); `None` for a mesh whose vertices cannot be read
-/// or span no volume.
-pub(crate) fn rapier_shape(c: &Placed) -> Option<(SharedShape, Isometry3<f64>)> {
+/// cylinders lie along z, rapier's along y); for a mesh whose vertices cannot be read or span no
+/// volume, why.
+pub(crate) fn rapier_shape(c: &Placed) -> Result<(SharedShape, Isometry3<f64>), String> {
     let turn_z_to_y = Isometry3::from_parts(
         Translation3::identity(),
         UnitQuaternion::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.0),
     );
-    Some(match &c.shape {
+    Ok(match &c.shape {
         Shape::Box(s) => (
             SharedShape::cuboid(s[0] as f32 / 2.0, s[1] as f32 / 2.0, s[2] as f32 / 2.0),
             c.pose,
@@ -36,12 +36,14 @@ pub(crate) fn rapier_shape(c: &Placed) -> Option<(SharedShape, Isometry3<f64>)> 
         ),
         Shape::Sphere(r) => (SharedShape::ball(*r as f32), c.pose),
         Shape::Mesh { path, scale } => {
-            let v = super::mesh::vertices(path, *scale).ok()?;
+            let v = super::mesh::vertices(path, *scale).map_err(|e| e.to_string())?;
             let pts: Vec<Vec3> = v
                 .iter()
                 .map(|p| Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32))
                 .collect();
-            (SharedShape::convex_hull(&pts)?, c.pose)
+            let hull = SharedShape::convex_hull(&pts)
+                .ok_or_else(|| format!("{}: the vertices span no volume", path.display()))?;
+            (hull, c.pose)
         }
     })
 }
@@ -55,7 +57,7 @@ pub(crate) fn from_geometry(
 ) -> Option<Matrix3<f64>> {
     let mut total: Option<MassProperties> = None;
     for c in collisions {
-        let (shape, pose) = rapier_shape(c)?;
+        let (shape, pose) = rapier_shape(c).ok()?;
         let mp = shape.mass_properties(1.0).transform_by(&to_pose(&pose));
         total = Some(match total {
             Some(t) => t + mp,

@@ -38,7 +38,7 @@ use rapier3d::pipeline::PhysicsWorld;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 use super::scene::Scene;
-use super::urdf::{JointKind, Model, Shape};
+use super::urdf::{JointKind, Model};
 
 /// Physics step, seconds (1 kHz).
 pub const DT: f64 = 0.001;
@@ -173,7 +173,7 @@ pub struct Twin {
     stage_times: StageTimes,
 }
 
-pub(crate) fn v3(v: nalgebra::Vector3<f64>) -> Vec3 {
+fn v3(v: nalgebra::Vector3<f64>) -> Vec3 {
     Vec3::new(v.x as f32, v.y as f32, v.z as f32)
 }
 
@@ -344,14 +344,7 @@ impl Twin {
         for (li, link) in model.links.iter().enumerate() {
             let body = bodies[carrier[li]];
             for c in &link.collisions {
-                let (shape, local) = super::inertia::rapier_shape(c).ok_or_else(|| {
-                    let message = match &c.shape {
-                        Shape::Mesh { path, scale } => match super::mesh::vertices(path, *scale) {
-                            Err(e) => e.to_string(),
-                            Ok(_) => format!("{}: the vertices span no volume", path.display()),
-                        },
-                        _ => "the shape has no volume".to_string(),
-                    };
+                let (shape, local) = super::inertia::rapier_shape(c).map_err(|message| {
                     PhysicsError::MeshCollision {
                         link: link.name.clone(),
                         message,
