@@ -50,7 +50,7 @@ fn physics(c: &mut Criterion) {
     let Ok(plan) = Script::from_file(&root.join("scenes/pick_place_script.csv")) else {
         return;
     };
-    let home = scene.arm.home_rad;
+    let home = scene.arm.home3();
     let drive = |t: &mut Twin, end: f64| plan.drive(t, &home, end);
     let mut former = scene.clone();
     former.physics = Physics::previous();

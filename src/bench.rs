@@ -345,7 +345,7 @@ pub fn physics(
     if settings[0].1 == settings[1].1 {
         settings.truncate(1);
     }
-    let home = scene.arm.home_rad;
+    let home = scene.arm.home3();
     let wrist = model.link("wrist_link").ok_or(BenchError::HeldBack(
         "the scene's arm has no link `wrist_link` for the swing test",
     ))?;
@@ -688,7 +688,7 @@ pub fn loss(
     let mut counted_until: Option<u32> = None;
     let (mut psnr_sum, mut exact, mut shown) = (0.0, 0u64, 0u64);
     let (mut lossless_sum, mut lossless_n) = (0.0, 0u64);
-    let home = scene.mapping.hand_for(&scene.arm.home_rad);
+    let home = scene.view_mapping().hand_for(&scene.arm.home3());
     let ticks = (secs * 1000.0).round() as u64;
     for k in 0..=ticks {
         let t = k as f64 * 1e-3;

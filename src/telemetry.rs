@@ -238,7 +238,7 @@ impl Telemetry {
             rec,
             config,
             links: Arc::new(model.links.iter().map(|l| link_path(&l.name)).collect()),
-            mapping: Arc::new(scene.mapping.clone()),
+            mapping: Arc::new(scene.view_mapping()),
             model: Arc::new(model.clone()),
             object_size: scene.object.size_m,
             sink: sink.clone(),

@@ -27,7 +27,7 @@ fn pick_place() -> Script {
 fn step_response(joint: usize) -> (f64, f64) {
     let s = scene();
     let mut t = twin(&s);
-    let home = s.arm.home_rad;
+    let home = s.arm.home3();
     t.run_until(0.3);
     let start = t.arm_state()[joint].q;
     let step = 20f64.to_radians();
@@ -66,7 +66,7 @@ fn grasp_lift_and_hold_by_friction_alone() {
     let s = scene();
     let mut t = twin(&s);
     let plan = pick_place();
-    let home = s.arm.home_rad;
+    let home = s.arm.home3();
     let wrist = t.model().link("wrist_link").unwrap();
     let z0 = t.object_pose().translation.z;
     let drive_until = |t: &mut Twin, end: f64| plan.drive(t, &home, end);
@@ -133,7 +133,7 @@ fn a_sweeping_arm_pushes_the_object_and_never_enters_the_table() {
     let mut k = 0;
     while t.time() < 5.0 {
         let u = script::min_jerk(t.time() / 1.5);
-        let mut q = s.arm.home_rad;
+        let mut q = s.arm.home3();
         for i in 0..3 {
             q[i] += (low[i] - q[i]) * u;
         }
@@ -178,16 +178,12 @@ fn the_same_inputs_give_bit_identical_states() {
         let plan = pick_place();
         let mut trace = Vec::new();
         while t.time() < 4.5 {
-            let (q, closed) = plan.at(t.time(), &s.arm.home_rad);
+            let (q, closed) = plan.at(t.time(), &s.arm.home3());
             t.set_arm_targets(&q);
             t.set_gripper_closed(closed);
             t.step();
             let o = t.object_pose();
-            trace.push((
-                o.translation.vector,
-                t.arm_state().map(|j| j.q),
-                t.finger_forces(),
-            ));
+            trace.push((o.translation.vector, t.arm_q(), t.finger_forces()));
         }
         trace
     };
@@ -215,7 +211,7 @@ fn a_cube_carried_by_a_moving_arm_for_10_s_does_not_creep_out() {
     let s = scene();
     let mut t = twin(&s);
     let wrist = t.model().link("wrist_link").unwrap();
-    let swing = script::carry_swing(&mut t, &pick_place(), &s.arm.home_rad, 4.3, wrist, 10.0);
+    let swing = script::carry_swing(&mut t, &pick_place(), &s.arm.home3(), 4.3, wrist, 10.0);
     println!(
         "creep while carried: {:.1} mm over 10 s ({:.2} mm/s), turned {:.3} rad in the fingers",
         swing.creep_m * 1e3,

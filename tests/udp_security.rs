@@ -21,7 +21,7 @@ const KEY: [u8; 32] = [7; 32];
 const PSK: Keying = Keying::PreShared(KEY);
 
 fn hand(scene: &Scene, t: f64) -> DeviceState {
-    let mut q = scene.mapping.hand_for(&scene.arm.home_rad);
+    let mut q = scene.view_mapping().hand_for(&scene.arm.home3());
     q[0] += 0.3 * (t * 2.0).sin();
     DeviceState {
         t,

@@ -22,7 +22,7 @@ use common::default_scene as scene;
 
 /// The hand at the scene's home pose, sweeping the base joint slowly.
 fn hand(scene: &Scene, t: f64) -> DeviceState {
-    let mut q = scene.mapping.hand_for(&scene.arm.home_rad);
+    let mut q = scene.view_mapping().hand_for(&scene.arm.home3());
     q[0] += 0.4 * (t * 1.5).sin();
     DeviceState {
         t,

@@ -347,7 +347,7 @@ impl ScriptedOperator {
         let speed = config.speed_rad_s * (1.0 + config.speed_spread * rng.normal()).max(0.3);
         ScriptedOperator {
             config: *config,
-            mapping: mapping.clone(),
+            mapping: *mapping,
             goals,
             goal: 0,
             hand: start_hand,

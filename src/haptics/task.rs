@@ -4,6 +4,7 @@
 use nalgebra::Point3;
 
 use super::operator::{Accuracy, Goal, OperatorConfig, ScriptedOperator};
+use crate::sim::drive::{Drive, DriveError};
 use crate::sim::ik::{IkError, PointIk};
 use crate::sim::{Model, Scene};
 
@@ -23,13 +24,145 @@ pub enum TaskError {
         #[source]
         source: IkError,
     },
+    /// A grip point asks the stylus for a position beyond the Omni's reach (a Cartesian
+    /// mapping's scale or centre does not fit the task).
+    #[error("planning the task: grip point {point:?} m needs the stylus beyond the Omni's reach ({source})")]
+    BeyondHand {
+        /// The point, metres (world frame).
+        point: [f64; 3],
+        /// The stylus position asked for.
+        #[source]
+        source: crate::filters::omni::OutOfReach,
+    },
+    /// A grip point asks the Omni for a joint angle outside its range (the input guard would
+    /// refuse the hand there).
+    #[error(
+        "planning the task: grip point {point:?} m needs Omni joint {joint} at {angle_rad:.3} rad, \
+         outside its range [{lo}, {hi}] (move `cartesian.centre_m` or change `cartesian.scale`)"
+    )]
+    OutsideDevice {
+        /// The point, metres (world frame).
+        point: [f64; 3],
+        /// The Omni joint (1–3).
+        joint: usize,
+        /// The angle asked for.
+        angle_rad: f64,
+        /// The joint's range.
+        lo: f64,
+        /// The joint's range.
+        hi: f64,
+    },
+    /// A grip point is outside the box the Cartesian mapping keeps the end-effector in.
+    #[error("planning the task: grip point {point:?} m is outside `cartesian.bounds_m`")]
+    OutsideBounds {
+        /// The point, metres (world frame).
+        point: [f64; 3],
+    },
+    /// The scene's drive cannot be built.
+    #[error("planning the task: {0}")]
+    Drive(#[from] DriveError),
 }
 
-/// The task's goals in the arm's joint space for a scene (position IK of the grip point): via
-/// a point above the object down to it (fine), grasp, via a point 10 cm up and one over the
-/// target down to the target (coarse), release, via the point above it home (coarse). The
-/// thesis's task (4.1): to the object, grab it, put it at a fixed place, back to the start.
+/// The task's grip points (world, metres): above the object, at it, 10 cm up, over the target,
+/// at the target; the grip point 3/4 of the object's height above the table.
+fn grip_points(scene: &Scene) -> [[f64; 3]; 5] {
+    let o = &scene.object;
+    let top = scene.table.top_z_m;
+    let grip_z = top + 0.75 * o.size_m[2];
+    let tgt = scene.target.centre_xy_m;
+    [
+        [o.start_m[0], o.start_m[1], grip_z + 0.07],
+        [o.start_m[0], o.start_m[1], grip_z],
+        [o.start_m[0], o.start_m[1], grip_z + 0.107],
+        [tgt[0], tgt[1], grip_z + 0.107],
+        [tgt[0], tgt[1], grip_z + 0.005],
+    ]
+}
+
+/// The task's goals in the operator's view (see [`crate::sim::drive`]) from the five poses of
+/// [`grip_points`] and home.
+fn goals_from(poses: [[f64; 3]; 5], home: [f64; 3]) -> Vec<Goal> {
+    vec![
+        Goal::Via(poses[0]),
+        Goal::Reach(poses[1], Accuracy::Fine),
+        Goal::Grip(true),
+        Goal::Via(poses[2]),
+        Goal::Via(poses[3]),
+        Goal::Reach(poses[4], Accuracy::Coarse),
+        Goal::Grip(false),
+        Goal::Via(poses[3]),
+        Goal::Reach(home, Accuracy::Coarse),
+    ]
+}
+
+/// The task's goals for a Cartesian scene: the hand angles that ask for each grip point, each
+/// checked inside the Omni's joint ranges ([`super::guard::GuardConfig`]'s, without its slack),
+/// inside the mapping's `bounds_m`, and reachable by the arm (the drive's own IK tracking from
+/// the previous point, given 50 controls to get there, must put the end-effector within 1 mm of
+/// it).
+fn cartesian_goals(scene: &Scene, drive: &Drive) -> Result<Vec<Goal>, TaskError> {
+    let mut probe = drive.clone();
+    let mut poses = [[0.0; 3]; 5];
+    for (k, p) in grip_points(scene).into_iter().enumerate() {
+        let hand = drive
+            .hand_at(&p)
+            .unwrap_or(Err(crate::filters::omni::OutOfReach(p)))
+            .map_err(|source| TaskError::BeyondHand { point: p, source })?;
+        inside_device(p, &hand)?;
+        if !drive.within_bounds(&p) {
+            return Err(TaskError::OutsideBounds { point: p });
+        }
+        let mut targets = Vec::new();
+        for _ in 0..50 {
+            targets = probe.targets(&hand).to_vec();
+        }
+        let off = drive.end_effector(&targets).map_or(f64::INFINITY, |e| {
+            (0..3).map(|i| (e[i] - p[i]).powi(2)).sum::<f64>().sqrt()
+        });
+        if off > 1e-3 {
+            return Err(TaskError::Unreachable {
+                point: p,
+                source: IkError {
+                    tolerance_m: 1e-3,
+                    residual_m: off,
+                },
+            });
+        }
+        poses[k] = hand;
+    }
+    let home = drive.home_view();
+    inside_device(drive.end_effector(drive.home()).unwrap_or_default(), &home)?;
+    Ok(goals_from(poses, home))
+}
+
+/// Whether the hand angles asking for `point` are inside the Omni's joint ranges.
+fn inside_device(point: [f64; 3], hand: &[f64; 3]) -> Result<(), TaskError> {
+    let ranges = super::guard::GuardConfig::default().joint_range_rad;
+    for (i, (&a, (lo, hi))) in hand.iter().zip(ranges).enumerate() {
+        if !(lo..=hi).contains(&a) {
+            return Err(TaskError::OutsideDevice {
+                point,
+                joint: i + 1,
+                angle_rad: a,
+                lo,
+                hi,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The task's goals in the operator's view for a scene: via a point above the object down to
+/// it (fine), grasp, via a point 10 cm up and one over the target down to the target (coarse),
+/// release, via the point above it home (coarse). The thesis's task (4.1): to the object, grab
+/// it, put it at a fixed place, back to the start. With a joint mapping the view is the three
+/// arm joints (position IK of the grip point between the finger pads); with a Cartesian one the
+/// hand angles that ask for each grip point.
 pub fn task_goals(scene: &Scene, model: &Model) -> Result<Vec<Goal>, TaskError> {
+    if scene.cartesian.is_some() {
+        let drive = Drive::new(scene, model)?;
+        return cartesian_goals(scene, &drive);
+    }
     let arm = &scene.arm;
     let joints = [
         model.joint(&arm.joints[0]),
@@ -43,13 +176,9 @@ pub fn task_goals(scene: &Scene, model: &Model) -> Result<Vec<Goal>, TaskError> 
         .joint(&arm.gripper_joint)
         .ok_or_else(|| TaskError::NoJoint(arm.gripper_joint.clone()))?;
     let link = model.joints[gripper].parent;
-    let base = nalgebra::Isometry3::from_parts(
-        nalgebra::Translation3::new(arm.base_m[0], arm.base_m[1], arm.base_m[2]),
-        nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, arm.base_yaw_rad),
-    );
     let ik = PointIk {
         model,
-        base,
+        base: crate::sim::drive::base_pose(scene),
         joints: [j0, j1, j2],
         link,
         // The grip point: between the finger pads' centres (the finger joint's origin plus half a
@@ -59,54 +188,30 @@ pub fn task_goals(scene: &Scene, model: &Model) -> Result<Vec<Goal>, TaskError> 
                 + nalgebra::Vector3::new(0.025, 0.0, 0.0),
         ),
     };
+    let home = arm.home3();
     let mut q = vec![0.0; model.joints.len()];
-    q[j0] = arm.home_rad[0];
-    q[j1] = arm.home_rad[1];
-    q[j2] = arm.home_rad[2];
-    let o = &scene.object;
-    let top = scene.table.top_z_m;
-    let grip_z = top + 0.75 * o.size_m[2];
-    let tgt = scene.target.centre_xy_m;
-    let points = [
-        [o.start_m[0], o.start_m[1], grip_z + 0.07],
-        [o.start_m[0], o.start_m[1], grip_z],
-        [o.start_m[0], o.start_m[1], grip_z + 0.107],
-        [tgt[0], tgt[1], grip_z + 0.107],
-        [tgt[0], tgt[1], grip_z + 0.005],
-    ];
-    let mut poses = Vec::new();
-    for p in points {
+    q[j0] = home[0];
+    q[j1] = home[1];
+    q[j2] = home[2];
+    let mut poses = [[0.0; 3]; 5];
+    for (k, p) in grip_points(scene).into_iter().enumerate() {
         q = ik
             .solve(&q, &Point3::new(p[0], p[1], p[2]), 1e-5)
             .map_err(|source| TaskError::Unreachable { point: p, source })?;
-        poses.push([q[j0], q[j1], q[j2]]);
+        poses[k] = [q[j0], q[j1], q[j2]];
     }
-    Ok(vec![
-        Goal::Via(poses[0]),
-        Goal::Reach(poses[1], Accuracy::Fine),
-        Goal::Grip(true),
-        Goal::Via(poses[2]),
-        Goal::Via(poses[3]),
-        Goal::Reach(poses[4], Accuracy::Coarse),
-        Goal::Grip(false),
-        Goal::Via(poses[3]),
-        Goal::Reach(arm.home_rad, Accuracy::Coarse),
-    ])
+    Ok(goals_from(poses, home))
 }
 
-/// The scripted operator doing `scene`'s task ([`task_goals`]) with `config`, its hand at the
-/// arm's home pose.
+/// The scripted operator doing `scene`'s task ([`task_goals`]) with `config`, its hand where the
+/// arm's home pose is seen ([`Drive::home_view`]).
 pub fn scripted_operator(
     scene: &Scene,
     model: &Model,
     config: &OperatorConfig,
 ) -> Result<ScriptedOperator, TaskError> {
     let goals = task_goals(scene, model)?;
-    let start_hand = scene.mapping.hand_for(&scene.arm.home_rad);
-    Ok(ScriptedOperator::new(
-        config,
-        &scene.mapping,
-        goals,
-        start_hand,
-    ))
+    let mapping = scene.view_mapping();
+    let start_hand = mapping.hand_for(&Drive::new(scene, model)?.home_view());
+    Ok(ScriptedOperator::new(config, &mapping, goals, start_hand))
 }

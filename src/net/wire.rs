@@ -561,7 +561,9 @@ impl Feedback {
 /// id say when).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StateFrame {
-    /// The arm's three joint angles, radians.
+    /// The arm in the operator's view, radians: its three mapped joint angles, or for a
+    /// Cartesian scene the hand angles that ask for where its end-effector is
+    /// ([`crate::sim::drive::Drive::view`]).
     pub arm_q: [f64; 3],
     /// The gripper's finger joint position, metres.
     pub gripper_q: f64,

@@ -22,7 +22,10 @@
 //!   ghost's own divergence `e` beyond a dead band ([`GhostConfig::arm_deadband_rad`]: the few
 //!   tenths of a degree a millisecond of timing makes while the arm moves are left alone) by at
 //!   most [`GhostConfig::max_arm_step_rad`] per state datagram, so the ghost never jumps. A
-//!   remote arm held off its target (blocked, loaded) is thus shown where it is. The offset does
+//!   remote arm held off its target (blocked, loaded) is thus shown where it is. (The offset is
+//!   in the operator's view, [`crate::sim::drive`]; a Cartesian scene's view is not joint angles
+//!   that could be drawn offset, so there the arm is shown as the ghost's physics has it and only
+//!   the object is corrected.) The offset does
 //!   not act on the ghost's physics: fed back into its servo targets, with the round trip
 //!   between a correction and the states that show its effect, it replayed its own history and
 //!   kept the ghost's arm swinging by a degree at every stop (measured: 4 of 10 trials at 200 ms
@@ -46,8 +49,8 @@ use nalgebra::Isometry3;
 use crate::media::render::{Poses, RenderError, Renderer};
 use crate::media::Image;
 use crate::net::wire::{Control, StateFrame};
+use crate::sim::drive::Drive;
 use crate::sim::physics::{PhysicsError, DT};
-use crate::sim::scene::Mapping;
 use crate::sim::{Model, Scene, Twin};
 
 /// What the operator's display shows.
@@ -130,16 +133,14 @@ pub struct Divergence {
 pub struct Ghost {
     twin: Twin,
     model: Model,
-    /// The URDF joint of each arm servo (base yaw, shoulder, elbow).
-    arm_joints: [usize; 3],
-    mapping: Mapping,
+    /// The hand → arm mapping and the operator's view of the arm.
+    drive: Drive,
     config: GhostConfig,
     history: VecDeque<Past>,
     /// Each control applied: its operator time stamp and the ghost's sim time then.
     applied: VecDeque<(f64, f64)>,
     offset: [f64; 3],
     shifts: VecDeque<(f64, [f64; 3])>,
-    targets: [f64; 3],
     closed: bool,
     divergence: Vec<Divergence>,
     corrections: u64,
@@ -149,28 +150,15 @@ impl Ghost {
     /// The ghost of `scene`'s twin.
     pub fn new(scene: &Scene, model: &Model, config: &GhostConfig) -> Result<Self, PhysicsError> {
         let twin = Twin::new(scene, model)?;
-        let targets = scene.arm.home_rad;
-        let joint = |name: &String| {
-            model
-                .joint(name)
-                .ok_or_else(|| PhysicsError::NoSuchJoint(name.clone()))
-        };
-        let arm_joints = [
-            joint(&scene.arm.joints[0])?,
-            joint(&scene.arm.joints[1])?,
-            joint(&scene.arm.joints[2])?,
-        ];
         let mut g = Ghost {
             twin,
             model: model.clone(),
-            arm_joints,
-            mapping: scene.mapping.clone(),
+            drive: Drive::new(scene, model)?,
             config: *config,
             history: VecDeque::with_capacity((HISTORY_S / DT) as usize + 2),
             applied: VecDeque::new(),
             offset: [0.0; 3],
             shifts: VecDeque::new(),
-            targets,
             closed: false,
             divergence: Vec::new(),
             corrections: 0,
@@ -181,20 +169,16 @@ impl Ghost {
 
     /// The control the operator just sent: the ghost applies it at once.
     pub fn command(&mut self, c: &Control) {
-        self.targets = self.mapping.targets(&c.joints);
         self.closed = c.buttons & 1 == 1;
-        self.apply();
+        let targets = self.drive.targets(&c.joints);
+        self.twin.set_arm_targets(targets);
+        self.twin.set_gripper_closed(self.closed);
         self.applied.push_back((c.operator_t, self.twin.time()));
     }
 
-    fn apply(&mut self) {
-        self.twin.set_arm_targets(&self.targets);
-        self.twin.set_gripper_closed(self.closed);
-    }
-
+    /// The ghost's physics arm in the operator's view.
     fn physics_arm_q(&self) -> [f64; 3] {
-        let a = self.twin.arm_state();
-        [a[0].q, a[1].q, a[2].q]
+        self.drive.view(&self.twin.arm_q())
     }
 
     fn remember(&mut self) {
@@ -253,7 +237,11 @@ impl Ghost {
             grasp_agrees: s.grasped == past.grasped,
         });
         let (step, band) = (self.config.max_arm_step_rad, self.config.arm_deadband_rad);
-        for (i, e) in e_arm.iter().enumerate() {
+        for (i, e) in e_arm
+            .iter()
+            .enumerate()
+            .filter(|_| !self.drive.is_cartesian())
+        {
             let want = e.signum() * (e.abs() - band).max(0.0);
             self.offset[i] += (want - self.offset[i]).clamp(-step, step);
         }
@@ -299,7 +287,7 @@ impl Ghost {
         let mut q: Vec<f64> = (0..self.model.joints.len())
             .map(|j| twin.joint_state(j).q)
             .collect();
-        for (j, o) in self.arm_joints.iter().zip(self.offset) {
+        for (j, o) in self.drive.arm_joints().iter().zip(self.offset) {
             q[*j] += o;
         }
         let root = twin.link_pose(self.model.root);

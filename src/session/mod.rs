@@ -141,7 +141,8 @@ pub enum Event {
     Goal {
         /// The goal's index in the task.
         index: usize,
-        /// The twin's arm joint angles then, radians.
+        /// The twin's arm then in the operator's view (its three mapped joint angles, or for a
+        /// Cartesian scene the hand angles that ask for where its end-effector is), radians.
         arm_q: [f64; 3],
         /// The twin's gripper opening then, metres.
         gripper_m: f64,

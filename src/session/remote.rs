@@ -179,7 +179,8 @@ struct VideoOut {
 /// The remote site (see the module docs).
 pub struct RemoteSite<T: Transport> {
     model: Model,
-    mapping: crate::sim::scene::Mapping,
+    /// The hand → arm mapping (joint or Cartesian) and the operator's view of the arm.
+    drive: crate::sim::drive::Drive,
     twin: Twin,
     video: Option<VideoOut>,
     transport: T,
@@ -251,7 +252,8 @@ impl<T: Transport> RemoteSite<T> {
         };
         Ok(RemoteSite {
             model: model.clone(),
-            mapping: scene.mapping.clone(),
+            drive: crate::sim::drive::Drive::new(scene, model)
+                .map_err(crate::sim::PhysicsError::from)?,
             twin: Twin::new(scene, model)?,
             video,
             transport,
@@ -306,6 +308,17 @@ impl<T: Transport> RemoteSite<T> {
     /// The twin.
     pub fn twin(&self) -> &Twin {
         &self.twin
+    }
+
+    /// The twin's arm in the operator's view (the three coordinates the state datagrams carry;
+    /// [`crate::sim::drive`]).
+    pub fn view(&self) -> [f64; 3] {
+        self.drive.view(&self.twin.arm_q())
+    }
+
+    /// The hand → arm mapping.
+    pub fn drive(&self) -> &crate::sim::drive::Drive {
+        &self.drive
     }
 
     /// Push the twin's object with an impulse (N·s): a disturbance no model on the operator's
@@ -422,7 +435,7 @@ impl<T: Transport> RemoteSite<T> {
                     let newer = |c: &Control| self.newest_control.is_none_or(|n| c.operator_t > n);
                     if let Some(c) = Control::decode(&payload).ok().filter(newer) {
                         self.newest_control = Some(c.operator_t);
-                        self.twin.set_arm_targets(&self.mapping.targets(&c.joints));
+                        self.twin.set_arm_targets(self.drive.targets(&c.joints));
                         self.twin.set_gripper_closed(c.buttons & 1 == 1);
                         self.applied_operator_t = c.operator_t;
                         // Applied from the next step on: the state after that step is the first
@@ -529,10 +542,9 @@ impl<T: Transport> RemoteSite<T> {
     }
 
     fn send_frame(&mut self, t: f64) -> Result<(), SessionError> {
-        let s = self.twin.arm_state();
         let o = self.twin.object_pose().translation.vector;
         let state = StateFrame {
-            arm_q: [s[0].q, s[1].q, s[2].q],
+            arm_q: self.view(),
             gripper_q: self.twin.gripper_state().q,
             grasped: self.twin.grasped(),
             object_m: [o.x, o.y, o.z],

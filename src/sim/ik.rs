@@ -110,6 +110,9 @@ pub struct ChainIk<'a> {
     pub model: &'a Model,
     /// The link whose frame is placed (the end effector).
     pub link: usize,
+    /// The point of the link that the target's translation is for, in the link's frame
+    /// (default: its origin).
+    pub point: Vector3<f64>,
     /// The chain's moved joints, root outwards (revolute, continuous and prismatic, not mimics).
     pub joints: Vec<usize>,
     /// The rest pose the redundancy is drawn to (all joints).
@@ -163,6 +166,7 @@ impl<'a> ChainIk<'a> {
         ChainIk {
             model,
             link,
+            point: Vector3::zeros(),
             joints,
             rest,
             damping: 0.02,
@@ -184,34 +188,53 @@ impl<'a> ChainIk<'a> {
         start: &[f64],
         target: &Isometry3<f64>,
         orientation: bool,
-        (tolerance_m, tolerance_rad): (f64, f64),
+        tolerance: (f64, f64),
         max_iterations: usize,
     ) -> Result<ChainSolution, IkError> {
+        let mut q = start.to_vec();
+        let (reached, best) = self.track(&mut q, target, orientation, tolerance, max_iterations);
+        if reached.position_error_m < tolerance.0 && reached.orientation_error_rad < tolerance.1 {
+            Ok(ChainSolution { q, ..reached })
+        } else {
+            Err(IkError {
+                tolerance_m: tolerance.0,
+                residual_m: best,
+            })
+        }
+    }
+
+    /// Iterate from `q` (all joints, updated in place) toward `target` as [`ChainIk::solve`]
+    /// does, stopping within tolerance or after `max_iterations`: the tracking form, for a
+    /// controller that warm-starts each tick from the last and must have joint targets whether
+    /// or not this tick's target is reached. Returns the errors where it stopped (its `q` left
+    /// empty: the angles are in `q`) and the smallest position error met on the way.
+    pub fn track(
+        &self,
+        q: &mut [f64],
+        target: &Isometry3<f64>,
+        orientation: bool,
+        (tolerance_m, tolerance_rad): (f64, f64),
+        max_iterations: usize,
+    ) -> (ChainSolution, f64) {
         use nalgebra::{DMatrix, DVector};
         let n = self.joints.len();
         let rows = if orientation { 6 } else { 3 };
         let w = self.orientation_weight;
-        let mut q = start.to_vec();
         let mut best = f64::INFINITY;
+        let mut last = (0, f64::INFINITY, f64::INFINITY);
         for it in 0..=max_iterations {
-            let poses = self.model.link_poses(&q);
+            let poses = self.model.link_poses(q);
             let ee = poses[self.link];
-            let ep = target.translation.vector - ee.translation.vector;
+            let at = (ee * nalgebra::Point3::from(self.point)).coords;
+            let ep = target.translation.vector - at;
             let ew = if orientation {
                 (target.rotation * ee.rotation.inverse()).scaled_axis()
             } else {
                 Vector3::zeros()
             };
             best = best.min(ep.norm());
-            if ep.norm() < tolerance_m && ew.norm() < tolerance_rad {
-                return Ok(ChainSolution {
-                    q,
-                    iterations: it,
-                    position_error_m: ep.norm(),
-                    orientation_error_rad: ew.norm(),
-                });
-            }
-            if it == max_iterations {
+            last = (it, ep.norm(), ew.norm());
+            if (ep.norm() < tolerance_m && ew.norm() < tolerance_rad) || it == max_iterations {
                 break;
             }
             let mut jac = DMatrix::<f64>::zeros(rows, n);
@@ -221,10 +244,7 @@ impl<'a> ChainIk<'a> {
                 let a = frame.rotation * j.axis.into_inner();
                 let (jv, jw) = match j.kind {
                     JointKind::Prismatic => (a, Vector3::zeros()),
-                    _ => (
-                        a.cross(&(ee.translation.vector - frame.translation.vector)),
-                        a,
-                    ),
+                    _ => (a.cross(&(at - frame.translation.vector)), a),
                 };
                 for r in 0..3 {
                     jac[(r, c)] = jv[r];
@@ -258,11 +278,16 @@ impl<'a> ChainIk<'a> {
                 break;
             };
             dq += &to_rest - &exact * (&jac * &to_rest);
-            step_within_limits(self.model, &self.joints, &mut q, |c| dq[c], 0.2);
+            step_within_limits(self.model, &self.joints, q, |c| dq[c], 0.2);
         }
-        Err(IkError {
-            tolerance_m,
-            residual_m: best,
-        })
+        (
+            ChainSolution {
+                q: Vec::new(),
+                iterations: last.0,
+                position_error_m: last.1,
+                orientation_error_rad: last.2,
+            },
+            best,
+        )
     }
 }

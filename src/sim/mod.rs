@@ -7,8 +7,11 @@
 //!   coupled-finger gripper, the table and the pick object, finger contacts and the grasp state,
 //!   stepped at 1 kHz;
 //! - [`scene`]: the scene file (robot, table, object, target, camera, Omni → arm mapping);
-//! - [`script`]: waypoint scripts (`teletwin sim`); [`ik`]: position IK on a model.
+//! - [`drive`]: the hand → arm mapping the scene names (joint angles, or the stylus position onto
+//!   an end-effector by IK) and the operator's view of the arm;
+//! - [`script`]: waypoint scripts (`teletwin sim`); [`ik`]: position and pose IK on a model.
 
+pub mod drive;
 pub mod ik;
 pub mod inertia;
 pub mod mesh;

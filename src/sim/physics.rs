@@ -64,6 +64,9 @@ pub enum PhysicsError {
     /// rapier refused a joint.
     #[error("joint `{0}`: rapier could not insert it into the multibody")]
     Insert(String),
+    /// The scene's hand → arm mapping cannot be built.
+    #[error("scene: {0}")]
+    Drive(#[from] super::drive::DriveError),
 }
 
 /// A finger–object contact event.
@@ -142,6 +145,18 @@ struct Servo {
     damping: f64,
     max_effort: f64,
     target: f64,
+    /// Feed-forward effort (gravity compensation), N·m or N.
+    feed_forward: f64,
+}
+
+/// What gravity compensation needs of each arm servo: the links its joint carries.
+#[derive(Debug, Clone)]
+struct Carried {
+    /// The servo's joint's child link (its frame is at the joint).
+    child: usize,
+    /// The links moved by the joint (its child and all below), with their simulated masses and
+    /// centres of mass in the link frames.
+    links: Vec<(usize, f64, nalgebra::Vector3<f64>)>,
 }
 
 /// The simulated twin (see the module docs).
@@ -153,8 +168,11 @@ pub struct Twin {
     carrier: Vec<usize>,
     offset: Vec<Isometry3<f64>>,
     handles: Vec<Option<MultibodyJointHandle>>,
+    /// The arm servos (in the scene's order of `arm.joints`), then the gripper's.
     servos: Vec<Servo>,
     servos_dirty: bool,
+    /// Per arm servo, what it carries, when the scene asks for gravity compensation.
+    gravity_compensation: Option<Vec<Carried>>,
     object: RigidBodyHandle,
     object_collider: ColliderHandle,
     fingers: [ColliderHandle; 2],
@@ -253,11 +271,11 @@ impl Twin {
                 })
                 .ok_or_else(|| PhysicsError::NoSuchJoint(name.to_string()))
         };
-        let arm_joints = [
-            find(&arm.joints[0])?,
-            find(&arm.joints[1])?,
-            find(&arm.joints[2])?,
-        ];
+        let arm_joints = arm
+            .joints
+            .iter()
+            .map(|name| find(name))
+            .collect::<Result<Vec<_>, _>>()?;
         let gripper = find(&arm.gripper_joint)?;
         let mut home = vec![0.0; model.joints.len()];
         for (k, &j) in arm_joints.iter().enumerate() {
@@ -472,11 +490,11 @@ impl Twin {
         ));
         let servos: Vec<Servo> = servos
             .into_iter()
-            .filter_map(|(ji, k, d, target)| {
+            .map(|(ji, k, d, target)| {
                 let j = &model.joints[ji];
-                Some(Servo {
+                Ok(Servo {
                     joint: ji,
-                    handle: handles[ji]?,
+                    handle: handles[ji].ok_or_else(|| PhysicsError::Insert(j.name.clone()))?,
                     axis: if j.kind == JointKind::Prismatic {
                         JointAxis::LinX
                     } else {
@@ -490,9 +508,33 @@ impl Twin {
                         f64::INFINITY
                     },
                     target,
+                    feed_forward: 0.0,
                 })
             })
-            .collect();
+            .collect::<Result<_, PhysicsError>>()?;
+        let gravity_compensation = arm.gravity_compensation.then(|| {
+            arm_joints
+                .iter()
+                .map(|&ji| {
+                    let child = model.joints[ji].child;
+                    let mut links = Vec::new();
+                    let mut stack = vec![child];
+                    while let Some(l) = stack.pop() {
+                        let link = &model.links[l];
+                        let mass = if link.mass > 0.0 { link.mass } else { 1e-3 };
+                        links.push((l, mass, link.inertial_pose.translation.vector));
+                        stack.extend(
+                            model
+                                .joints
+                                .iter()
+                                .filter(|j| j.parent == l)
+                                .map(|j| j.child),
+                        );
+                    }
+                    Carried { child, links }
+                })
+                .collect()
+        });
 
         // The pick object.
         let o = &scene.object;
@@ -523,6 +565,7 @@ impl Twin {
             handles,
             servos,
             servos_dirty: true,
+            gravity_compensation,
             object,
             object_collider,
             fingers,
@@ -542,9 +585,11 @@ impl Twin {
         Ok(twin)
     }
 
-    /// Set the targets of the three arm joints, radians.
-    pub fn set_arm_targets(&mut self, targets: &[f64; 3]) {
-        for (s, t) in self.servos.iter_mut().zip(targets) {
+    /// Set the targets of the arm joints (in the scene's order of `arm.joints`), radians or
+    /// metres; extra values are ignored, missing ones leave their joints' targets as they were.
+    pub fn set_arm_targets(&mut self, targets: &[f64]) {
+        let n = self.servos.len() - 1;
+        for (s, t) in self.servos[..n].iter_mut().zip(targets) {
             if s.target != *t {
                 s.target = *t;
                 self.servos_dirty = true;
@@ -554,7 +599,7 @@ impl Twin {
 
     /// Command the gripper open (false) or closed (true).
     pub fn set_gripper_closed(&mut self, closed: bool) {
-        if let Some(s) = self.servos.get_mut(3) {
+        if let Some(s) = self.servos.last_mut() {
             let target = if closed {
                 self.gripper_closed
             } else {
@@ -574,7 +619,7 @@ impl Twin {
                     l.joint.data.set_motor_model(s.axis, MotorModel::ForceBased);
                     l.joint.data.set_motor_position(
                         s.axis,
-                        s.target as f32,
+                        (s.target + s.feed_forward / s.stiffness) as f32,
                         s.stiffness as f32,
                         s.damping as f32,
                     );
@@ -590,6 +635,9 @@ impl Twin {
     pub fn step(&mut self) {
         #[cfg(feature = "physics-profile")]
         let started = std::time::Instant::now();
+        if self.gravity_compensation.is_some() {
+            self.compensate_gravity();
+        }
         if self.servos_dirty {
             self.apply_servos();
             self.servos_dirty = false;
@@ -629,6 +677,48 @@ impl Twin {
             &self.world.physics_pipeline.counters,
             started.elapsed().as_secs_f64(),
         );
+    }
+
+    /// Set each arm servo's feed-forward to the torque that holds what its joint carries against
+    /// gravity at the present pose (from the URDF's masses and the bodies' poses): τ = −a ·
+    /// Σ (c − p) × m·g over the carried links, a and p the joint's axis and origin, c a link's
+    /// centre of mass. The servo's motor target is shifted by τ / stiffness, so its PD law
+    /// gives τ at the target.
+    fn compensate_gravity(&mut self) {
+        let Some(carried) = self.gravity_compensation.take() else {
+            return;
+        };
+        let g = nalgebra::Vector3::new(0.0, 0.0, -9.81);
+        for (k, c) in carried.iter().enumerate() {
+            let ji = self.servos[k].joint;
+            let frame = self.link_pose(c.child);
+            let joint = &self.model.joints[ji];
+            let tau = match joint.kind {
+                JointKind::Prismatic => {
+                    let a = frame.rotation * joint.axis.into_inner();
+                    -c.links.iter().map(|&(_, m, _)| m * g.dot(&a)).sum::<f64>()
+                }
+                _ => {
+                    let a = frame.rotation * joint.axis.into_inner();
+                    let p = frame.translation.vector;
+                    let moment: nalgebra::Vector3<f64> = c
+                        .links
+                        .iter()
+                        .map(|&(l, m, com)| {
+                            let centre = self.link_pose(l) * nalgebra::Point3::from(com);
+                            (centre.coords - p).cross(&(m * g))
+                        })
+                        .sum();
+                    -a.dot(&moment)
+                }
+            };
+            let s = &mut self.servos[k];
+            if (s.feed_forward - tau).abs() > 1e-9 {
+                s.feed_forward = tau;
+                self.servos_dirty = true;
+            }
+        }
+        self.gravity_compensation = Some(carried);
     }
 
     /// Where the steps' time went since the last call (and resets the sums): `None` unless
@@ -680,25 +770,31 @@ impl Twin {
             .iter()
             .find(|s| s.joint == joint)
             .map(|s| {
-                (s.stiffness * (s.target - q) - s.damping * v).clamp(-s.max_effort, s.max_effort)
+                (s.stiffness * (s.target - q) - s.damping * v + s.feed_forward)
+                    .clamp(-s.max_effort, s.max_effort)
             })
             .unwrap_or(0.0);
         JointState { q, v, effort }
     }
 
-    /// States of the three arm joints.
-    pub fn arm_state(&self) -> [JointState; 3] {
-        [
-            self.joint_state(self.servos[0].joint),
-            self.joint_state(self.servos[1].joint),
-            self.joint_state(self.servos[2].joint),
-        ]
+    /// States of the arm joints, in the scene's order of `arm.joints`.
+    pub fn arm_state(&self) -> Vec<JointState> {
+        let n = self.servos.len() - 1;
+        self.servos[..n]
+            .iter()
+            .map(|s| self.joint_state(s.joint))
+            .collect()
+    }
+
+    /// The arm joints' angles, in the scene's order of `arm.joints`.
+    pub fn arm_q(&self) -> Vec<f64> {
+        self.arm_state().iter().map(|s| s.q).collect()
     }
 
     /// State of the gripper's driving joint.
     pub fn gripper_state(&self) -> JointState {
         self.servos
-            .get(3)
+            .last()
             .map(|s| self.joint_state(s.joint))
             .unwrap_or_default()
     }

@@ -1,6 +1,8 @@
 //! Scenes: the table, the pick object, the place target, the arm's base and home pose, the camera,
-//! lights and the background of the video path, and the mapping from Omni joint angles to arm
-//! joint targets. Read from TOML; unknown keys are errors, and every error names its key path.
+//! lights and the background of the video path, and how the Omni drives the arm: its joint
+//! angles onto three arm joints (`[mapping]`, the thesis's arm) or its stylus position onto an
+//! end-effector by inverse kinematics (`[cartesian]`, any arm; [`super::drive`]). Read from TOML;
+//! unknown keys are errors, and every error names its key path.
 
 use std::path::{Path, PathBuf};
 
@@ -82,20 +84,26 @@ pub struct Arm {
     /// Base rotation about z, radians.
     #[serde(default)]
     pub base_yaw_rad: f64,
-    /// Home pose of the three arm joints (base yaw, shoulder, elbow), radians.
-    pub home_rad: [f64; 3],
-    /// The actuated joints, in the order of the Omni's three joints.
-    pub joints: [String; 3],
+    /// Home pose of the arm joints (in the order of `joints`), radians.
+    pub home_rad: Vec<f64>,
+    /// The servoed arm joints: with a `[mapping]` exactly three, in the order of the Omni's
+    /// three joints; with `[cartesian]` the chain's joints, any number.
+    pub joints: Vec<String>,
     /// The gripper's driving joint (the other finger mimics it).
     pub gripper_joint: String,
     /// Gripper opening per finger when open and when closed (targets), metres.
     pub gripper_open_m: f64,
     /// Closed target per finger, metres (below the object's half width, so the fingers squeeze).
     pub gripper_closed_m: f64,
-    /// PD gains of the arm joints' position servos: stiffness N·m/rad, damping N·m·s/rad.
-    pub servo_stiffness: [f64; 3],
-    /// Damping of the arm servos, N·m·s/rad.
-    pub servo_damping: [f64; 3],
+    /// PD gains of the arm joints' position servos (one per joint): stiffness N·m/rad.
+    pub servo_stiffness: Vec<f64>,
+    /// Damping of the arm servos (one per joint), N·m·s/rad.
+    pub servo_damping: Vec<f64>,
+    /// Whether the servos hold the arm's own weight by a feed-forward torque computed from the
+    /// URDF's masses each step, as an industrial arm's controller does (default: false, the
+    /// thesis's arm is light enough for its PD servos alone).
+    #[serde(default)]
+    pub gravity_compensation: bool,
     /// PD gains of the gripper servo: stiffness N/m.
     pub gripper_stiffness: f64,
     /// Damping of the gripper servo, N·s/m.
@@ -109,8 +117,15 @@ pub struct Arm {
     pub package_paths: Vec<PathBuf>,
 }
 
+impl Arm {
+    /// The home pose of the first three arm joints (those a joint `[mapping]` drives).
+    pub fn home3(&self) -> [f64; 3] {
+        std::array::from_fn(|i| self.home_rad.get(i).copied().unwrap_or(0.0))
+    }
+}
+
 /// How Omni joint angles become arm joint targets: target = offset + sign·scale·θ, clamped.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Mapping {
     /// Offset per joint, radians.
@@ -126,6 +141,19 @@ pub struct Mapping {
 }
 
 impl Mapping {
+    /// The mapping that leaves the angles as they are (within ±2π): the operator's view of an arm
+    /// driven by its stylus position, where the task is planned in the hand's own angles.
+    pub fn identity() -> Self {
+        let r = 2.0 * std::f64::consts::PI;
+        Mapping {
+            offset_rad: [0.0; 3],
+            sign: [1.0; 3],
+            scale: [1.0; 3],
+            min_rad: [-r; 3],
+            max_rad: [r; 3],
+        }
+    }
+
     /// The Omni joint angles whose (unclamped) mapping gives the arm joint angles `arm`: the
     /// inverse of [`Mapping::targets`] within the limits.
     pub fn hand_for(&self, arm: &[f64; 3]) -> [f64; 3] {
@@ -144,6 +172,87 @@ impl Mapping {
                 .clamp(self.min_rad[i], self.max_rad[i]);
         }
         t
+    }
+}
+
+/// The stylus position mapped onto an end-effector (see [`super::drive`]): the end-effector's
+/// point goes to `centre_m + scale · R · p`, p the stylus position in the Omni's frame (x right,
+/// y up, z toward the user; [`crate::filters::omni::forward_kinematics`]) and R the rotation
+/// `stylus_axes` names; its orientation is held at the home pose's (unless `hold_orientation` is
+/// false). The arm joints follow by
+/// damped least-squares IK on the URDF each control, warm-started from the last solution.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cartesian {
+    /// The end-effector link.
+    pub link: String,
+    /// The point driven, in the link's frame, metres (default: its origin).
+    #[serde(default)]
+    pub point_m: [f64; 3],
+    /// Metres of end-effector motion per metre of stylus motion.
+    pub scale: f64,
+    /// Where the stylus's home position (all Omni angles 0) puts the point, world metres
+    /// (default: where the point is at the arm's home pose).
+    #[serde(default)]
+    pub centre_m: Option<[f64; 3]>,
+    /// The world axis each of the Omni's x, y, z moves along, as `"x"`, `"-y"`, … (default:
+    /// `["y", "z", "x"]`: an operator facing the arm from +x, the stylus's up is the world's up).
+    #[serde(default = "default_stylus_axes")]
+    pub stylus_axes: [String; 3],
+    /// The pose the redundancy is resolved toward, one angle per arm joint (default: home).
+    #[serde(default)]
+    pub rest_rad: Option<Vec<f64>>,
+    /// A box the commanded point is kept in, world metres: `[[x_min, y_min, z_min], [x_max,
+    /// y_max, z_max]]` (default: none). As the joint mapping's `min_rad`/`max_rad` keep the arm
+    /// joints in range, this keeps a hand (or a predictor's overshoot) from commanding the
+    /// end-effector into the table.
+    #[serde(default)]
+    pub bounds_m: Option<[[f64; 3]; 2]>,
+    /// Whether the IK holds the link's home orientation (default: true); false for an arm with
+    /// too few joints to place and orient its hand at once (position only).
+    #[serde(default = "default_true")]
+    pub hold_orientation: bool,
+    /// IK iterations per control at most (default: 8; each control warm-starts from the last).
+    #[serde(default = "default_ik_iterations")]
+    pub ik_iterations: usize,
+}
+
+fn default_stylus_axes() -> [String; 3] {
+    ["y".into(), "z".into(), "x".into()]
+}
+
+fn default_true() -> bool {
+    true
+}
+
+fn default_ik_iterations() -> usize {
+    8
+}
+
+impl Cartesian {
+    /// The rotation from the Omni's frame to the world's that `stylus_axes` names, or why it
+    /// names none (each world axis exactly once, with an optional sign).
+    pub fn rotation(&self) -> Result<nalgebra::Matrix3<f64>, String> {
+        let mut r = nalgebra::Matrix3::zeros();
+        let mut used = [false; 3];
+        for (col, name) in self.stylus_axes.iter().enumerate() {
+            let (sign, axis) = match name.strip_prefix('-') {
+                Some(a) => (-1.0, a),
+                None => (1.0, name.strip_prefix('+').unwrap_or(name)),
+            };
+            let row = match axis {
+                "x" => 0,
+                "y" => 1,
+                "z" => 2,
+                _ => return Err(format!("`{name}` is not an axis (x, y, z, -x, -y or -z)")),
+            };
+            if used[row] {
+                return Err(format!("world axis {axis} named twice"));
+            }
+            used[row] = true;
+            r[(row, col)] = sign;
+        }
+        Ok(r)
     }
 }
 
@@ -250,8 +359,12 @@ pub struct Scene {
     pub target: Target,
     /// The arm.
     pub arm: Arm,
-    /// Omni → arm mapping.
-    pub mapping: Mapping,
+    /// Omni joints → three arm joints (the thesis's arm); exactly one of this and `cartesian`.
+    #[serde(default)]
+    pub mapping: Option<Mapping>,
+    /// Omni stylus position → end-effector by IK (any arm).
+    #[serde(default)]
+    pub cartesian: Option<Cartesian>,
     /// The camera.
     pub camera: Camera,
     /// Lights.
@@ -296,6 +409,14 @@ impl Scene {
         })?;
         scene.validate(origin)?;
         Ok(scene)
+    }
+
+    /// The map between the hand's angles and the three coordinates the operator plans and
+    /// judges the arm in: the joint mapping, or for a Cartesian scene the identity (the operator
+    /// plans in the hand's own angles, and the arm is seen as the hand angles that would put the
+    /// end-effector where it is; [`super::drive::Drive::view`]).
+    pub fn view_mapping(&self) -> Mapping {
+        self.mapping.unwrap_or_else(Mapping::identity)
     }
 
     /// The arm's URDF path, resolved against the scene's folder.
@@ -388,16 +509,82 @@ impl Scene {
                 "width and height must be > 0 and fov_y_deg in (0, 180)".into(),
             ));
         }
-        for i in 0..3 {
-            if self.mapping.min_rad[i] > self.mapping.max_rad[i] {
-                return Err(bad("mapping.min_rad", format!("joint {i}: min above max")));
-            }
-            let gain = self.mapping.sign[i] * self.mapping.scale[i];
-            if !(gain.is_finite() && gain != 0.0) {
+        let n = self.arm.joints.len();
+        if n == 0 {
+            return Err(bad("arm.joints", "names no joint".into()));
+        }
+        for (key, len) in [
+            ("arm.home_rad", self.arm.home_rad.len()),
+            ("arm.servo_stiffness", self.arm.servo_stiffness.len()),
+            ("arm.servo_damping", self.arm.servo_damping.len()),
+        ] {
+            if len != n {
                 return Err(bad(
-                    "mapping.scale",
-                    format!("joint {i}: sign × scale must be non-zero (got {gain})"),
+                    key,
+                    format!("has {len} values for the {n} joints of `arm.joints`"),
                 ));
+            }
+        }
+        match (&self.mapping, &self.cartesian) {
+            (Some(m), None) => {
+                if n != 3 {
+                    return Err(bad(
+                        "mapping",
+                        format!("drives three arm joints, `arm.joints` names {n} (a longer arm needs `[cartesian]`)"),
+                    ));
+                }
+                for i in 0..3 {
+                    if m.min_rad[i] > m.max_rad[i] {
+                        return Err(bad("mapping.min_rad", format!("joint {i}: min above max")));
+                    }
+                    let gain = m.sign[i] * m.scale[i];
+                    if !(gain.is_finite() && gain != 0.0) {
+                        return Err(bad(
+                            "mapping.scale",
+                            format!("joint {i}: sign × scale must be non-zero (got {gain})"),
+                        ));
+                    }
+                }
+            }
+            (None, Some(c)) => {
+                if !(c.scale.is_finite() && c.scale > 0.0) {
+                    return Err(bad("cartesian.scale", format!("must be > 0 (got {})", c.scale)));
+                }
+                c.rotation().map_err(|m| bad("cartesian.stylus_axes", m))?;
+                if let Some([lo, hi]) = c.bounds_m {
+                    if (0..3).any(|i| !(lo[i].is_finite() && hi[i].is_finite() && lo[i] <= hi[i])) {
+                        return Err(bad(
+                            "cartesian.bounds_m",
+                            format!("must be finite with each minimum ≤ its maximum (got {lo:?}, {hi:?})"),
+                        ));
+                    }
+                }
+                if let Some(r) = &c.rest_rad {
+                    if r.len() != n {
+                        return Err(bad(
+                            "cartesian.rest_rad",
+                            format!("has {} values for the {n} joints of `arm.joints`", r.len()),
+                        ));
+                    }
+                }
+                if c.ik_iterations == 0 || c.ik_iterations > 1000 {
+                    return Err(bad(
+                        "cartesian.ik_iterations",
+                        format!("must be in 1..=1000 (got {})", c.ik_iterations),
+                    ));
+                }
+            }
+            (Some(_), Some(_)) => {
+                return Err(bad(
+                    "(top level)",
+                    "`[mapping]` and `[cartesian]` both given: the Omni drives the arm one way".into(),
+                ))
+            }
+            (None, None) => {
+                return Err(bad(
+                    "(top level)",
+                    "neither `[mapping]` (Omni joints → three arm joints) nor `[cartesian]` (stylus → end-effector) given".into(),
+                ))
             }
         }
         Ok(())
@@ -425,7 +612,7 @@ mod tests {
     #[test]
     fn omni_angles_map_to_clamped_arm_targets() {
         let s = Scene::parse_str(&default_scene(), "pick_place.toml").unwrap();
-        let m = &s.mapping;
+        let m = &s.view_mapping();
         let t = m.targets(&[0.1, 0.2, 0.3]);
         for i in 0..3 {
             let want = m.offset_rad[i] + m.sign[i] * m.scale[i] * [0.1, 0.2, 0.3][i];
@@ -458,5 +645,57 @@ mod tests {
         let text = default_scene().replace("mass_kg = 0.05", "mass_kg = -1.0");
         let e = Scene::parse_str(&text, "s.toml").unwrap_err().to_string();
         assert_eq!(e, "s.toml: at `object.mass_kg`: must be > 0 (got -1)");
+    }
+
+    #[test]
+    fn a_scene_drives_its_arm_one_way_with_as_many_values_as_joints() {
+        let text = default_scene();
+        let cartesian = "[cartesian]\nlink = \"gripper_base\"\nscale = 2.0\n";
+        let e = Scene::parse_str(&format!("{text}\n{cartesian}"), "s.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("both given"), "{e}");
+        let only = text.replace("[mapping]", "[unused]");
+        let start = only.find("[unused]").unwrap();
+        let end = only[start..].find("[camera]").unwrap() + start;
+        let none = format!("{}{}", &only[..start], &only[end..]);
+        let e = Scene::parse_str(&none, "s.toml").unwrap_err().to_string();
+        assert!(e.contains("neither"), "{e}");
+        let s = Scene::parse_str(&format!("{none}\n{cartesian}"), "s.toml").unwrap();
+        assert_eq!(s.view_mapping(), Mapping::identity());
+        let r = s.cartesian.as_ref().unwrap().rotation().unwrap();
+        // The default axes: the stylus's x → world y, y → z, z → x.
+        assert_eq!(
+            r * nalgebra::Vector3::new(1.0, 2.0, 3.0),
+            nalgebra::Vector3::new(3.0, 1.0, 2.0)
+        );
+        let bad = format!("{none}\n{cartesian}stylus_axes = [\"x\", \"-x\", \"z\"]\n");
+        let e = Scene::parse_str(&bad, "s.toml").unwrap_err().to_string();
+        assert!(
+            e.contains("cartesian.stylus_axes") && e.contains("twice"),
+            "{e}"
+        );
+        let short = text.replace("home_rad = [0.0, 0.9, -1.6]", "home_rad = [0.0, 0.9]");
+        let e = Scene::parse_str(&short, "s.toml").unwrap_err().to_string();
+        assert!(e.contains("arm.home_rad") && e.contains("2 values"), "{e}");
+        let four = text
+            .replace(
+                "joints = [\"base_yaw\", \"shoulder_pitch\", \"elbow_pitch\"]",
+                "joints = [\"base_yaw\", \"shoulder_pitch\", \"elbow_pitch\", \"wrist\"]",
+            )
+            .replace(
+                "home_rad = [0.0, 0.9, -1.6]",
+                "home_rad = [0.0, 0.9, -1.6, 0.0]",
+            )
+            .replace(
+                "servo_stiffness = [200.0, 400.0, 150.0]",
+                "servo_stiffness = [200.0, 400.0, 150.0, 1.0]",
+            )
+            .replace(
+                "servo_damping = [8.0, 12.0, 4.5]",
+                "servo_damping = [8.0, 12.0, 4.5, 1.0]",
+            );
+        let e = Scene::parse_str(&four, "s.toml").unwrap_err().to_string();
+        assert!(e.contains("`mapping`") && e.contains("names 4"), "{e}");
     }
 }

@@ -156,7 +156,7 @@ pub struct Report {
 
 /// Run `script` on `twin` until `settle_s` after its last waypoint.
 pub fn run(twin: &mut Twin, scene: &Scene, script: &Script, settle_s: f64) -> Report {
-    script.drive(twin, &scene.arm.home_rad, script.duration() + settle_s);
+    script.drive(twin, &scene.arm.home3(), script.duration() + settle_s);
     let o = twin.object_pose().translation.vector;
     let tgt = &scene.target;
     let resting_z = scene.table.top_z_m + scene.object.size_m[2] / 2.0;

@@ -384,7 +384,7 @@ pub fn run_trial(
         ticks += 1;
         if let (Some(d), true) = (station.site().latest(), tick.shown) {
             if let (Some(st), Some(h)) = (d.state, tick.hand) {
-                let implied = scene.mapping.hand_for(&st.arm_q);
+                let implied = scene.view_mapping().hand_for(&st.arm_q);
                 for i in 0..3 {
                     sse += (implied[i] - h.joints[i]).to_degrees().powi(2);
                 }
@@ -414,12 +414,11 @@ pub fn run_trial(
             .map_or((0, None), |op| (op.goal_index(), op.done_at()));
         if goal != goal_seen {
             goal_seen = goal;
-            let a = twin.arm_state();
             events.push((
                 t,
                 Event::Goal {
                     index: goal_seen,
-                    arm_q: [a[0].q, a[1].q, a[2].q],
+                    arm_q: remote.view(),
                     gripper_m: twin.gripper_state().q,
                 },
             ));

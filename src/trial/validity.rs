@@ -135,8 +135,11 @@ pub fn task_id_bits(
 ) -> Result<f64, TrialError> {
     let goals = crate::haptics::task::task_goals(scene, model)
         .map_err(|e| TrialError::Session(e.into()))?;
-    let m = &scene.mapping;
-    let mut at = m.hand_for(&scene.arm.home_rad);
+    let m = &scene.view_mapping();
+    let home = crate::sim::drive::Drive::new(scene, model)
+        .map_err(|e| TrialError::Session(crate::haptics::task::TaskError::from(e).into()))?
+        .home_view();
+    let mut at = m.hand_for(&home);
     let mut ids = Vec::new();
     for g in &goals {
         let (target, tol) = match g {
