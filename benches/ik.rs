@@ -1,6 +1,8 @@
 //! One control tick of the chain IK on pybullet_data's Franka Panda (7 joints, position and
 //! orientation), warm-started from the previous tick's solution along a 5 cm circle at 1 kHz, as
-//! the Cartesian stylus mapping would run it. Needs `bash scripts/setup_pybullet_data.sh`
+//! the Cartesian stylus mapping would run it; and one control of the loop's Cartesian drive on
+//! `scenes/panda_pick_place.toml` (the stylus's forward kinematics, the scaled point, the IK tick
+//! and the joint targets), the hand sweeping a circle. Needs `bash scripts/setup_pybullet_data.sh`
 //! (the test command runs it); without pybullet_data it measures nothing.
 //!
 //! `cargo bench --bench ik`
@@ -37,6 +39,27 @@ fn ik(c: &mut Criterion) {
                 q = s.q;
             }
             black_box(q[0])
+        })
+    });
+    let Ok(scene) = teletwin::sim::Scene::from_file(&root.join("scenes/panda_pick_place.toml"))
+    else {
+        return;
+    };
+    let Ok(mut drive) = teletwin::sim::drive::Drive::new(&scene, &model) else {
+        return;
+    };
+    let home = drive.home_view();
+    let mut k = 0u64;
+    c.bench_function("panda Cartesian drive, one control", |b| {
+        b.iter(|| {
+            let a = std::f64::consts::TAU * (k % 2000) as f64 / 2000.0;
+            k += 1;
+            let hand = [
+                home[0] + 0.15 * a.sin(),
+                home[1] - 0.2 + 0.2 * a.cos(),
+                home[2] + 0.1 * a.sin(),
+            ];
+            black_box(drive.targets(black_box(&hand))[0])
         })
     });
 }
