@@ -1,8 +1,9 @@
 //! Every URDF that pybullet ships (`pybullet_data`, 1 095 files; `scripts/setup_pybullet_data.sh`
 //! unpacks the pybullet 3.2.7 wheel's copy into `target/pybullet_data`, and scripts/test.sh runs
 //! it): each loads, or fails with one of the loader's errors, which names the link, joint or file
-//! at fault. None panics. The tally, strict and with the inertia repair, is printed
-//! (`cargo test --release --test urdf_corpus -- --nocapture`).
+//! at fault (for the parser's refusals, the element and its line). None panics. The tally, strict
+//! and with the inertia repair, and the parser's refusals are printed (`cargo test --release
+//! --test urdf_corpus -- --nocapture`).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -38,9 +39,12 @@ fn kind(e: &UrdfError) -> (&'static str, bool) {
     let msg = e.to_string();
     match e {
         UrdfError::Io { .. } => ("file unreadable", true),
-        UrdfError::Parse { origin, .. } => (
+        // The parser says what it could not read but not where: the loader finds the element.
+        UrdfError::Parse {
+            origin, element, ..
+        } => (
             "not a valid URDF (parser)",
-            msg.starts_with(origin.as_str()),
+            msg.starts_with(origin.as_str()) && element.is_some(),
         ),
         UrdfError::MissingLink { joint, .. } => {
             ("joint names a missing link", msg.contains(joint.as_str()))
@@ -81,6 +85,9 @@ fn sweep(files: &[PathBuf], inertia: InertiaRepair) -> (usize, BTreeMap<&'static
             Err(_) => panic!("{}: the loader panicked", f.display()),
             Ok(Ok(_)) => loaded += 1,
             Ok(Err(e)) => {
+                if inertia == InertiaRepair::Strict && matches!(e, UrdfError::Parse { .. }) {
+                    println!("  {e}");
+                }
                 let (k, names) = kind(&e);
                 assert!(
                     names,

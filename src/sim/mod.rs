@@ -19,6 +19,7 @@ pub mod physics;
 pub mod scene;
 pub mod script;
 pub mod urdf;
+pub mod urdf_check;
 
 pub use physics::{PhysicsError, Twin};
 pub use scene::{Scene, SceneError};

@@ -41,10 +41,13 @@ pub enum UrdfError {
         source: std::io::Error,
     },
     /// The XML is not a URDF robot.
-    #[error("{origin}: not a valid URDF: {message}")]
+    #[error("{origin}: not a valid URDF: {}", parse_detail(.element.as_deref(), .message))]
     Parse {
         /// The file (or "string").
         origin: String,
+        /// Where it goes wrong and why: the element's line and path of tags, when found
+        /// ([`super::urdf_check::locate`]).
+        element: Option<String>,
         /// The parser's message.
         message: String,
     },
@@ -416,6 +419,13 @@ fn attribute<'a>(tag: &'a str, name: &str) -> Option<&'a str> {
 }
 
 /// The first `<joint>` whose `type` is not a URDF joint type, as (name, type).
+fn parse_detail(element: Option<&str>, message: &str) -> String {
+    match element {
+        Some(e) => format!("{e} (the parser: {message})"),
+        None => message.to_string(),
+    }
+}
+
 fn unknown_joint_type(text: &str) -> Option<(String, String)> {
     const KNOWN: [&str; 7] = [
         "revolute",
@@ -535,6 +545,7 @@ impl Model {
                 Some((joint, kind)) => UrdfError::UnsupportedJoint { joint, kind },
                 None => UrdfError::Parse {
                     origin: origin.to_string(),
+                    element: super::urdf_check::locate(text),
                     message: e.to_string(),
                 },
             }
