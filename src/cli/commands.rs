@@ -225,6 +225,14 @@ pub(crate) fn sim(a: SimArgs) -> Result<()> {
         bail!("--settle-s must be >= 0");
     }
     let (scene, model) = load_scene(&a.scene)?;
+    if scene.mapping.is_none() {
+        bail!(
+            "{}: a script's rows give three arm joint angles, for a scene with a joint `[mapping]`; \
+             this arm has {} joints driven by `[cartesian]` (run `teletwin trials` or `teletwin run` on it)",
+            a.scene.display(),
+            scene.arm.joints.len()
+        );
+    }
     let plan = script::Script::from_file(&a.script)?;
     let mut twin = Twin::new(&scene, &model)?;
     let start = std::time::Instant::now();
