@@ -132,3 +132,44 @@ fn a_task_outside_the_omnis_range_is_refused_at_planning() {
     );
     assert!(e.to_string().contains("cartesian.centre_m"), "{e}");
 }
+
+#[test]
+fn the_gimbal_turns_the_hand_where_the_scene_says_so() {
+    let (mut scene, model) = panda();
+    let hand_link = model.link("panda_hand").unwrap();
+    let orientation = |drive: &Drive, targets: &[f64]| {
+        let mut q = vec![0.0; model.joints.len()];
+        for (&j, &v) in drive.arm_joints().iter().zip(targets) {
+            q[j] = v;
+        }
+        model.link_poses(&q)[hand_link].rotation
+    };
+    let yaw = 0.3;
+    // Off (the scene's default): the gimbal changes nothing.
+    let mut fixed = Drive::new(&scene, &model).unwrap();
+    let home = fixed.home_view();
+    let at_home = orientation(&fixed, fixed.home());
+    let t = fixed.targets_turned(&home, &[yaw, 0.0, 0.0]).to_vec();
+    assert!(orientation(&fixed, &t).angle_to(&at_home) < 1e-4);
+    // On: the stylus turned about the Omni's −y (its yaw) turns the hand about the world's −z
+    // (the Omni's y is the world's z), the point staying where the hand asks.
+    if let Some(c) = &mut scene.cartesian {
+        c.wrist_from_gimbal = true;
+    }
+    let mut turned = Drive::new(&scene, &model).unwrap();
+    let mut t = Vec::new();
+    for _ in 0..20 {
+        t = turned.targets_turned(&home, &[yaw, 0.0, 0.0]).to_vec();
+    }
+    let want =
+        nalgebra::UnitQuaternion::from_axis_angle(&-nalgebra::Vector3::z_axis(), yaw) * at_home;
+    let got = orientation(&turned, &t);
+    println!(
+        "hand turned by {:.4} rad, off the expected by {:.1e} rad",
+        got.angle_to(&at_home),
+        got.angle_to(&want)
+    );
+    assert!(got.angle_to(&want) < 1e-3, "{}", got.angle_to(&want));
+    let p = turned.end_effector(&t).unwrap();
+    assert!(distance(p, turned.point_for(&home).unwrap()) < 1e-4);
+}

@@ -123,6 +123,7 @@ fn flood<R>(target: &str, f: impl FnOnce() -> R) -> (R, u64) {
         while !s2.load(Ordering::Relaxed) {
             let c = Control {
                 joints: [1.0, 1.0, 1.0],
+                gimbal: [0.0; 3],
                 buttons: 1,
                 operator_t: 1.0,
             };
@@ -212,6 +213,7 @@ fn a_peer_that_moves_is_followed_once_it_authenticates() {
     assert!(matches!(op.open(0.0, &b2[..n]), Opened::Established));
     let control = |t: f64| Control {
         joints: hand(&scene, t).joints,
+        gimbal: [0.0; 3],
         buttons: 0,
         operator_t: t,
     };

@@ -408,6 +408,7 @@ mod tests {
         let mut out = Vec::with_capacity(MAX_DATAGRAM);
         let c = Control {
             joints: [0.1, 0.2, 0.3],
+            gimbal: [0.0; 3],
             buttons: 0,
             operator_t: 1.0,
         };

@@ -44,7 +44,8 @@ pub const TAG: usize = 16;
 /// Largest payload of one datagram, bytes.
 pub const MAX_PAYLOAD: usize = MAX_DATAGRAM - HEADER - TAG;
 const MAGIC: u16 = 0x5754;
-const VERSION: u8 = 1;
+/// The datagram format's version: 2 since the control carries the gimbal angles.
+const VERSION: u8 = 2;
 
 /// Flag: the frame is a keyframe.
 pub const FLAG_KEYFRAME: u16 = 1;
@@ -455,6 +456,9 @@ fn f64_at(b: &[u8], o: usize) -> f64 {
 pub struct Control {
     /// Joint targets (the predicted Omni angles), radians.
     pub joints: [f64; 3],
+    /// The stylus's gimbal angles as last read (not predicted), radians: a Cartesian scene may
+    /// turn the end-effector by them ([`crate::sim::drive`]).
+    pub gimbal: [f64; 3],
     /// Buttons.
     pub buttons: u32,
     /// The operator's time stamp, seconds (echoed in feedback to measure the round trip).
@@ -463,12 +467,12 @@ pub struct Control {
 
 impl Control {
     /// Encoded length, bytes.
-    pub const LEN: usize = 3 * 8 + 4 + 8;
+    pub const LEN: usize = 6 * 8 + 4 + 8;
 
     /// Encode.
     pub fn encode(&self) -> Vec<u8> {
         let mut b = Vec::with_capacity(Self::LEN);
-        for j in self.joints {
+        for j in self.joints.iter().chain(&self.gimbal) {
             b.extend_from_slice(&j.to_le_bytes());
         }
         b.extend_from_slice(&self.buttons.to_le_bytes());
@@ -479,22 +483,24 @@ impl Control {
     /// Decode, rejecting a wrong length or non-finite values.
     pub fn decode(b: &[u8]) -> Result<Self, WireError> {
         if b.len() != Self::LEN {
-            return Err(WireError::Payload(Kind::Control, "length is not 36 bytes"));
+            return Err(WireError::Payload(Kind::Control, "length is not 60 bytes"));
         }
         let f = |o| f64_at(b, o);
         let c = Control {
             joints: [f(0), f(8), f(16)],
-            buttons: u32::from_le_bytes([b[24], b[25], b[26], b[27]]),
-            operator_t: f(28),
+            gimbal: [f(24), f(32), f(40)],
+            buttons: u32::from_le_bytes([b[48], b[49], b[50], b[51]]),
+            operator_t: f(52),
         };
         if c.joints
             .iter()
+            .chain(&c.gimbal)
             .chain([&c.operator_t])
             .any(|v| !v.is_finite())
         {
             return Err(WireError::Payload(
                 Kind::Control,
-                "non-finite joint target or time stamp",
+                "non-finite joint target, gimbal angle or time stamp",
             ));
         }
         Ok(c)
@@ -915,6 +921,7 @@ mod tests {
         let mut rx = Receiver::new(&KEY, 0);
         let c = Control {
             joints: [0.1, -0.2, 0.3],
+            gimbal: [0.4, -0.5, 0.6],
             buttons: 1,
             operator_t: 12.5,
         };
@@ -970,6 +977,14 @@ mod tests {
         assert!(Feedback::decode(&[0u8; 3]).is_err());
         let c = Control {
             joints: [f64::NAN, 0.0, 0.0],
+            gimbal: [0.0; 3],
+            buttons: 0,
+            operator_t: 0.0,
+        };
+        assert!(Control::decode(&c.encode()).is_err());
+        let c = Control {
+            joints: [0.0; 3],
+            gimbal: [0.0, f64::INFINITY, 0.0],
             buttons: 0,
             operator_t: 0.0,
         };

@@ -170,7 +170,7 @@ impl Ghost {
     /// The control the operator just sent: the ghost applies it at once.
     pub fn command(&mut self, c: &Control) {
         self.closed = c.buttons & 1 == 1;
-        let targets = self.drive.targets(&c.joints);
+        let targets = self.drive.targets_turned(&c.joints, &c.gimbal);
         self.twin.set_arm_targets(targets);
         self.twin.set_gripper_closed(self.closed);
         self.applied.push_back((c.operator_t, self.twin.time()));

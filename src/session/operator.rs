@@ -394,6 +394,7 @@ impl<T: Transport> OperatorSite<T> {
                 self.stats.horizon_ms.push(horizon * 1e3);
                 let c = Control {
                     joints: q,
+                    gimbal: h.gimbal,
                     buttons: h.buttons,
                     operator_t: t,
                 };

@@ -435,7 +435,8 @@ impl<T: Transport> RemoteSite<T> {
                     let newer = |c: &Control| self.newest_control.is_none_or(|n| c.operator_t > n);
                     if let Some(c) = Control::decode(&payload).ok().filter(newer) {
                         self.newest_control = Some(c.operator_t);
-                        self.twin.set_arm_targets(self.drive.targets(&c.joints));
+                        self.twin
+                            .set_arm_targets(self.drive.targets_turned(&c.joints, &c.gimbal));
                         self.twin.set_gripper_closed(c.buttons & 1 == 1);
                         self.applied_operator_t = c.operator_t;
                         // Applied from the next step on: the state after that step is the first

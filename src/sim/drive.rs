@@ -86,6 +86,7 @@ struct CartesianDrive {
     q: Vec<f64>,
     iterations: usize,
     hold_orientation: bool,
+    wrist_from_gimbal: bool,
     /// IK statistics since built.
     stats: IkStats,
 }
@@ -190,6 +191,7 @@ impl Drive {
                     q,
                     iterations: c.ik_iterations,
                     hold_orientation: c.hold_orientation,
+                    wrist_from_gimbal: c.wrist_from_gimbal,
                     stats: IkStats::default(),
                 }))
             }
@@ -206,12 +208,21 @@ impl Drive {
     /// The arm joints' targets for hand angles `hand` (HDAPI, radians), in the scene's order of
     /// `arm.joints`. A Cartesian drive iterates its IK from the last solution.
     pub fn targets(&mut self, hand: &[f64; 3]) -> &[f64] {
+        self.targets_turned(hand, &[0.0; 3])
+    }
+
+    /// [`Drive::targets`] with the stylus's gimbal angles (radians), which turn the end-effector
+    /// of a Cartesian drive whose scene says `wrist_from_gimbal` (and are ignored otherwise).
+    pub fn targets_turned(&mut self, hand: &[f64; 3], gimbal: &[f64; 3]) -> &[f64] {
         match &mut self.kind {
             Kind::Joint(m) => {
                 self.targets = m.targets(hand).to_vec();
             }
             Kind::Cartesian(c) => {
-                let target = c.target_pose(hand);
+                let mut target = c.target_pose(hand);
+                if c.wrist_from_gimbal {
+                    target.rotation = c.turned(gimbal);
+                }
                 let mut q = std::mem::take(&mut c.q);
                 let (reached, _) = c.ik().track(
                     &mut q,
@@ -358,6 +369,20 @@ impl CartesianDrive {
         Isometry3::from_parts(Translation3::from(p.coords), self.orientation)
     }
 
+    /// The held orientation (root frame) turned by the stylus's gimbal rotation, carried into
+    /// the world by the stylus axes.
+    fn turned(&self, gimbal: &[f64; 3]) -> UnitQuaternion<f64> {
+        let stylus = UnitQuaternion::from_axis_angle(&-Vector3::y_axis(), gimbal[0])
+            * UnitQuaternion::from_axis_angle(&-Vector3::x_axis(), gimbal[1])
+            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), gimbal[2]);
+        let m = self.rotation;
+        let world = m * stylus.to_rotation_matrix().matrix() * m.transpose();
+        let world = UnitQuaternion::from_rotation_matrix(
+            &nalgebra::Rotation3::from_matrix_unchecked(world),
+        );
+        self.base.rotation.inverse() * world * self.base.rotation * self.orientation
+    }
+
     /// The driven point (world) at arm joint angles `arm_q` (in the order of `arm_joints`).
     fn end_effector(&self, arm_joints: &[usize], arm_q: &[f64]) -> Vector3<f64> {
         let mut q = vec![0.0; self.model.joints.len()];
@@ -409,6 +434,7 @@ mod tests {
                 rest_rad: None,
                 bounds_m: None,
                 hold_orientation: false,
+                wrist_from_gimbal: false,
                 ik_iterations: 8,
             });
         }

@@ -212,6 +212,12 @@ pub struct Cartesian {
     /// too few joints to place and orient its hand at once (position only).
     #[serde(default = "default_true")]
     pub hold_orientation: bool,
+    /// Whether the stylus's gimbal turns the end-effector (default: false): the held orientation
+    /// is turned by the stylus's rotation through its three gimbal angles at the Omni's home
+    /// pose (about the Omni's −y, −x and z axes in turn, `robots/omni.urdf`'s gimbal1–3),
+    /// carried into the world by the same axes as the position (`stylus_axes`).
+    #[serde(default)]
+    pub wrist_from_gimbal: bool,
     /// IK iterations per control at most (default: 8; each control warm-starts from the last).
     #[serde(default = "default_ik_iterations")]
     pub ik_iterations: usize,
