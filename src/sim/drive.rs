@@ -216,7 +216,8 @@ impl Drive {
     pub fn targets_turned(&mut self, hand: &[f64; 3], gimbal: &[f64; 3]) -> &[f64] {
         match &mut self.kind {
             Kind::Joint(m) => {
-                self.targets = m.targets(hand).to_vec();
+                self.targets.clear();
+                self.targets.extend_from_slice(&m.targets(hand));
             }
             Kind::Cartesian(c) => {
                 let mut target = c.target_pose(hand);
