@@ -112,13 +112,14 @@ fn cartesian_goals(scene: &Scene, drive: &Drive) -> Result<Vec<Goal>, TaskError>
         if !drive.within_bounds(&p) {
             return Err(TaskError::OutsideBounds { point: p });
         }
-        let mut targets = Vec::new();
-        for _ in 0..50 {
-            targets = probe.targets(&hand).to_vec();
+        for _ in 0..49 {
+            probe.targets(&hand);
         }
-        let off = drive.end_effector(&targets).map_or(f64::INFINITY, |e| {
-            (0..3).map(|i| (e[i] - p[i]).powi(2)).sum::<f64>().sqrt()
-        });
+        let off = drive
+            .end_effector(probe.targets(&hand))
+            .map_or(f64::INFINITY, |e| {
+                (0..3).map(|i| (e[i] - p[i]).powi(2)).sum::<f64>().sqrt()
+            });
         if off > 1e-3 {
             return Err(TaskError::Unreachable {
                 point: p,
@@ -159,9 +160,13 @@ fn inside_device(point: [f64; 3], hand: &[f64; 3]) -> Result<(), TaskError> {
 /// arm joints (position IK of the grip point between the finger pads); with a Cartesian one the
 /// hand angles that ask for each grip point.
 pub fn task_goals(scene: &Scene, model: &Model) -> Result<Vec<Goal>, TaskError> {
-    if scene.cartesian.is_some() {
-        let drive = Drive::new(scene, model)?;
-        return cartesian_goals(scene, &drive);
+    goals_for(scene, model, &Drive::new(scene, model)?)
+}
+
+/// [`task_goals`] with the scene's drive already built.
+fn goals_for(scene: &Scene, model: &Model, drive: &Drive) -> Result<Vec<Goal>, TaskError> {
+    if drive.is_cartesian() {
+        return cartesian_goals(scene, drive);
     }
     let arm = &scene.arm;
     let joints = [
@@ -210,8 +215,9 @@ pub fn scripted_operator(
     model: &Model,
     config: &OperatorConfig,
 ) -> Result<ScriptedOperator, TaskError> {
-    let goals = task_goals(scene, model)?;
+    let drive = Drive::new(scene, model)?;
+    let goals = goals_for(scene, model, &drive)?;
     let mapping = scene.view_mapping();
-    let start_hand = mapping.hand_for(&Drive::new(scene, model)?.home_view());
+    let start_hand = mapping.hand_for(&drive.home_view());
     Ok(ScriptedOperator::new(config, &mapping, goals, start_hand))
 }

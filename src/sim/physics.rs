@@ -149,14 +149,16 @@ struct Servo {
     feed_forward: f64,
 }
 
-/// What gravity compensation needs of each arm servo: the links its joint carries.
+/// What gravity compensation needs: the links the arm servos carry and, per servo, which.
 #[derive(Debug, Clone)]
-struct Carried {
-    /// The servo's joint's child link (its frame is at the joint).
-    child: usize,
-    /// The links moved by the joint (its child and all below), with their simulated masses and
-    /// centres of mass in the link frames.
+struct GravityCompensation {
+    /// Each carried link once: its index, simulated mass and centre of mass in its frame.
     links: Vec<(usize, f64, nalgebra::Vector3<f64>)>,
+    /// Per arm servo: its joint's child link (its frame is at the joint) and the links the joint
+    /// moves (its child and all below), as positions in `links`.
+    servos: Vec<(usize, Vec<usize>)>,
+    /// Each carried link's centre of mass in the world this step (filled per step).
+    centres: Vec<nalgebra::Vector3<f64>>,
 }
 
 /// The simulated twin (see the module docs).
@@ -172,7 +174,7 @@ pub struct Twin {
     servos: Vec<Servo>,
     servos_dirty: bool,
     /// Per arm servo, what it carries, when the scene asks for gravity compensation.
-    gravity_compensation: Option<Vec<Carried>>,
+    gravity_compensation: Option<GravityCompensation>,
     object: RigidBodyHandle,
     object_collider: ColliderHandle,
     fingers: [ColliderHandle; 2],
@@ -256,10 +258,7 @@ impl Twin {
 
         // Arm links at the home pose.
         let arm = &scene.arm;
-        let base = Isometry3::from_parts(
-            Translation3::new(arm.base_m[0], arm.base_m[1], arm.base_m[2]),
-            UnitQuaternion::from_euler_angles(0.0, 0.0, arm.base_yaw_rad),
-        );
+        let base = super::drive::base_pose(scene);
         let find = |name: &str| {
             model
                 .joint(name)
@@ -513,16 +512,21 @@ impl Twin {
             })
             .collect::<Result<_, PhysicsError>>()?;
         let gravity_compensation = arm.gravity_compensation.then(|| {
-            arm_joints
+            let mut links: Vec<(usize, f64, nalgebra::Vector3<f64>)> = Vec::new();
+            let servos = arm_joints
                 .iter()
                 .map(|&ji| {
                     let child = model.joints[ji].child;
-                    let mut links = Vec::new();
+                    let mut carried = Vec::new();
                     let mut stack = vec![child];
                     while let Some(l) = stack.pop() {
-                        let link = &model.links[l];
-                        let mass = if link.mass > 0.0 { link.mass } else { 1e-3 };
-                        links.push((l, mass, link.inertial_pose.translation.vector));
+                        let at = links.iter().position(|c| c.0 == l).unwrap_or_else(|| {
+                            let link = &model.links[l];
+                            let mass = if link.mass > 0.0 { link.mass } else { 1e-3 };
+                            links.push((l, mass, link.inertial_pose.translation.vector));
+                            links.len() - 1
+                        });
+                        carried.push(at);
                         stack.extend(
                             model
                                 .joints
@@ -531,9 +535,14 @@ impl Twin {
                                 .map(|j| j.child),
                         );
                     }
-                    Carried { child, links }
+                    (child, carried)
                 })
-                .collect()
+                .collect();
+            GravityCompensation {
+                centres: vec![nalgebra::Vector3::zeros(); links.len()],
+                links,
+                servos,
+            }
         });
 
         // The pick object.
@@ -685,29 +694,29 @@ impl Twin {
     /// centre of mass. The servo's motor target is shifted by τ / stiffness, so its PD law
     /// gives τ at the target.
     fn compensate_gravity(&mut self) {
-        let Some(carried) = self.gravity_compensation.take() else {
+        let Some(mut gc) = self.gravity_compensation.take() else {
             return;
         };
+        // Each link's centre once a step, however many servos carry it.
+        for (centre, &(l, _, com)) in gc.centres.iter_mut().zip(&gc.links) {
+            *centre = (self.link_pose(l) * nalgebra::Point3::from(com)).coords;
+        }
         let g = nalgebra::Vector3::new(0.0, 0.0, -9.81);
-        for (k, c) in carried.iter().enumerate() {
+        for (k, (child, carried)) in gc.servos.iter().enumerate() {
             let ji = self.servos[k].joint;
-            let frame = self.link_pose(c.child);
+            let frame = self.link_pose(*child);
             let joint = &self.model.joints[ji];
+            let a = frame.rotation * joint.axis.into_inner();
             let tau = match joint.kind {
-                JointKind::Prismatic => {
-                    let a = frame.rotation * joint.axis.into_inner();
-                    -c.links.iter().map(|&(_, m, _)| m * g.dot(&a)).sum::<f64>()
-                }
+                JointKind::Prismatic => -carried
+                    .iter()
+                    .map(|&i| gc.links[i].1 * g.dot(&a))
+                    .sum::<f64>(),
                 _ => {
-                    let a = frame.rotation * joint.axis.into_inner();
                     let p = frame.translation.vector;
-                    let moment: nalgebra::Vector3<f64> = c
-                        .links
+                    let moment: nalgebra::Vector3<f64> = carried
                         .iter()
-                        .map(|&(l, m, com)| {
-                            let centre = self.link_pose(l) * nalgebra::Point3::from(com);
-                            (centre.coords - p).cross(&(m * g))
-                        })
+                        .map(|&i| (gc.centres[i] - p).cross(&(gc.links[i].1 * g)))
                         .sum();
                     -a.dot(&moment)
                 }
@@ -718,7 +727,7 @@ impl Twin {
                 self.servos_dirty = true;
             }
         }
-        self.gravity_compensation = Some(carried);
+        self.gravity_compensation = Some(gc);
     }
 
     /// Where the steps' time went since the last call (and resets the sums): `None` unless
@@ -788,7 +797,11 @@ impl Twin {
 
     /// The arm joints' angles, in the scene's order of `arm.joints`.
     pub fn arm_q(&self) -> Vec<f64> {
-        self.arm_state().iter().map(|s| s.q).collect()
+        let n = self.servos.len() - 1;
+        self.servos[..n]
+            .iter()
+            .map(|s| self.joint_state(s.joint).q)
+            .collect()
     }
 
     /// State of the gripper's driving joint.

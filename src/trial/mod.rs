@@ -370,6 +370,7 @@ pub fn run_trial(
     // runs on until the remote has had the last control for SETTLE_S (success is the remote's).
     let uplink_s = latency * share * 1e-3;
     let mut end_at = f64::INFINITY;
+    let view = scene.view_mapping();
     loop {
         let t = clock.tick();
         if t > cfg.timeout_s || t >= end_at {
@@ -384,7 +385,7 @@ pub fn run_trial(
         ticks += 1;
         if let (Some(d), true) = (station.site().latest(), tick.shown) {
             if let (Some(st), Some(h)) = (d.state, tick.hand) {
-                let implied = scene.view_mapping().hand_for(&st.arm_q);
+                let implied = view.hand_for(&st.arm_q);
                 for i in 0..3 {
                     sse += (implied[i] - h.joints[i]).to_degrees().powi(2);
                 }
