@@ -45,6 +45,15 @@ fn the_fit_of_the_shared_recording_gives_the_defaults() {
     close(f.overlap, FITTED.overlap, "overlap");
     close(f.grasp_dwell_s, FITTED.grasp_dwell_s, "dwell");
     close(f.scatter, FITTED.scatter, "scatter");
+    close(f.junction, FITTED.junction, "junction");
+    for (got, want, what) in [
+        (f.reach_shape, FITTED.reach_shape, "reach"),
+        (f.away_shape, FITTED.away_shape, "away"),
+        (f.corrective_shape, FITTED.corrective_shape, "corrective"),
+    ] {
+        close(got.time_to_peak, want.time_to_peak, what);
+        close(got.peak_over_mean, want.peak_over_mean, what);
+    }
     // What a reach-to-grasp looks like: a large movement of over a second, Fitts' law a good
     // account of the movement times.
     assert!(k.large_duration_s > 1.0 && k.fitts.unwrap().r2 > 0.7, "{k}");
@@ -92,6 +101,44 @@ fn the_calibrated_operator_moves_as_predictably_as_people_and_slows_under_delay(
     assert!(v.completion_hold_s[0] > v.completion_0_s.0);
     assert!(v.completion_hold_s[1] > v.completion_hold_s[0]);
     assert!(v.completion_hold_s[2] > v.completion_hold_s[1]);
+}
+
+#[test]
+fn the_shaped_operator_is_less_predictable_than_the_calibrated_one_and_slows_under_delay() {
+    // `--operator-model shaped`: what holds for it (README), asserted; what does not (LKF /
+    // hold-last at 800 ms, the smoothed LKF's SSE at 400 and 800 ms, the 0 ms time) reported.
+    let (scene, model) = scene();
+    let seeds: Vec<u64> = (101..=110).collect();
+    let run = |operator: OperatorConfig| {
+        let base = TrialConfig {
+            operator,
+            ..TrialConfig::default()
+        };
+        validity::check(&scene, &model, &base, &seeds, 2, &[]).unwrap()
+    };
+    let v = run(OperatorConfig::shaped());
+    println!("{v}");
+    for (i, max) in LKF_VS_HOLD_MAX.iter().enumerate().take(2) {
+        assert!(
+            v.operator.lkf_vs_hold[i] <= *max,
+            "{:?}",
+            v.operator.lkf_vs_hold
+        );
+    }
+    for t in &v.targets {
+        if t.name.starts_with("sg-lkf SSE per 340 frames at 2")
+            || t.name
+                .starts_with("completion growth without prediction at")
+        {
+            assert!(t.holds(), "{}", t.name);
+        }
+    }
+    // Its strokes are shorter (Fitts' law over the whole stroke), its motion harder to predict.
+    let calibrated = run(OperatorConfig::default());
+    assert!(v.completion_0_s.0 < calibrated.completion_0_s.0 - 1.0);
+    for i in 0..3 {
+        assert!(v.operator.lkf_vs_hold[i] > calibrated.operator.lkf_vs_hold[i]);
+    }
 }
 
 #[test]

@@ -5,13 +5,15 @@
 //! the command below and says why.
 //!
 //! - `tests/fixtures/sweep_summary.json`: the calibrated operator (the default);
+//! - `tests/fixtures/sweep_summary_shaped.json`: the calibrated operator with the fitted velocity
+//!   profiles and whole-stroke timing (`OperatorConfig::shaped`);
 //! - `tests/fixtures/sweep_summary_legacy.json`: the first operator model. The loop's move to
 //!   `session/` and the operator's new code left that model's trials exactly as they were; both
 //!   files were re-recorded when the physics' solver settings changed (one substep of 6
 //!   iterations, no contact recycling: the twin itself moves differently).
 //!
 //! Re-record: `teletwin trials --filter hold,sg-lkf --latency-ms 0,400 --repeats 2 --out DIR
-//! [--operator-model legacy]`, then copy `DIR/summary.json` here.
+//! [--operator-model shaped|legacy]`, then copy `DIR/summary.json` here.
 
 use std::path::Path;
 
@@ -67,6 +69,11 @@ fn check(operator: OperatorConfig, fixture: &str) {
 #[test]
 fn a_small_sweep_gives_the_recorded_summary() {
     check(OperatorConfig::default(), "sweep_summary.json");
+}
+
+#[test]
+fn the_shaped_operator_gives_its_recorded_summary() {
+    check(OperatorConfig::shaped(), "sweep_summary_shaped.json");
 }
 
 #[test]

@@ -405,6 +405,8 @@ pub(crate) struct CheckArgs {
 pub(crate) enum OperatorModel {
     /// Calibrated on human motion (Fitts' law, blended via points, the dwell at the object).
     Human,
+    /// Calibrated, with the person's velocity profiles and Fitts' law timing whole strokes.
+    Shaped,
     /// The first model: a constant 3 rad/s, stopping at every via point.
     Legacy,
 }
@@ -415,6 +417,7 @@ impl OperatorModel {
         use teletwin::haptics::operator::OperatorConfig;
         let base = match self {
             OperatorModel::Human => OperatorConfig::default(),
+            OperatorModel::Shaped => OperatorConfig::shaped(),
             OperatorModel::Legacy => OperatorConfig::legacy(),
         };
         OperatorConfig { seed, ..base }

@@ -28,6 +28,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::profile::Shape;
 use crate::trace::Trace;
 
 /// How movements are found.
@@ -470,35 +471,43 @@ fn fit_classes(
 /// (Flash & Henis 1991: a sub-movement is added to the one under way). 1 = no overlap (the hand
 /// stops between them: ratio 0); it falls as the ratio rises.
 pub fn overlap_for_junction(ratio: f64) -> f64 {
+    onset_for_junction(ratio, &|tau| 30.0 * tau * tau * (1.0 - tau) * (1.0 - tau))
+}
+
+/// [`overlap_for_junction`] for sub-movements whose speed over their time fraction τ ∈ [0, 1] is
+/// `speed` (any single-peaked profile): the junction is measured as [`movements`] measures it,
+/// the speed minimum between the two peaks over the smaller peak.
+pub fn onset_for_junction(ratio: f64, speed: &dyn Fn(f64) -> f64) -> f64 {
     let v = |tau: f64| {
         if (0.0..=1.0).contains(&tau) {
-            30.0 * tau * tau * (1.0 - tau) * (1.0 - tau)
+            speed(tau)
         } else {
             0.0
         }
     };
-    // The junction ratio of onset f: the speed minimum between the two peaks over the peak.
+    // The junction of onset f: 1 while the sum has one peak.
     let junction = |f: f64| {
         let n = 2000;
-        let speed: Vec<f64> = (0..=n)
+        let s: Vec<f64> = (0..=n)
             .map(|k| {
                 let t = (1.0 + f) * k as f64 / n as f64;
                 v(t) + v(t - f)
             })
             .collect();
-        let peak = speed.iter().cloned().fold(0.0, f64::max);
-        let (i1, i2) = (n / 4, n * 3 / 4);
-        let first = speed[..n / 2].iter().cloned().fold(0.0, f64::max);
-        let dip = speed[i1..=i2].iter().cloned().fold(f64::INFINITY, f64::min);
-        if dip >= first.min(peak) * 0.999 {
-            1.0
-        } else {
-            dip / first
+        let peaks: Vec<usize> = (1..n)
+            .filter(|&k| s[k] > s[k - 1] && s[k] >= s[k + 1])
+            .collect();
+        match (peaks.first(), peaks.last()) {
+            (Some(&a), Some(&b)) if b > a => {
+                let dip = s[a..=b].iter().cloned().fold(f64::INFINITY, f64::min);
+                dip / s[a].min(s[b])
+            }
+            _ => 1.0,
         }
     };
     let target = ratio.clamp(0.0, 0.99);
-    let (mut lo, mut hi) = (0.5, 1.0);
-    for _ in 0..50 {
+    let (mut lo, mut hi) = (0.02, 1.0);
+    for _ in 0..40 {
         let mid = 0.5 * (lo + hi);
         if junction(mid) > target {
             lo = mid;
@@ -518,12 +527,20 @@ pub struct Fit {
     pub fitts_b_s_per_bit: f64,
     /// Scatter of movement durations about the law, relative.
     pub duration_spread: f64,
-    /// Onset of a sub-movement added to one under way, fraction of its duration.
+    /// Onset of a minimum-jerk sub-movement added to one under way, fraction of its duration.
     pub overlap: f64,
+    /// The junction speed between blended sub-movements, over the smaller peak (median).
+    pub junction: f64,
     /// Dwell at the object before moving on, seconds.
     pub grasp_dwell_s: f64,
     /// End-point scatter of the reaches, relative to their amplitude (standard deviation).
     pub scatter: f64,
+    /// The reaches' velocity profile (median time to peak and peak/mean speed).
+    pub reach_shape: Shape,
+    /// The movements away from the object's.
+    pub away_shape: Shape,
+    /// The corrective movements'.
+    pub corrective_shape: Shape,
 }
 
 /// Why no operator parameters follow from a measurement.
@@ -540,11 +557,17 @@ impl Fit {
         let fitts = k
             .fitts
             .ok_or_else(|| FitError(format!("{} large movements", k.large)))?;
-        let reach = k
-            .classes
-            .iter()
-            .find(|c| c.name == "reach")
-            .ok_or_else(|| FitError("no reach class".into()))?;
+        let class = |name: &str| {
+            k.classes
+                .iter()
+                .find(|c| c.name == name)
+                .ok_or_else(|| FitError(format!("no {name} class")))
+        };
+        let reach = class("reach")?;
+        let shape = |c: &Class| Shape {
+            time_to_peak: c.time_to_peak,
+            peak_over_mean: c.peak_over_mean,
+        };
         if !(k.junction_ratio.is_finite() && k.dwell_s.is_finite()) {
             return Err(FitError(format!(
                 "{} junctions, {} dwells",
@@ -556,8 +579,12 @@ impl Fit {
             fitts_b_s_per_bit: fitts.b_s_per_bit,
             duration_spread: fitts.relative_sd,
             overlap: overlap_for_junction(k.junction_ratio),
+            junction: k.junction_ratio,
             grasp_dwell_s: k.dwell_s,
             scatter: reach.we_rad / 4.133 / reach.amplitude_rad,
+            reach_shape: shape(reach),
+            away_shape: shape(class("away")?),
+            corrective_shape: shape(class("corrective")?),
         })
     }
 
@@ -571,13 +598,20 @@ impl std::fmt::Display for Fit {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "operator parameters: fitts_a_s = {:.3}, fitts_b_s_per_bit = {:.3}, duration_spread = {:.3}, overlap = {:.3}, grasp_dwell_s = {:.3}, scatter = {:.4}",
+            "operator parameters: fitts_a_s = {:.3}, fitts_b_s_per_bit = {:.3}, duration_spread = {:.3}, overlap = {:.3}, junction = {:.3}, grasp_dwell_s = {:.3}, scatter = {:.4}; velocity profiles (time to peak, peak/mean): reach {:.3}, {:.3}; away {:.3}, {:.3}; corrective {:.3}, {:.3}",
             self.fitts_a_s,
             self.fitts_b_s_per_bit,
             self.duration_spread,
             self.overlap,
+            self.junction,
             self.grasp_dwell_s,
-            self.scatter
+            self.scatter,
+            self.reach_shape.time_to_peak,
+            self.reach_shape.peak_over_mean,
+            self.away_shape.time_to_peak,
+            self.away_shape.peak_over_mean,
+            self.corrective_shape.time_to_peak,
+            self.corrective_shape.peak_over_mean,
         )
     }
 }

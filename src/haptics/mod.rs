@@ -22,6 +22,7 @@ pub mod fit;
 pub mod guard;
 pub mod openhaptics;
 pub mod operator;
+pub mod profile;
 pub mod replay;
 pub mod servo;
 pub mod task;

@@ -17,7 +17,7 @@
 //! | blending | sub-movement junctions at a median 0.51 of the smaller peak speed | a via point's movement has the next added at 70 % of its duration (the onset giving a 0.51 junction) |
 //! | dwell at the object | median 0.57 s | the grasp held ≥ 0.57 s before lifting |
 //! | end-point scatter | 2.4 % of the reach's amplitude (σ of the end points) | 2.4 % |
-//! | velocity profile | reach: peak/mean 2.60, peak at 0.15 of the duration | minimum jerk: 1.88, 0.50 |
+//! | velocity profile | reach: peak/mean 2.60, peak at 0.15 of the duration | minimum jerk: 1.88, 0.50 ([`OperatorConfig::shaped`]: the person's, a Beta-shaped speed) |
 //!
 //! Facts from the literature it is built on as well:
 //! - the **primary sub-movement** covers most of the distance and falls slightly short (5 %);
@@ -49,6 +49,9 @@ use super::{Capabilities, DeviceState, HapticDevice, HapticError};
 use crate::filters::omni;
 use crate::rng::SplitMix;
 use crate::sim::scene::Mapping;
+
+pub use super::profile::Shape;
+use super::profile::{BetaProfile, ProfileError};
 
 /// Parameters of the operator model.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -105,13 +108,30 @@ pub struct OperatorConfig {
     pub duration_spread: f64,
     /// When the movement to a via point has run this fraction of its duration, the next one is
     /// added to it (the hand passes the via point in one curved stroke); 1: it stops there
-    /// (default: fitted).
+    /// (default: fitted). With [`Profile::Fitted`] the onset is instead the one at which two of
+    /// the movement's sub-movements leave [`OperatorConfig::junction`].
     pub overlap: f64,
+    /// Whether Fitts' law times whole strokes ([`Timing::Fitts`]): the sub-movements through a
+    /// chain of via points are scaled together so that the stroke lasts what the law gives for
+    /// its amplitude (the law was fitted to whole measured movements); false: each sub-movement
+    /// is timed by the law on its own. Default: false ([`OperatorConfig::shaped`]: true).
+    pub stroke_timing: bool,
+    /// The speed at the junction of two blended sub-movements, over the smaller peak
+    /// ([`Profile::Fitted`]; default: fitted).
+    pub junction: f64,
     /// Least time from pressing the grasp button to lifting, seconds (default: fitted, the
     /// person's dwell at the object).
     pub grasp_dwell_s: f64,
     /// Velocity profile of the sub-movements (default: minimum jerk).
     pub profile: Profile,
+    /// The velocity profile of a primary sub-movement towards the object ([`Profile::Fitted`];
+    /// default: the person's reaches).
+    pub reach_shape: Shape,
+    /// The same of the other primary sub-movements (default: the person's movements away from
+    /// the object).
+    pub away_shape: Shape,
+    /// The same of a corrective sub-movement (default: the person's corrections).
+    pub corrective_shape: Shape,
     /// Ramp fraction of the constant-speed profile (default: 0.15).
     pub ramp: f64,
     /// Random seed.
@@ -126,8 +146,21 @@ pub const FITTED: super::fit::Fit = super::fit::Fit {
     fitts_b_s_per_bit: 0.509,
     duration_spread: 0.260,
     overlap: 0.703,
+    junction: 0.51,
     grasp_dwell_s: 0.570,
     scatter: 0.0243,
+    reach_shape: Shape {
+        time_to_peak: 0.146,
+        peak_over_mean: 2.604,
+    },
+    away_shape: Shape {
+        time_to_peak: 0.673,
+        peak_over_mean: 1.472,
+    },
+    corrective_shape: Shape {
+        time_to_peak: 0.462,
+        peak_over_mean: 1.351,
+    },
 };
 
 impl Default for OperatorConfig {
@@ -139,6 +172,8 @@ impl Default for OperatorConfig {
             fitts_b_s_per_bit: FITTED.fitts_b_s_per_bit,
             duration_spread: FITTED.duration_spread,
             overlap: FITTED.overlap,
+            junction: FITTED.junction,
+            stroke_timing: false,
             grasp_dwell_s: FITTED.grasp_dwell_s,
             scatter: FITTED.scatter,
             ..Self::legacy()
@@ -147,6 +182,19 @@ impl Default for OperatorConfig {
 }
 
 impl OperatorConfig {
+    /// The calibrated operator with two more fitted quantities (`--operator-model shaped`): the
+    /// sub-movements' velocity profiles are the person's measured ones ([`Profile::Fitted`]), and
+    /// Fitts' law times whole strokes through via points ([`OperatorConfig::stroke_timing`]), as
+    /// it was fitted. Not the default: the check finds its motion less predictable than the
+    /// person's over 800 ms (README, "The scripted operator").
+    pub fn shaped() -> Self {
+        OperatorConfig {
+            profile: Profile::Fitted,
+            stroke_timing: true,
+            ..Self::default()
+        }
+    }
+
     /// The first operator model, kept to compare with: sub-movements at a constant 3 rad/s (at
     /// least 0.15 s), stopping at every via point, no dwell.
     pub fn legacy() -> Self {
@@ -156,6 +204,8 @@ impl OperatorConfig {
             fitts_b_s_per_bit: 0.0,
             duration_spread: 0.0,
             overlap: 1.0,
+            junction: 0.0,
+            stroke_timing: false,
             grasp_dwell_s: 0.0,
             reaction_s: 0.22,
             speed_rad_s: 3.0,
@@ -174,6 +224,9 @@ impl OperatorConfig {
             tactile_reaction_s: 0.15,
             feel_threshold_n: 0.05,
             profile: Profile::MinimumJerk,
+            reach_shape: FITTED.reach_shape,
+            away_shape: FITTED.away_shape,
+            corrective_shape: FITTED.corrective_shape,
             ramp: 0.15,
             seed: 1,
         }
@@ -217,6 +270,19 @@ pub enum Profile {
     /// Constant speed between short ramps: the thesis's instruction to "keep the rotational
     /// speed constant".
     ConstantSpeed,
+    /// Beta-shaped speed ([`super::profile`]) with the measured shape of the movement's class:
+    /// [`OperatorConfig::reach_shape`] for a primary sub-movement towards the object (to the
+    /// grasp, or to a via point on the way there), [`OperatorConfig::corrective_shape`] for a
+    /// correction, [`OperatorConfig::away_shape`] for the others.
+    Fitted,
+}
+
+/// What a sub-movement is, for its velocity profile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Reach,
+    Away,
+    Corrective,
 }
 
 /// Position fraction at time fraction τ of a trapezoidal velocity profile whose acceleration and
@@ -273,6 +339,7 @@ struct Move {
     delta: [f64; 3],
     t0: f64,
     duration: f64,
+    kind: Kind,
 }
 
 /// What the operator expects to see after a sub-movement: the displayed arm coming to within
@@ -321,6 +388,13 @@ pub struct ScriptedOperator {
     submovements: usize,
     /// Loop time of the last read.
     now: f64,
+    /// The reach, away and corrective profiles ([`Profile::Fitted`]; empty otherwise).
+    profiles: Vec<BetaProfile>,
+    /// The duration factor of the stroke under way ([`OperatorConfig::stroke_timing`]).
+    stroke: Option<f64>,
+    /// The onset of a blended sub-movement for each kind (all `config.overlap` unless
+    /// [`Profile::Fitted`]).
+    overlaps: [f64; 3],
     /// When a felt vibration began, and when it was last felt.
     felt_onset: Option<f64>,
     last_felt: Option<f64>,
@@ -336,16 +410,40 @@ const FEEL_GAP_S: f64 = 0.02;
 
 impl ScriptedOperator {
     /// An operator doing `goals`, its hand starting at `start_hand` (HDAPI angles), its hand →
-    /// arm mapping `mapping`.
+    /// arm mapping `mapping`. Fails, naming the configuration key, when a [`Profile::Fitted`]
+    /// shape has no profile.
     pub fn new(
         config: &OperatorConfig,
         mapping: &Mapping,
         goals: Vec<Goal>,
         start_hand: [f64; 3],
-    ) -> Self {
+    ) -> Result<Self, (&'static str, ProfileError)> {
+        let profiles = if config.profile == Profile::Fitted {
+            let build =
+                |which: &'static str, s: Shape| BetaProfile::from_shape(s).map_err(|e| (which, e));
+            vec![
+                build("reach_shape", config.reach_shape)?,
+                build("away_shape", config.away_shape)?,
+                build("corrective_shape", config.corrective_shape)?,
+            ]
+        } else {
+            Vec::new()
+        };
+        let overlaps = if profiles.is_empty() || config.overlap >= 1.0 {
+            [config.overlap; 3]
+        } else {
+            let onset = |p: &BetaProfile| {
+                super::fit::onset_for_junction(config.junction, &|tau| p.speed(tau))
+            };
+            [
+                onset(&profiles[0]),
+                onset(&profiles[1]),
+                onset(&profiles[2]),
+            ]
+        };
         let mut rng = SplitMix::new(config.seed ^ 0x5DEE_CE66_D1CE_4E5B);
         let speed = config.speed_rad_s * (1.0 + config.speed_spread * rng.normal()).max(0.3);
-        ScriptedOperator {
+        Ok(ScriptedOperator {
             config: *config,
             mapping: *mapping,
             goals,
@@ -369,7 +467,10 @@ impl ScriptedOperator {
             now: 0.0,
             felt_onset: None,
             last_felt: None,
-        }
+            profiles,
+            overlaps,
+            stroke: None,
+        })
     }
 
     /// The hand angles whose mapping gives `arm` (the inverse of the scene's mapping).
@@ -433,13 +534,74 @@ impl ScriptedOperator {
         p
     }
 
+    /// The kind of the current goal's primary sub-movement: a reach where it heads for a fine
+    /// goal (the object; through the via points before it), otherwise a movement away.
+    fn primary_kind(&self) -> Kind {
+        let next = self.goals[self.goal.min(self.goals.len())..]
+            .iter()
+            .find(|g| !matches!(g, Goal::Via(_)));
+        match next {
+            Some(Goal::Reach(_, Accuracy::Fine)) => Kind::Reach,
+            _ => Kind::Away,
+        }
+    }
+
+    /// The factor by which the Fitts durations of the sub-movements of the stroke beginning at
+    /// `from` with the current goal (through its via points to the next pose looked at) are
+    /// scaled, so that the stroke as a whole, blended at the `kind`'s onset, lasts what Fitts'
+    /// law gives for its amplitude and its end's width (the law was fitted to whole movements),
+    /// scattered by the duration spread (one draw a stroke).
+    fn stroke_factor(&mut self, from: [f64; 3], kind: Kind) -> f64 {
+        let c = &self.config;
+        let law = |amp: f64, w: f64| {
+            (c.fitts_a_s + c.fitts_b_s_per_bit * (1.0 + amp / w.max(1e-6)).log2())
+                .max(MIN_FITTS_MOVE_S)
+        };
+        let d = |a: &[f64; 3], b: &[f64; 3]| {
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
+        let onset = self.overlaps[kind as usize].min(1.0);
+        let (mut at, mut length, mut last, mut width) = (from, 0.0, 0.0, 1.0);
+        let mut ended = false;
+        for g in &self.goals[self.goal.min(self.goals.len())..] {
+            match g {
+                Goal::Via(q) => {
+                    let p = self.mapping.hand_for(q);
+                    width = target_width(&self.mapping, c.coarse_tolerance_rad);
+                    last = law(d(&at, &p), width);
+                    length += onset * last;
+                    at = p;
+                }
+                Goal::Reach(q, accuracy) => {
+                    let p = self.mapping.hand_for(q);
+                    width = target_width(&self.mapping, c.tolerance(*accuracy));
+                    length += law(d(&at, &p), width);
+                    at = p;
+                    ended = true;
+                    break;
+                }
+                Goal::Grip(_) => break,
+            }
+        }
+        if !ended {
+            // The stroke ends at a via point: its movement runs to the end.
+            length += (1.0 - onset) * last;
+        }
+        let spread = (1.0 + c.duration_spread * self.rng.normal()).max(0.5);
+        if length <= 0.0 {
+            return spread;
+        }
+        law(d(&from, &at), width) / length * spread
+    }
+
     fn width(&self, tolerance_rad: f64) -> f64 {
         target_width(&self.mapping, tolerance_rad)
     }
 
     /// Plan a sub-movement from where the hand is going towards `to`, starting at `t0` (the hand
     /// holds still until then), aimed at a target `width` wide (hand radians).
-    fn start_move(&mut self, t0: f64, to: [f64; 3], corrective: bool, width: f64) {
+    fn start_move(&mut self, t0: f64, to: [f64; 3], kind: Kind, width: f64) {
+        let corrective = kind == Kind::Corrective;
         let from = self.planned_end();
         let mut end = [0.0; 3];
         let mut dist: f64 = 0.0;
@@ -464,7 +626,17 @@ impl ScriptedOperator {
                     .sqrt();
                 let id = (1.0 + amp / width.max(1e-6)).log2();
                 let t = self.config.fitts_a_s + self.config.fitts_b_s_per_bit * id;
-                let factor = (1.0 + self.config.duration_spread * self.rng.normal()).max(0.5);
+                let factor = if corrective || !self.config.stroke_timing {
+                    (1.0 + self.config.duration_spread * self.rng.normal()).max(0.5)
+                } else {
+                    // A stroke's first sub-movement sets the factor of all of them.
+                    let f = match self.stroke {
+                        Some(f) if !self.moves.is_empty() => f,
+                        _ => self.stroke_factor(from, kind),
+                    };
+                    self.stroke = Some(f);
+                    f
+                };
                 (t * factor).max(MIN_FITTS_MOVE_S)
             }
         };
@@ -472,6 +644,7 @@ impl ScriptedOperator {
             delta: [end[0] - from[0], end[1] - from[1], end[2] - from[2]],
             t0,
             duration,
+            kind,
         });
         // The arm moves by the mapped amplitude; the operator will look for that response.
         let m = &self.mapping;
@@ -489,13 +662,14 @@ impl ScriptedOperator {
     fn advance(&mut self, now: f64) {
         // Carry on with the sub-movements under way: the hand is their sum.
         if !self.moves.is_empty() {
-            let profile = |tau: f64| match self.config.profile {
+            let profile = |tau: f64, kind: Kind| match self.config.profile {
                 Profile::MinimumJerk => crate::sim::script::min_jerk(tau),
                 Profile::ConstantSpeed => constant_speed(tau, self.config.ramp),
+                Profile::Fitted => self.profiles[kind as usize].position(tau),
             };
             let mut hand = self.base;
             for m in &self.moves {
-                let u = profile((now - m.t0) / m.duration);
+                let u = profile((now - m.t0) / m.duration, m.kind);
                 for i in 0..3 {
                     hand[i] += m.delta[i] * u;
                 }
@@ -517,11 +691,10 @@ impl ScriptedOperator {
             // duration, the next goal's movement is added to it.
             let via_passed = matches!(self.goals.get(self.goal), Some(Goal::Via(_)))
                 && self.attempts > 0
-                && self.config.overlap < 1.0
-                && self
-                    .moves
-                    .last()
-                    .is_some_and(|m| now >= m.t0 + self.config.overlap * m.duration);
+                && self.moves.last().is_some_and(|m| {
+                    let overlap = self.overlaps[m.kind as usize];
+                    overlap < 1.0 && now >= m.t0 + overlap * m.duration
+                });
             if !via_passed {
                 return;
             }
@@ -539,7 +712,8 @@ impl ScriptedOperator {
                 if self.attempts == 0 {
                     let to = self.hand_for(&target);
                     let w = self.width(self.config.coarse_tolerance_rad);
-                    self.start_move(now, to, false, w);
+                    let kind = self.primary_kind();
+                    self.start_move(now, to, kind, w);
                     // Nothing to look for: the next movement follows on at once.
                     self.expect = None;
                 } else {
@@ -553,7 +727,8 @@ impl ScriptedOperator {
                 if self.attempts == 0 {
                     // The primary sub-movement needs no look: the operator knows where to go.
                     let to = self.hand_for(&target);
-                    self.start_move(now, to, false, width);
+                    let kind = self.primary_kind();
+                    self.start_move(now, to, kind, width);
                     return;
                 }
                 if !self.moves.is_empty() {
@@ -603,7 +778,7 @@ impl ScriptedOperator {
                             .clamp(aim[i] - off, aim[i] + off);
                     }
                     self.waiting_since = None;
-                    self.start_move(now + self.config.reaction_s, to, true, width);
+                    self.start_move(now + self.config.reaction_s, to, Kind::Corrective, width);
                 }
             }
             Goal::Grip(close) => {
@@ -770,7 +945,7 @@ mod tests {
     /// after `delay_s`; returns the operator when done (or after 20 s).
     fn run_kinematic(config: &OperatorConfig, goals: Vec<Goal>, delay_s: f64) -> ScriptedOperator {
         let mapping = identity_mapping();
-        let mut op = ScriptedOperator::new(config, &mapping, goals, [0.0; 3]);
+        let mut op = ScriptedOperator::new(config, &mapping, goals, [0.0; 3]).unwrap();
         let mut frames: std::collections::VecDeque<(f64, [f64; 3])> = Default::default();
         let mut next_frame = 0.0;
         for k in 0..20_000 {
@@ -805,6 +980,15 @@ mod tests {
         }
     }
 
+    /// The shaped model without its noise.
+    fn shaped() -> OperatorConfig {
+        OperatorConfig {
+            profile: Profile::Fitted,
+            stroke_timing: true,
+            ..human()
+        }
+    }
+
     /// The calibrated model without its noise.
     fn human() -> OperatorConfig {
         OperatorConfig {
@@ -819,7 +1003,7 @@ mod tests {
     fn fitts_timing_follows_the_law() {
         // One 0.5 rad reach aimed at ±0.015 rad: ID = log2(1 + 0.5 / 0.03).
         let goals = vec![Goal::Reach([0.5, 0.0, 0.0], Accuracy::Fine)];
-        let mut op = ScriptedOperator::new(&human(), &identity_mapping(), goals, [0.0; 3]);
+        let mut op = ScriptedOperator::new(&human(), &identity_mapping(), goals, [0.0; 3]).unwrap();
         let mut stopped = None;
         let mut prev = 0.0;
         for k in 1..5000 {
@@ -843,7 +1027,8 @@ mod tests {
         ];
         let speeds = |config: &OperatorConfig| {
             let mut op =
-                ScriptedOperator::new(config, &identity_mapping(), goals.clone(), [0.0; 3]);
+                ScriptedOperator::new(config, &identity_mapping(), goals.clone(), [0.0; 3])
+                    .unwrap();
             let mut last = op.read(0.0).unwrap().joints;
             let mut v = Vec::new();
             for k in 1..4000 {
@@ -871,13 +1056,94 @@ mod tests {
         assert!(stopped < 1e-3, "{stopped}");
     }
 
+    /// The hand's joint-space speed, 1 ms apart, over `secs`.
+    fn speeds_of(config: &OperatorConfig, goals: Vec<Goal>, secs: f64) -> Vec<f64> {
+        let mut op = ScriptedOperator::new(config, &identity_mapping(), goals, [0.0; 3]).unwrap();
+        let mut last = op.read(0.0).unwrap().joints;
+        (1..(secs * 1e3) as usize)
+            .map(|k| {
+                let q = op.read(k as f64 * 1e-3).unwrap().joints;
+                let v = (0..3).map(|i| (q[i] - last[i]).powi(2)).sum::<f64>().sqrt() / 1e-3;
+                last = q;
+                v
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_stroke_through_a_via_point_lasts_what_the_law_gives_for_the_whole() {
+        let goals = vec![
+            Goal::Via([0.3, 0.0, 0.0]),
+            Goal::Reach([0.3, 0.3, 0.0], Accuracy::Coarse),
+        ];
+        let end = |v: &[f64]| v.iter().rposition(|x| *x > 1e-9).unwrap() as f64 * 1e-3;
+        let got = end(&speeds_of(&shaped(), goals.clone(), 4.0));
+        let amp = (0.3f64 * 0.3 + 0.3 * 0.3).sqrt();
+        let law =
+            |a: f64, w: f64| FITTED.fitts_a_s + FITTED.fitts_b_s_per_bit * (1.0 + a / w).log2();
+        let want = law(amp, 0.1);
+        assert!((got - want).abs() < 0.01, "{got} vs {want}");
+        // The default times each sub-movement on its own: the stroke takes longer.
+        let first = end(&speeds_of(&human(), goals, 4.0));
+        let sum = FITTED.overlap * law(0.3, 0.1) + law(0.3, 0.1);
+        assert!((first - sum).abs() < 0.01, "{first} vs {sum}");
+        assert!(first > want + 0.3, "{first} {want}");
+    }
+
+    #[test]
+    fn a_reach_has_the_persons_velocity_profile() {
+        let goals = vec![Goal::Reach([0.5, 0.0, 0.0], Accuracy::Fine)];
+        let shape = |config: &OperatorConfig| {
+            let v = speeds_of(config, goals.clone(), 3.0);
+            let (a, b) = (
+                v.iter().position(|x| *x > 1e-9).unwrap(),
+                v.iter().rposition(|x| *x > 1e-9).unwrap(),
+            );
+            let (ip, peak) =
+                v.iter()
+                    .enumerate()
+                    .fold((0, 0.0f64), |m, (k, x)| if *x > m.1 { (k, *x) } else { m });
+            let mean = v[a..=b].iter().sum::<f64>() / (b - a + 1) as f64;
+            ((ip - a) as f64 / (b - a) as f64, peak / mean)
+        };
+        let (ttp, pom) = shape(&shaped());
+        assert!(
+            (ttp - FITTED.reach_shape.time_to_peak).abs() < 0.01,
+            "{ttp}"
+        );
+        assert!(
+            (pom - FITTED.reach_shape.peak_over_mean).abs() < 0.03,
+            "{pom}"
+        );
+        // Minimum jerk peaks halfway, 1.875 times the mean.
+        let (ttp, pom) = shape(&human());
+        assert!(
+            (ttp - 0.5).abs() < 0.01 && (pom - 1.875).abs() < 0.02,
+            "{ttp} {pom}"
+        );
+    }
+
+    #[test]
+    fn an_impossible_shape_is_refused_by_name() {
+        let config = OperatorConfig {
+            away_shape: Shape {
+                time_to_peak: 0.5,
+                peak_over_mean: 0.9,
+            },
+            ..shaped()
+        };
+        let err =
+            ScriptedOperator::new(&config, &identity_mapping(), vec![], [0.0; 3]).unwrap_err();
+        assert_eq!(err, ("away_shape", ProfileError::PeakOverMean(0.9)));
+    }
+
     #[test]
     fn the_grasp_is_held_for_the_dwell_before_lifting() {
         let goals = vec![
             Goal::Grip(true),
             Goal::Reach([0.0, 0.3, 0.0], Accuracy::Fine),
         ];
-        let mut op = ScriptedOperator::new(&human(), &identity_mapping(), goals, [0.0; 3]);
+        let mut op = ScriptedOperator::new(&human(), &identity_mapping(), goals, [0.0; 3]).unwrap();
         let mut lift = None;
         for k in 0..3000 {
             let t = k as f64 * 1e-3;
@@ -907,7 +1173,8 @@ mod tests {
                 Goal::Reach([0.0; 3], Accuracy::Coarse),
             ],
             [0.0; 3],
-        );
+        )
+        .unwrap();
         let mut r = Rehearsal::new(op, 24.0);
         let mut last = DeviceState::default();
         for k in 0..3000 {
@@ -930,7 +1197,7 @@ mod tests {
             Goal::Grip(true),
             Goal::Reach([0.0, 0.3, 0.0], Accuracy::Fine),
         ];
-        let mut op = ScriptedOperator::new(&config, &identity_mapping(), goals, [0.0; 3]);
+        let mut op = ScriptedOperator::new(&config, &identity_mapping(), goals, [0.0; 3]).unwrap();
         let mut pressed = None;
         for k in 0..1000 {
             let t = k as f64 * 1e-3 + 0.1;

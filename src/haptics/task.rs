@@ -12,6 +12,15 @@ use crate::sim::{Model, Scene};
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum TaskError {
+    /// The operator configuration's velocity profile cannot be built.
+    #[error("the scripted operator's {which}: {source}")]
+    Profile {
+        /// Which shape.
+        which: &'static str,
+        /// Why.
+        #[source]
+        source: super::profile::ProfileError,
+    },
     /// The scene names arm or gripper joints the URDF lacks.
     #[error("planning the task: the URDF has no joint `{0}` that the scene names")]
     NoJoint(String),
@@ -219,5 +228,6 @@ pub fn scripted_operator(
     let goals = goals_for(scene, model, &drive)?;
     let mapping = scene.view_mapping();
     let start_hand = mapping.hand_for(&drive.home_view());
-    Ok(ScriptedOperator::new(config, &mapping, goals, start_hand))
+    ScriptedOperator::new(config, &mapping, goals, start_hand)
+        .map_err(|(which, source)| TaskError::Profile { which, source })
 }
