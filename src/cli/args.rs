@@ -407,6 +407,8 @@ pub(crate) enum OperatorModel {
     Human,
     /// Calibrated, with the person's velocity profiles and Fitts' law timing whole strokes.
     Shaped,
+    /// Shaped, each stroke through via points one sub-movement along a curve.
+    Curved,
     /// The first model: a constant 3 rad/s, stopping at every via point.
     Legacy,
 }
@@ -418,6 +420,7 @@ impl OperatorModel {
         let base = match self {
             OperatorModel::Human => OperatorConfig::default(),
             OperatorModel::Shaped => OperatorConfig::shaped(),
+            OperatorModel::Curved => OperatorConfig::curved(),
             OperatorModel::Legacy => OperatorConfig::legacy(),
         };
         OperatorConfig { seed, ..base }

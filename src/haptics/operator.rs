@@ -36,6 +36,13 @@
 //! - it presses the grasp button and **waits to see the grasp** (or feel it) before lifting, and
 //!   waits to see the release before leaving.
 //!
+//! Two variants take more from the fit and are measured beside it, not used by default (the
+//! check finds their motion harder to predict than the person's over 400–800 ms; README, "The
+//! scripted operator"): [`OperatorConfig::shaped`] gives each sub-movement its class's measured
+//! velocity profile ([`Profile::Fitted`], [`super::profile`]) and times whole strokes through
+//! via points by the law, as it was fitted; [`OperatorConfig::curved`] makes each such stroke
+//! one sub-movement along a curve through its via points ([`Path`]).
+//!
 //! The first model ([`OperatorConfig::legacy`]) is kept to compare with: a constant 3 rad/s
 //! (the thesis's instruction to keep the rotational speed constant), sub-movements of at least
 //! 0.15 s, stopping at every via point.
@@ -116,6 +123,10 @@ pub struct OperatorConfig {
     /// its amplitude (the law was fitted to whole measured movements); false: each sub-movement
     /// is timed by the law on its own. Default: false ([`OperatorConfig::shaped`]: true).
     pub stroke_timing: bool,
+    /// Whether a stroke through via points is one sub-movement along a curve through them
+    /// ([`Path`]), its duration Fitts' law's for the whole stroke, instead of a sub-movement to
+    /// each via point blended into the next. Default: false.
+    pub curved_strokes: bool,
     /// The speed at the junction of two blended sub-movements, over the smaller peak
     /// ([`Profile::Fitted`]; default: fitted).
     pub junction: f64,
@@ -174,6 +185,7 @@ impl Default for OperatorConfig {
             overlap: FITTED.overlap,
             junction: FITTED.junction,
             stroke_timing: false,
+            curved_strokes: false,
             grasp_dwell_s: FITTED.grasp_dwell_s,
             scatter: FITTED.scatter,
             ..Self::legacy()
@@ -195,6 +207,16 @@ impl OperatorConfig {
         }
     }
 
+    /// [`OperatorConfig::shaped`] passing via points as a person mostly does
+    /// (`--operator-model curved`): a stroke through via points is one sub-movement along a
+    /// curve through them ([`OperatorConfig::curved_strokes`]).
+    pub fn curved() -> Self {
+        OperatorConfig {
+            curved_strokes: true,
+            ..Self::shaped()
+        }
+    }
+
     /// The first operator model, kept to compare with: sub-movements at a constant 3 rad/s (at
     /// least 0.15 s), stopping at every via point, no dwell.
     pub fn legacy() -> Self {
@@ -206,6 +228,7 @@ impl OperatorConfig {
             overlap: 1.0,
             junction: 0.0,
             stroke_timing: false,
+            curved_strokes: false,
             grasp_dwell_s: 0.0,
             reaction_s: 0.22,
             speed_rad_s: 3.0,
@@ -333,13 +356,119 @@ pub struct Shown {
     pub grasped: bool,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct Move {
     /// The displacement it adds to the hand.
     delta: [f64; 3],
     t0: f64,
     duration: f64,
     kind: Kind,
+    /// The path of a curved stroke through via points (a straight line otherwise).
+    path: Option<std::sync::Arc<Path>>,
+}
+
+/// The path of a stroke through its via points, in hand angles: a centripetal Catmull–Rom
+/// spline through the points (Barry & Goldman's form; centripetal: no cusps and no loops, Yuksel
+/// et al. 2011), its ends extended by reflection, sampled and walked by arc length.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Path {
+    points: Vec<[f64; 3]>,
+    /// Arc length from the start to each sample.
+    arc: Vec<f64>,
+}
+
+/// Samples of each segment of a [`Path`].
+const PATH_SAMPLES: usize = 64;
+
+impl Path {
+    /// The spline through `p` (at least two points; repeated points are dropped).
+    pub fn through(p: &[[f64; 3]]) -> Path {
+        let d = |a: &[f64; 3], b: &[f64; 3]| {
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
+        let mut k: Vec<[f64; 3]> = Vec::with_capacity(p.len() + 2);
+        for q in p {
+            if k.last().is_none_or(|l| d(l, q) > 1e-9) {
+                k.push(*q);
+            }
+        }
+        if k.len() < 2 {
+            let q = k.first().copied().unwrap_or([0.0; 3]);
+            return Path {
+                points: vec![q, q],
+                arc: vec![0.0, 0.0],
+            };
+        }
+        let refl =
+            |a: &[f64; 3], b: &[f64; 3]| [2.0 * a[0] - b[0], 2.0 * a[1] - b[1], 2.0 * a[2] - b[2]];
+        let (first, last) = (refl(&k[0], &k[1]), refl(&k[k.len() - 1], &k[k.len() - 2]));
+        k.insert(0, first);
+        k.push(last);
+        let mut points = vec![k[1]];
+        for i in 1..k.len() - 2 {
+            let (p0, p1, p2, p3) = (k[i - 1], k[i], k[i + 1], k[i + 2]);
+            // Knots spaced by the square root of the chord (centripetal).
+            let t0 = 0.0;
+            let t1 = t0 + d(&p0, &p1).sqrt().max(1e-9);
+            let t2 = t1 + d(&p1, &p2).sqrt().max(1e-9);
+            let t3 = t2 + d(&p2, &p3).sqrt().max(1e-9);
+            let lerp = |a: &[f64; 3], b: &[f64; 3], ta: f64, tb: f64, t: f64| {
+                let w = (t - ta) / (tb - ta);
+                [
+                    a[0] + (b[0] - a[0]) * w,
+                    a[1] + (b[1] - a[1]) * w,
+                    a[2] + (b[2] - a[2]) * w,
+                ]
+            };
+            for s in 1..=PATH_SAMPLES {
+                let t = t1 + (t2 - t1) * s as f64 / PATH_SAMPLES as f64;
+                let a1 = lerp(&p0, &p1, t0, t1, t);
+                let a2 = lerp(&p1, &p2, t1, t2, t);
+                let a3 = lerp(&p2, &p3, t2, t3, t);
+                let b1 = lerp(&a1, &a2, t0, t2, t);
+                let b2 = lerp(&a2, &a3, t1, t3, t);
+                points.push(lerp(&b1, &b2, t1, t2, t));
+            }
+        }
+        let mut arc = vec![0.0];
+        for w in points.windows(2) {
+            let l = arc[arc.len() - 1] + d(&w[0], &w[1]);
+            arc.push(l);
+        }
+        Path { points, arc }
+    }
+
+    /// Its length, hand radians.
+    pub fn length(&self) -> f64 {
+        self.arc[self.arc.len() - 1]
+    }
+
+    /// The start.
+    pub fn start(&self) -> [f64; 3] {
+        self.points[0]
+    }
+
+    /// The end.
+    pub fn end(&self) -> [f64; 3] {
+        self.points[self.points.len() - 1]
+    }
+
+    /// The point a fraction `u` of the length along it.
+    pub fn at(&self, u: f64) -> [f64; 3] {
+        let s = u.clamp(0.0, 1.0) * self.length();
+        let i = self
+            .arc
+            .partition_point(|a| *a < s)
+            .clamp(1, self.arc.len() - 1);
+        let (a, b) = (self.arc[i - 1], self.arc[i]);
+        let w = if b > a { (s - a) / (b - a) } else { 1.0 };
+        let (p, q) = (self.points[i - 1], self.points[i]);
+        [
+            p[0] + (q[0] - p[0]) * w,
+            p[1] + (q[1] - p[1]) * w,
+            p[2] + (q[2] - p[2]) * w,
+        ]
+    }
 }
 
 /// What the operator expects to see after a sub-movement: the displayed arm coming to within
@@ -601,6 +730,12 @@ impl ScriptedOperator {
     /// Plan a sub-movement from where the hand is going towards `to`, starting at `t0` (the hand
     /// holds still until then), aimed at a target `width` wide (hand radians).
     fn start_move(&mut self, t0: f64, to: [f64; 3], kind: Kind, width: f64) {
+        self.start_stroke(t0, &[], to, kind, width);
+    }
+
+    /// [`Self::start_move`] through `via` (hand angles) on a curved path ([`Path`]), timed by
+    /// Fitts' law for the whole stroke's amplitude.
+    fn start_stroke(&mut self, t0: f64, via: &[[f64; 3]], to: [f64; 3], kind: Kind, width: f64) {
         let corrective = kind == Kind::Corrective;
         let from = self.planned_end();
         let mut end = [0.0; 3];
@@ -626,7 +761,7 @@ impl ScriptedOperator {
                     .sqrt();
                 let id = (1.0 + amp / width.max(1e-6)).log2();
                 let t = self.config.fitts_a_s + self.config.fitts_b_s_per_bit * id;
-                let factor = if corrective || !self.config.stroke_timing {
+                let factor = if corrective || !self.config.stroke_timing || !via.is_empty() {
                     (1.0 + self.config.duration_spread * self.rng.normal()).max(0.5)
                 } else {
                     // A stroke's first sub-movement sets the factor of all of them.
@@ -640,11 +775,19 @@ impl ScriptedOperator {
                 (t * factor).max(MIN_FITTS_MOVE_S)
             }
         };
+        let path = (!via.is_empty()).then(|| {
+            let mut p = Vec::with_capacity(via.len() + 2);
+            p.push(from);
+            p.extend_from_slice(via);
+            p.push(end);
+            std::sync::Arc::new(Path::through(&p))
+        });
         self.moves.push(Move {
             delta: [end[0] - from[0], end[1] - from[1], end[2] - from[2]],
             t0,
             duration,
             kind,
+            path,
         });
         // The arm moves by the mapped amplitude; the operator will look for that response.
         let m = &self.mapping;
@@ -670,13 +813,26 @@ impl ScriptedOperator {
             let mut hand = self.base;
             for m in &self.moves {
                 let u = profile((now - m.t0) / m.duration, m.kind);
-                for i in 0..3 {
-                    hand[i] += m.delta[i] * u;
+                match &m.path {
+                    None => {
+                        for i in 0..3 {
+                            hand[i] += m.delta[i] * u;
+                        }
+                    }
+                    Some(path) => {
+                        let (p, p0) = (path.at(u), path.start());
+                        for i in 0..3 {
+                            hand[i] += p[i] - p0[i];
+                        }
+                    }
                 }
             }
             self.hand = hand;
-            let (done, going): (Vec<Move>, Vec<Move>) =
-                self.moves.iter().partition(|m| now >= m.t0 + m.duration);
+            let (done, going): (Vec<Move>, Vec<Move>) = self
+                .moves
+                .iter()
+                .cloned()
+                .partition(|m| now >= m.t0 + m.duration);
             for m in &done {
                 for i in 0..3 {
                     self.base[i] += m.delta[i];
@@ -709,6 +865,24 @@ impl ScriptedOperator {
         };
         match goal {
             Goal::Via(target) => {
+                if self.attempts == 0 && self.config.curved_strokes {
+                    // The whole stroke at once: through this and the following via points to the
+                    // next pose looked at, in one sub-movement along a curve.
+                    let mut via = vec![self.hand_for(&target)];
+                    let mut g = self.goal + 1;
+                    while let Some(Goal::Via(q)) = self.goals.get(g) {
+                        via.push(self.mapping.hand_for(q));
+                        g += 1;
+                    }
+                    if let Some(Goal::Reach(q, accuracy)) = self.goals.get(g).copied() {
+                        let kind = self.primary_kind();
+                        self.goal = g;
+                        let width = self.width(self.config.tolerance(accuracy));
+                        let to = self.hand_for(&q);
+                        self.start_stroke(now, &via, to, kind, width);
+                        return;
+                    }
+                }
                 if self.attempts == 0 {
                     let to = self.hand_for(&target);
                     let w = self.width(self.config.coarse_tolerance_rad);
@@ -1121,6 +1295,88 @@ mod tests {
             (ttp - 0.5).abs() < 0.01 && (pom - 1.875).abs() < 0.02,
             "{ttp} {pom}"
         );
+    }
+
+    #[test]
+    fn a_path_passes_its_via_points_smoothly_and_is_walked_by_arc_length() {
+        let pts = [[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.3, 0.3, 0.0]];
+        let path = Path::through(&pts);
+        assert_eq!(path.start(), pts[0]);
+        assert_eq!(path.end(), pts[2]);
+        // Through the via point (a sample lies on it).
+        let near = (0..=1000)
+            .map(|k| {
+                let p = path.at(k as f64 / 1000.0);
+                ((p[0] - 0.3).powi(2) + p[1].powi(2)).sqrt()
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(near < 2e-3, "{near}");
+        // Longer than the chord; an interpolating curve bulges a little outside the corner.
+        let bulge = (0..=1000)
+            .map(|k| path.at(k as f64 / 1000.0)[0])
+            .fold(0.0f64, f64::max);
+        assert!(
+            path.length() > 0.3 * 2f64.sqrt() && path.length() < 0.65,
+            "{}",
+            path.length()
+        );
+        assert!(bulge < 0.33, "{bulge}");
+        // Equal steps of u are equal steps along it, and its direction turns gradually.
+        let step = |u: f64| {
+            let (a, b) = (path.at(u), path.at(u + 0.01));
+            [b[0] - a[0], b[1] - a[1]]
+        };
+        let mut last = step(0.0);
+        for k in 1..99 {
+            let d = step(k as f64 / 100.0);
+            let len = (d[0] * d[0] + d[1] * d[1]).sqrt();
+            assert!((len - 0.01 * path.length()).abs() < 1e-4, "{k}: {len}");
+            let turn = (last[0] * d[1] - last[1] * d[0]).atan2(last[0] * d[0] + last[1] * d[1]);
+            assert!(turn.abs() < 0.2, "{k}: turn {turn}");
+            last = d;
+        }
+        // A repeated point is dropped; a single point is a path of no length.
+        assert_eq!(Path::through(&[pts[0], pts[0], pts[1]]).end(), pts[1]);
+        assert_eq!(Path::through(&[pts[1]]).length(), 0.0);
+    }
+
+    #[test]
+    fn a_curved_stroke_is_one_sub_movement_timed_by_the_law() {
+        let goals = vec![
+            Goal::Via([0.3, 0.0, 0.0]),
+            Goal::Reach([0.3, 0.3, 0.0], Accuracy::Coarse),
+        ];
+        let curved = OperatorConfig {
+            curved_strokes: true,
+            ..shaped()
+        };
+        let v = speeds_of(&curved, goals.clone(), 4.0);
+        let end = v.iter().rposition(|x| *x > 1e-9).unwrap() as f64 * 1e-3;
+        let law =
+            FITTED.fitts_a_s + FITTED.fitts_b_s_per_bit * (1.0 + (0.18f64).sqrt() / 0.1).log2();
+        assert!((end - law).abs() < 0.01, "{end} vs {law}");
+        // One speed peak: the speed rises to its peak and falls from it (1 ms steps of a
+        // sampled path jitter by less than 2 %).
+        let (ip, peak) = v
+            .iter()
+            .enumerate()
+            .fold((0, 0.0f64), |m, (k, x)| if *x > m.1 { (k, *x) } else { m });
+        let last = (end * 1e3) as usize;
+        for k in 1..last {
+            let (a, b) = (v[k - 1], v[k]);
+            if k < ip {
+                assert!(b >= a - 0.02 * peak, "rising at {k}: {a} {b}");
+            } else {
+                assert!(b <= a + 0.02 * peak, "falling at {k}: {a} {b}");
+            }
+        }
+        // The blended model makes two peaks of it.
+        let blended = speeds_of(&shaped(), goals, 4.0);
+        let dips = blended
+            .windows(3)
+            .filter(|w| w[1] < w[0] && w[1] < w[2] && w[1] > 1e-6)
+            .count();
+        assert!(dips >= 1, "{dips}");
     }
 
     #[test]
