@@ -235,3 +235,76 @@ fn ghost_rows_a_lossy_link_and_bad_link_settings() {
         assert!(e.contains(bad[0]), "{e}");
     }
 }
+
+#[test]
+fn a_fit_written_to_a_file_sets_the_operator_of_the_trials() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("params.toml");
+    let run = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_teletwin"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let o = run(&["operator", "fit", "--out", params.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The 0 ms completion time of seed 1's trial, ms.
+    let completion = |file: &std::path::Path| {
+        let o = run(&[
+            "trials",
+            "--repeats",
+            "1",
+            "--filter",
+            "hold",
+            "--latency-ms",
+            "0",
+            "--operator-params",
+            file.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8_lossy(&o.stdout).into_owned();
+        let row = text.lines().find(|l| l.starts_with("| 0 ms | ")).unwrap();
+        row[9..]
+            .split_whitespace()
+            .next()
+            .unwrap()
+            .parse::<f64>()
+            .unwrap()
+    };
+    let fitted = completion(&params);
+    // A person twice as slow per bit of difficulty takes longer.
+    let text = std::fs::read_to_string(&params).unwrap();
+    let slow = dir.path().join("slow.toml");
+    let b = text
+        .lines()
+        .find_map(|l| l.strip_prefix("fitts_b_s_per_bit = "))
+        .unwrap()
+        .parse::<f64>()
+        .unwrap();
+    std::fs::write(
+        &slow,
+        text.replace(
+            &format!("fitts_b_s_per_bit = {b}"),
+            &format!("fitts_b_s_per_bit = {}", 2.0 * b),
+        ),
+    )
+    .unwrap();
+    let slower = completion(&slow);
+    assert!(slower > fitted * 1.5, "{slower} vs {fitted}");
+    // A key that is no parameter is refused, by name.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "fitts_slope = 1.0\n").unwrap();
+    let o = run(&[
+        "trials",
+        "--repeats",
+        "1",
+        "--operator-params",
+        bad.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("unknown operator parameter `fitts_slope`"),
+        "{err}"
+    );
+}

@@ -334,8 +334,8 @@ pub(crate) struct OperatorSide {
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
     /// The scripted operator model.
-    #[arg(long, value_enum, default_value_t = OperatorModel::Human)]
-    pub(crate) operator_model: OperatorModel,
+    #[command(flatten)]
+    pub(crate) model: OperatorModelArgs,
     /// Also serve the Cardboard view of the displayed frames here (e.g. 127.0.0.1:8080).
     #[arg(long)]
     pub(crate) vr: Option<String>,
@@ -388,9 +388,9 @@ pub(crate) struct CheckArgs {
     /// Seeds (consecutive from --seed).
     #[arg(long, default_value_t = 10)]
     pub(crate) seeds: usize,
-    /// The operator model.
-    #[arg(long, value_enum, default_value_t = OperatorModel::Human)]
-    pub(crate) operator_model: OperatorModel,
+    /// The scripted operator model.
+    #[command(flatten)]
+    pub(crate) model: OperatorModelArgs,
     /// Real recordings to score beside the operator (repeatable; default: the shared
     /// reach-to-grasp and head-motion recordings where they are).
     #[arg(long)]
@@ -398,6 +398,37 @@ pub(crate) struct CheckArgs {
     /// Worker threads (default: the number of cores).
     #[arg(long)]
     pub(crate) threads: Option<usize>,
+}
+
+/// Which scripted operator, and parameters over it.
+#[derive(Args, Clone)]
+pub(crate) struct OperatorModelArgs {
+    /// The scripted operator model.
+    #[arg(long, value_enum, default_value_t = OperatorModel::Human)]
+    pub(crate) operator_model: OperatorModel,
+    /// Operator parameters (TOML, e.g. from `teletwin operator fit --out`) over the model's.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) operator_params: Option<PathBuf>,
+}
+
+impl OperatorModelArgs {
+    /// The operator's parameters with `seed`.
+    pub(crate) fn config(
+        &self,
+        seed: u64,
+    ) -> anyhow::Result<teletwin::haptics::operator::OperatorConfig> {
+        use anyhow::Context;
+        let base = self.operator_model.config(seed);
+        let Some(path) = &self.operator_params else {
+            return Ok(base);
+        };
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("--operator-params {}", path.display()))?;
+        let c = base
+            .with_params(&text)
+            .with_context(|| format!("--operator-params {}", path.display()))?;
+        Ok(teletwin::haptics::operator::OperatorConfig { seed, ..c })
+    }
 }
 
 /// Which scripted operator.
@@ -545,8 +576,8 @@ pub(crate) struct TrialsArgs {
     #[arg(long, value_enum, default_value_t = Horizon::Latency)]
     pub(crate) horizon: Horizon,
     /// The scripted operator model.
-    #[arg(long, value_enum, default_value_t = OperatorModel::Human)]
-    pub(crate) operator_model: OperatorModel,
+    #[command(flatten)]
+    pub(crate) model: OperatorModelArgs,
     /// Log the first repeat of each predictor × latency to a Rerun recording (.rrd) in this
     /// folder.
     #[arg(long, value_name = "DIR")]
@@ -584,8 +615,8 @@ pub(crate) struct HapticsArgs {
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
     /// The scripted operator model.
-    #[arg(long, value_enum, default_value_t = OperatorModel::Human)]
-    pub(crate) operator_model: OperatorModel,
+    #[command(flatten)]
+    pub(crate) model: OperatorModelArgs,
     /// Path of OpenHaptics' libHD.so (default: $TELETWIN_LIBHD).
     #[arg(long)]
     pub(crate) libhd: Option<PathBuf>,

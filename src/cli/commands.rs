@@ -71,7 +71,7 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
     );
     let base = TrialConfig {
         predictors: load_config(a.config.as_deref())?,
-        operator: a.operator_model.config(a.seed),
+        operator: a.model.config(a.seed)?,
         video,
         horizon_source: a.horizon.into(),
         push: a.push.as_deref().map(parse_push).transpose()?,
@@ -170,7 +170,7 @@ pub(crate) fn haptics(a: HapticsArgs) -> Result<()> {
         None => {
             use teletwin::haptics::operator::Rehearsal;
             let (scene, model) = load_scene(&a.scene)?;
-            let config = a.operator_model.config(a.seed);
+            let config = a.model.config(a.seed)?;
             let op = teletwin::haptics::task::scripted_operator(&scene, &model, &config)?;
             let scene_name = a.scene.display();
             println!("scripted operator (seed {}): the task of {scene_name} in front of an ideal display", a.seed);
@@ -566,7 +566,7 @@ fn operator_setup(
     let device = match side.operator.open(side.libhd.as_deref())? {
         Some(d) => OperatorDevice::Device(d),
         None => {
-            let config = side.operator_model.config(side.seed);
+            let config = side.model.config(side.seed)?;
             OperatorDevice::scripted(scene, model, &config)?
         }
     };
@@ -955,7 +955,7 @@ fn operator_check(a: &CheckArgs) -> Result<()> {
         traces.push((name, t));
     }
     let base = TrialConfig {
-        operator: a.operator_model.config(a.seed),
+        operator: a.model.config(a.seed)?,
         ..TrialConfig::default()
     };
     let seeds: Vec<u64> = (a.seed..a.seed + a.seeds.max(1) as u64).collect();

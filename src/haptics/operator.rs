@@ -256,6 +256,41 @@ impl OperatorConfig {
     }
 }
 
+/// Why operator parameters in TOML could not be applied.
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsError {
+    /// The text is not TOML.
+    #[error("not TOML: {0}")]
+    Toml(#[from] toml::de::Error),
+    /// A key is not a parameter, or a value has the wrong type.
+    #[error("{0}")]
+    Key(String),
+}
+
+impl OperatorConfig {
+    /// This configuration with the parameters in `text` (TOML, the keys of [`OperatorConfig`],
+    /// e.g. what `teletwin operator fit --out` writes) put over it; keys not given keep their
+    /// values here. An unknown key or a value of the wrong type is an error naming it.
+    pub fn with_params(&self, text: &str) -> Result<Self, ParamsError> {
+        let over: toml::Table = text.parse()?;
+        let mut merged = match toml::Value::try_from(self) {
+            Ok(toml::Value::Table(t)) => t,
+            Ok(_) => return Err(ParamsError::Key("the configuration is not a table".into())),
+            Err(e) => return Err(ParamsError::Key(e.to_string())),
+        };
+        for (k, v) in over {
+            if !merged.contains_key(&k) {
+                return Err(ParamsError::Key(format!(
+                    "unknown operator parameter `{k}`"
+                )));
+            }
+            merged.insert(k, v);
+        }
+        OperatorConfig::deserialize(toml::Value::Table(merged))
+            .map_err(|e| ParamsError::Key(e.to_string().trim().to_string()))
+    }
+}
+
 impl OperatorConfig {
     /// The arm-joint tolerance of a [`Goal::Reach`] of this accuracy, radians.
     pub fn tolerance(&self, accuracy: Accuracy) -> f64 {
@@ -1377,6 +1412,36 @@ mod tests {
             .filter(|w| w[1] < w[0] && w[1] < w[2] && w[1] > 1e-6)
             .count();
         assert!(dips >= 1, "{dips}");
+    }
+
+    #[test]
+    fn fitted_parameters_in_toml_go_over_a_model() {
+        let base = OperatorConfig::default();
+        let c = base
+            .with_params("fitts_b_s_per_bit = 0.3\n[reach_shape]\ntime_to_peak = 0.3\npeak_over_mean = 2.0\n")
+            .unwrap();
+        assert_eq!(c.fitts_b_s_per_bit, 0.3);
+        assert_eq!(c.reach_shape.time_to_peak, 0.3);
+        assert_eq!(
+            OperatorConfig {
+                fitts_b_s_per_bit: base.fitts_b_s_per_bit,
+                reach_shape: base.reach_shape,
+                ..c
+            },
+            base
+        );
+        // What the fit writes is accepted whole.
+        let fit = toml::to_string(&FITTED).unwrap();
+        assert_eq!(base.with_params(&fit).unwrap().overlap, FITTED.overlap);
+        let err = |text: &str| base.with_params(text).unwrap_err().to_string();
+        assert!(err("fitts_b = 1").contains("unknown operator parameter `fitts_b`"));
+        assert!(
+            err("overlap = \"x\"").contains("overlap"),
+            "{}",
+            err("overlap = \"x\"")
+        );
+        assert!(err("profile = \"wobbly\"").contains("profile"));
+        assert!(err("overlap = ").contains("not TOML"));
     }
 
     #[test]
