@@ -6,9 +6,11 @@
 //! Beta(3, 3)) and skews it: the speed peaks at the mode (α − 1)/(α + β − 2), and the peak over
 //! the mean speed is the density at the mode (the mean of a density on [0, 1] being 1). Two
 //! measured figures of a movement class, its time to peak and its peak/mean speed, therefore fix
-//! α and β ([`BetaProfile::from_shape`]); Beta-shaped speed profiles are a common description of
-//! skewed human velocity profiles (e.g. Plamondon's lognormal family's bell-shaped relatives;
-//! here chosen for minimum jerk being its symmetric member).
+//! α and β ([`BetaProfile::from_shape`]). The family is chosen because minimum jerk is its
+//! symmetric member; like the lognormal of Plamondon's kinematic theory it is a skewed bell of
+//! two parameters, but it is not derived from that theory. A shape with α or β below 2 starts or
+//! stops with unbounded acceleration (the speed goes as a power below 1 of the time), which the
+//! person's smoothed, thresholded measurement could not show.
 //!
 //! The distribution function is tabulated once per shape and read by cubic Hermite
 //! interpolation with the density as the slope, so the speed is continuous and the position
