@@ -131,7 +131,8 @@ pub struct Kinematics {
     pub large_amplitude_rad: f64,
     /// Median peak speed of the large ones, rad/s.
     pub large_peak_rad_s: f64,
-    /// Median peak over mean speed of the large ones (minimum jerk: 1.875).
+    /// Median peak over mean speed of the large ones (a minimum-jerk profile: 1.875; measured so,
+    /// about 1.67: [`minimum_jerk_reference`]).
     pub large_peak_over_mean: f64,
     /// Median time to peak of the large ones, fraction (minimum jerk: 0.5).
     pub large_time_to_peak: f64,
@@ -319,6 +320,72 @@ pub fn measure(trace: &Trace, cfg: &MeasureConfig) -> Kinematics {
         classes,
         fitts,
     }
+}
+
+/// What a minimum-jerk movement of `amplitude_rad` whose measured duration is `duration_s` looks
+/// like through this measurement, (time to peak, peak/mean speed): the reference to read a
+/// measured velocity profile against. The measurement is not neutral: the rest threshold cuts a
+/// movement's slow ends (a 0.6 rad minimum-jerk movement of 1.07 s reads as 0.95 s), so its
+/// peak/mean reads about 1.67, not the profile's 1.875. `None` if no such movement is found
+/// (an amplitude too small to rise above the threshold).
+pub fn minimum_jerk_reference(
+    amplitude_rad: f64,
+    duration_s: f64,
+    cfg: &MeasureConfig,
+) -> Option<(f64, f64)> {
+    profile_reference(
+        &|tau| tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau),
+        amplitude_rad,
+        duration_s,
+        cfg,
+    )
+}
+
+/// [`minimum_jerk_reference`] for any profile: `position` gives the position fraction at time
+/// fraction τ ∈ [0, 1].
+pub fn profile_reference(
+    position: &dyn Fn(f64) -> f64,
+    amplitude_rad: f64,
+    duration_s: f64,
+    cfg: &MeasureConfig,
+) -> Option<(f64, f64)> {
+    if !(amplitude_rad > 0.0 && duration_s > 0.0) {
+        return None;
+    }
+    let run = |nominal: f64| {
+        let n = ((nominal + 1.0) * 100.0) as usize;
+        let samples = (0..=n)
+            .map(|k| {
+                let t = k as f64 / 100.0;
+                let u = position(((t - 0.5) / nominal).clamp(0.0, 1.0));
+                crate::trace::TraceSample {
+                    t,
+                    q: [amplitude_rad * u, 0.0, 0.0],
+                    stylus: None,
+                    buttons: None,
+                }
+            })
+            .collect();
+        let trace = Trace {
+            path: "minimum jerk".into(),
+            format: crate::trace::TraceFormat::Csv,
+            segments: vec![crate::trace::Segment { samples }],
+            gaps: 0,
+            dropped: 0,
+        };
+        movements(&trace, cfg).0.into_iter().next()
+    };
+    // The nominal duration whose measured duration is the one asked for (it grows with it).
+    let (mut lo, mut hi) = (0.5 * duration_s, 3.0 * duration_s);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        match run(mid) {
+            Some(m) if m.duration() >= duration_s => hi = mid,
+            _ => lo = mid,
+        }
+    }
+    let m = run(0.5 * (lo + hi))?;
+    Some((m.time_to_peak, m.peak_rad_s / m.mean_rad_s))
 }
 
 /// The spread of `ends` along `dir` (unit), sample standard deviation.
@@ -616,18 +683,28 @@ impl std::fmt::Display for Fit {
     }
 }
 
+/// [`minimum_jerk_reference`]'s figure `which` (0: time to peak, 1: peak/mean) for printing.
+fn reference(amplitude_rad: f64, duration_s: f64, which: usize) -> String {
+    minimum_jerk_reference(amplitude_rad, duration_s, &MeasureConfig::default()).map_or_else(
+        || "–".into(),
+        |r| format!("{:.2}", if which == 0 { r.0 } else { r.1 }),
+    )
+}
+
 impl std::fmt::Display for Kinematics {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
             f,
-            "{} movements, {} large: median {:.2} s for {:.2} rad, peak {:.2} rad/s, peak/mean {:.2} (minimum jerk 1.88), time to peak {:.2} (0.50); {:.2} sub-movements each; {} junctions, median speed {:.2} of the peak; {} dwells, median {:.2} s",
+            "{} movements, {} large: median {:.2} s for {:.2} rad, peak {:.2} rad/s, peak/mean {:.2} ({}), time to peak {:.2} ({}); {:.2} sub-movements each; {} junctions, median speed {:.2} of the peak; {} dwells, median {:.2} s",
             self.movements,
             self.large,
             self.large_duration_s,
             self.large_amplitude_rad,
             self.large_peak_rad_s,
             self.large_peak_over_mean,
+            reference(self.large_amplitude_rad, self.large_duration_s, 1),
             self.large_time_to_peak,
+            reference(self.large_amplitude_rad, self.large_duration_s, 0),
             self.submovements_per_large,
             self.junctions,
             self.junction_ratio,
@@ -635,11 +712,11 @@ impl std::fmt::Display for Kinematics {
             self.dwell_s
         )?;
         if !self.classes.is_empty() {
-            writeln!(f, "| class | n | amplitude (rad) | duration (s) | W_e (rad) | ID (bits) | peak/mean | time to peak |\n|---|---:|---:|---:|---:|---:|---:|---:|")?;
+            writeln!(f, "| class | n | amplitude (rad) | duration (s) | W_e (rad) | ID (bits) | peak/mean (minimum jerk) | time to peak (minimum jerk) |\n|---|---:|---:|---:|---:|---:|---:|---:|")?;
             for c in &self.classes {
                 writeln!(
                     f,
-                    "| {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.2} | {:.2} |",
+                    "| {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.2} ({}) | {:.2} ({}) |",
                     c.name,
                     c.n,
                     c.amplitude_rad,
@@ -647,9 +724,12 @@ impl std::fmt::Display for Kinematics {
                     c.we_rad,
                     c.id_bits,
                     c.peak_over_mean,
-                    c.time_to_peak
+                    reference(c.amplitude_rad, c.duration_s, 1),
+                    c.time_to_peak,
+                    reference(c.amplitude_rad, c.duration_s, 0),
                 )?;
             }
+            writeln!(f, "(minimum jerk: a minimum-jerk movement of the same amplitude and measured duration, measured the same way)")?;
         }
         if let Some(x) = &self.fitts {
             write!(
@@ -709,6 +789,13 @@ mod tests {
         assert!((k.large_peak_rad_s - 1.125).abs() < 0.03, "{k}");
         assert!((k.large_time_to_peak - 0.5).abs() < 0.03, "{k}");
         assert_eq!(k.submovements_per_large, 1.0);
+        // The threshold cuts the slow ends: the peak/mean reads below the profile's 1.875, and
+        // the reference for this amplitude and measured duration is this movement's reading.
+        assert!((1.55..1.8).contains(&k.large_peak_over_mean), "{k}");
+        let (ttp, pom) =
+            minimum_jerk_reference(0.6, k.large_duration_s, &MeasureConfig::default()).unwrap();
+        assert!((pom - k.large_peak_over_mean).abs() < 0.02, "{pom} {k}");
+        assert!((ttp - k.large_time_to_peak).abs() < 0.02, "{ttp} {k}");
     }
 
     #[test]

@@ -17,7 +17,7 @@
 //! | blending | sub-movement junctions at a median 0.51 of the smaller peak speed | a via point's movement has the next added at 70 % of its duration (the onset giving a 0.51 junction) |
 //! | dwell at the object | median 0.57 s | the grasp held ≥ 0.57 s before lifting |
 //! | end-point scatter | 2.4 % of the reach's amplitude (σ of the end points) | 2.4 % |
-//! | velocity profile | reach: peak/mean 2.60, peak at 0.15 of the duration | minimum jerk: 1.88, 0.50 ([`OperatorConfig::shaped`]: the person's, a Beta-shaped speed) |
+//! | velocity profile | reach: peak/mean 2.60, peak at 0.15 of the duration (a minimum-jerk reach measured the same way: 1.59, 0.50) | minimum jerk ([`OperatorConfig::shaped`]: the person's figures as a Beta-shaped speed) |
 //!
 //! Facts from the literature it is built on as well:
 //! - the **primary sub-movement** covers most of the distance and falls slightly short (5 %);

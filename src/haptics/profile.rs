@@ -280,6 +280,23 @@ mod tests {
     }
 
     #[test]
+    fn the_fits_measurement_reads_a_profile_less_skewed_than_it_is() {
+        // The person's reach figures taken as the profile (the shaped operator's reach), a
+        // 0.639 rad reach measured at 1.75 s as the fit measures: its slow tail falls below the
+        // rest threshold, so it reads later-peaked and flatter than its 0.146 and 2.604.
+        let p = BetaProfile::from_shape(Shape {
+            time_to_peak: 0.146,
+            peak_over_mean: 2.604,
+        })
+        .unwrap();
+        let cfg = crate::haptics::fit::MeasureConfig::default();
+        let (ttp, pom) =
+            crate::haptics::fit::profile_reference(&|t| p.position(t), 0.639, 1.75, &cfg).unwrap();
+        println!("measured: time to peak {ttp:.3}, peak/mean {pom:.3}");
+        assert!(ttp > 0.2 && pom < 2.0, "{ttp} {pom}");
+    }
+
+    #[test]
     fn impossible_shapes_are_refused() {
         let bad = |m, p| {
             BetaProfile::from_shape(Shape {
