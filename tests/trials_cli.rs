@@ -1,7 +1,31 @@
 //! `teletwin trials` end to end: the table, summary.json with the fields a report needs, the
 //! per-trial CSV and the plot.
 
-use std::process::Command;
+use std::process::{Command, Output};
+
+/// `teletwin ARGS` run in the crate's root.
+fn teletwin(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// One trial without latency or prediction (seed 1), with `extra` arguments.
+fn one_trial(extra: &[&str]) -> Output {
+    let mut args = vec![
+        "trials",
+        "--repeats",
+        "1",
+        "--filter",
+        "hold",
+        "--latency-ms",
+        "0",
+    ];
+    args.extend_from_slice(extra);
+    teletwin(&args)
+}
 
 #[test]
 fn trials_write_summary_csv_and_plot() {
@@ -216,20 +240,7 @@ fn ghost_rows_a_lossy_link_and_bad_link_settings() {
         "{rows:?}"
     );
     for bad in [["--burst", "0.5"], ["--loss", "1.5"]] {
-        let o = Command::new(env!("CARGO_BIN_EXE_teletwin"))
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args([
-                "trials",
-                "--repeats",
-                "1",
-                "--filter",
-                "hold",
-                "--latency-ms",
-                "0",
-            ])
-            .args(bad)
-            .output()
-            .unwrap();
+        let o = one_trial(&bad);
         assert!(!o.status.success());
         let e = String::from_utf8_lossy(&o.stderr);
         assert!(e.contains(bad[0]), "{e}");
@@ -240,28 +251,11 @@ fn ghost_rows_a_lossy_link_and_bad_link_settings() {
 fn a_fit_written_to_a_file_sets_the_operator_of_the_trials() {
     let dir = tempfile::tempdir().unwrap();
     let params = dir.path().join("params.toml");
-    let run = |args: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_teletwin"))
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args(args)
-            .output()
-            .unwrap()
-    };
-    let o = run(&["operator", "fit", "--out", params.to_str().unwrap()]);
+    let o = teletwin(&["operator", "fit", "--out", params.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // The 0 ms completion time of seed 1's trial, ms.
     let completion = |file: &std::path::Path| {
-        let o = run(&[
-            "trials",
-            "--repeats",
-            "1",
-            "--filter",
-            "hold",
-            "--latency-ms",
-            "0",
-            "--operator-params",
-            file.to_str().unwrap(),
-        ]);
+        let o = one_trial(&["--operator-params", file.to_str().unwrap()]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let text = String::from_utf8_lossy(&o.stdout).into_owned();
         let row = text.lines().find(|l| l.starts_with("| 0 ms | ")).unwrap();
@@ -295,7 +289,7 @@ fn a_fit_written_to_a_file_sets_the_operator_of_the_trials() {
     // A key that is no parameter is refused, by name.
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "fitts_slope = 1.0\n").unwrap();
-    let o = run(&[
+    let o = teletwin(&[
         "trials",
         "--repeats",
         "1",

@@ -185,7 +185,8 @@ fn smooth(x: &[f64], n: usize) -> Vec<f64> {
         .collect()
 }
 
-fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
+/// Euclidean distance of two joint-space points.
+pub(crate) fn dist(a: &[f64; 3], b: &[f64; 3]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
 
@@ -353,26 +354,13 @@ pub fn profile_reference(
         return None;
     }
     let run = |nominal: f64| {
-        let n = ((nominal + 1.0) * 100.0) as usize;
-        let samples = (0..=n)
-            .map(|k| {
-                let t = k as f64 / 100.0;
+        let trace = trace_of(
+            |t| {
                 let u = position(((t - 0.5) / nominal).clamp(0.0, 1.0));
-                crate::trace::TraceSample {
-                    t,
-                    q: [amplitude_rad * u, 0.0, 0.0],
-                    stylus: None,
-                    buttons: None,
-                }
-            })
-            .collect();
-        let trace = Trace {
-            path: "minimum jerk".into(),
-            format: crate::trace::TraceFormat::Csv,
-            segments: vec![crate::trace::Segment { samples }],
-            gaps: 0,
-            dropped: 0,
-        };
+                [amplitude_rad * u, 0.0, 0.0]
+            },
+            nominal + 1.0,
+        );
         movements(&trace, cfg).0.into_iter().next()
     };
     // The nominal duration whose measured duration is the one asked for (it grows with it).
@@ -386,6 +374,28 @@ pub fn profile_reference(
     }
     let m = run(0.5 * (lo + hi))?;
     Some((m.time_to_peak, m.peak_rad_s / m.mean_rad_s))
+}
+
+/// A one-segment trace at 100 Hz of `f` from 0 to `secs` seconds.
+fn trace_of(f: impl Fn(f64) -> [f64; 3], secs: f64) -> Trace {
+    let samples = (0..=(secs * 100.0) as usize)
+        .map(|k| {
+            let t = k as f64 / 100.0;
+            crate::trace::TraceSample {
+                t,
+                q: f(t),
+                stylus: None,
+                buttons: None,
+            }
+        })
+        .collect();
+    Trace {
+        path: "synthetic".into(),
+        format: crate::trace::TraceFormat::Csv,
+        segments: vec![crate::trace::Segment { samples }],
+        gaps: 0,
+        dropped: 0,
+    }
 }
 
 /// The spread of `ends` along `dir` (unit), sample standard deviation.
@@ -683,16 +693,17 @@ impl std::fmt::Display for Fit {
     }
 }
 
-/// [`minimum_jerk_reference`]'s figure `which` (0: time to peak, 1: peak/mean) for printing.
-fn reference(amplitude_rad: f64, duration_s: f64, which: usize) -> String {
+/// [`minimum_jerk_reference`]'s (time to peak, peak/mean), for printing.
+fn reference(amplitude_rad: f64, duration_s: f64) -> (String, String) {
     minimum_jerk_reference(amplitude_rad, duration_s, &MeasureConfig::default()).map_or_else(
-        || "–".into(),
-        |r| format!("{:.2}", if which == 0 { r.0 } else { r.1 }),
+        || ("–".into(), "–".into()),
+        |r| (format!("{:.2}", r.0), format!("{:.2}", r.1)),
     )
 }
 
 impl std::fmt::Display for Kinematics {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (large_ttp, large_pom) = reference(self.large_amplitude_rad, self.large_duration_s);
         writeln!(
             f,
             "{} movements, {} large: median {:.2} s for {:.2} rad, peak {:.2} rad/s, peak/mean {:.2} ({}), time to peak {:.2} ({}); {:.2} sub-movements each; {} junctions, median speed {:.2} of the peak; {} dwells, median {:.2} s",
@@ -702,9 +713,9 @@ impl std::fmt::Display for Kinematics {
             self.large_amplitude_rad,
             self.large_peak_rad_s,
             self.large_peak_over_mean,
-            reference(self.large_amplitude_rad, self.large_duration_s, 1),
+            large_pom,
             self.large_time_to_peak,
-            reference(self.large_amplitude_rad, self.large_duration_s, 0),
+            large_ttp,
             self.submovements_per_large,
             self.junctions,
             self.junction_ratio,
@@ -714,6 +725,7 @@ impl std::fmt::Display for Kinematics {
         if !self.classes.is_empty() {
             writeln!(f, "| class | n | amplitude (rad) | duration (s) | W_e (rad) | ID (bits) | peak/mean (minimum jerk) | time to peak (minimum jerk) |\n|---|---:|---:|---:|---:|---:|---:|---:|")?;
             for c in &self.classes {
+                let (ttp, pom) = reference(c.amplitude_rad, c.duration_s);
                 writeln!(
                     f,
                     "| {} | {} | {:.3} | {:.2} | {:.3} | {:.2} | {:.2} ({}) | {:.2} ({}) |",
@@ -724,9 +736,9 @@ impl std::fmt::Display for Kinematics {
                     c.we_rad,
                     c.id_bits,
                     c.peak_over_mean,
-                    reference(c.amplitude_rad, c.duration_s, 1),
+                    pom,
                     c.time_to_peak,
-                    reference(c.amplitude_rad, c.duration_s, 0),
+                    ttp,
                 )?;
             }
             writeln!(f, "(minimum jerk: a minimum-jerk movement of the same amplitude and measured duration, measured the same way)")?;
@@ -749,28 +761,6 @@ impl std::fmt::Display for Kinematics {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::trace::{Segment, TraceFormat, TraceSample};
-
-    fn trace_of(f: impl Fn(f64) -> [f64; 3], secs: f64) -> Trace {
-        let samples = (0..=(secs * 100.0) as usize)
-            .map(|k| {
-                let t = k as f64 / 100.0;
-                TraceSample {
-                    t,
-                    q: f(t),
-                    stylus: None,
-                    buttons: None,
-                }
-            })
-            .collect();
-        Trace {
-            path: "test".into(),
-            format: TraceFormat::Csv,
-            segments: vec![Segment { samples }],
-            gaps: 0,
-            dropped: 0,
-        }
-    }
 
     fn mj(tau: f64) -> f64 {
         let t = tau.clamp(0.0, 1.0);

@@ -57,6 +57,7 @@ use crate::filters::omni;
 use crate::rng::SplitMix;
 use crate::sim::scene::Mapping;
 
+use super::fit::dist;
 pub use super::profile::Shape;
 use super::profile::{BetaProfile, ProfileError};
 
@@ -418,9 +419,7 @@ const PATH_SAMPLES: usize = 64;
 impl Path {
     /// The spline through `p` (at least two points; repeated points are dropped).
     pub fn through(p: &[[f64; 3]]) -> Path {
-        let d = |a: &[f64; 3], b: &[f64; 3]| {
-            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-        };
+        let d = dist;
         let mut k: Vec<[f64; 3]> = Vec::with_capacity(p.len() + 2);
         for q in p {
             if k.last().is_none_or(|l| d(l, q) > 1e-9) {
@@ -698,16 +697,31 @@ impl ScriptedOperator {
         p
     }
 
+    /// Where the current goal's stroke ends: the index of the first goal from the current one
+    /// that is not a via point (`goals.len()` if none is).
+    fn stroke_end(&self) -> usize {
+        let start = self.goal.min(self.goals.len());
+        start
+            + self.goals[start..]
+                .iter()
+                .take_while(|g| matches!(g, Goal::Via(_)))
+                .count()
+    }
+
     /// The kind of the current goal's primary sub-movement: a reach where it heads for a fine
     /// goal (the object; through the via points before it), otherwise a movement away.
     fn primary_kind(&self) -> Kind {
-        let next = self.goals[self.goal.min(self.goals.len())..]
-            .iter()
-            .find(|g| !matches!(g, Goal::Via(_)));
-        match next {
+        match self.goals.get(self.stroke_end()) {
             Some(Goal::Reach(_, Accuracy::Fine)) => Kind::Reach,
             _ => Kind::Away,
         }
+    }
+
+    /// Fitts' law's duration for a sub-movement of `amplitude` aimed at a target `width` wide
+    /// (hand radians), seconds.
+    fn fitts_time(&self, amplitude: f64, width: f64) -> f64 {
+        self.config.fitts_a_s
+            + self.config.fitts_b_s_per_bit * (1.0 + amplitude / width.max(1e-6)).log2()
     }
 
     /// The factor by which the Fitts durations of the sub-movements of the stroke beginning at
@@ -716,46 +730,35 @@ impl ScriptedOperator {
     /// law gives for its amplitude and its end's width (the law was fitted to whole movements),
     /// scattered by the duration spread (one draw a stroke).
     fn stroke_factor(&mut self, from: [f64; 3], kind: Kind) -> f64 {
-        let c = &self.config;
-        let law = |amp: f64, w: f64| {
-            (c.fitts_a_s + c.fitts_b_s_per_bit * (1.0 + amp / w.max(1e-6)).log2())
-                .max(MIN_FITTS_MOVE_S)
-        };
-        let d = |a: &[f64; 3], b: &[f64; 3]| {
-            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
-        };
+        let law = |amp: f64, w: f64| self.fitts_time(amp, w).max(MIN_FITTS_MOVE_S);
         let onset = self.overlaps[kind as usize].min(1.0);
-        let (mut at, mut length, mut last, mut width) = (from, 0.0, 0.0, 1.0);
-        let mut ended = false;
-        for g in &self.goals[self.goal.min(self.goals.len())..] {
-            match g {
-                Goal::Via(q) => {
-                    let p = self.mapping.hand_for(q);
-                    width = target_width(&self.mapping, c.coarse_tolerance_rad);
-                    last = law(d(&at, &p), width);
-                    length += onset * last;
-                    at = p;
-                }
-                Goal::Reach(q, accuracy) => {
-                    let p = self.mapping.hand_for(q);
-                    width = target_width(&self.mapping, c.tolerance(*accuracy));
-                    length += law(d(&at, &p), width);
-                    at = p;
-                    ended = true;
-                    break;
-                }
-                Goal::Grip(_) => break,
+        let (mut at, mut length, mut last) = (from, 0.0, 0.0);
+        let mut width = 1.0;
+        let end = self.stroke_end();
+        for g in &self.goals[self.goal.min(end)..end] {
+            if let Goal::Via(q) = g {
+                let p = self.mapping.hand_for(q);
+                width = self.width(self.config.coarse_tolerance_rad);
+                last = law(dist(&at, &p), width);
+                length += onset * last;
+                at = p;
             }
         }
-        if !ended {
+        if let Some(Goal::Reach(q, accuracy)) = self.goals.get(end) {
+            let p = self.mapping.hand_for(q);
+            width = self.width(self.config.tolerance(*accuracy));
+            length += law(dist(&at, &p), width);
+            at = p;
+        } else {
             // The stroke ends at a via point: its movement runs to the end.
             length += (1.0 - onset) * last;
         }
-        let spread = (1.0 + c.duration_spread * self.rng.normal()).max(0.5);
+        let whole = law(dist(&from, &at), width);
+        let spread = (1.0 + self.config.duration_spread * self.rng.normal()).max(0.5);
         if length <= 0.0 {
             return spread;
         }
-        law(d(&from, &at), width) / length * spread
+        whole / length * spread
     }
 
     fn width(&self, tolerance_rad: f64) -> f64 {
@@ -774,10 +777,10 @@ impl ScriptedOperator {
         let corrective = kind == Kind::Corrective;
         let from = self.planned_end();
         let mut end = [0.0; 3];
-        let mut dist: f64 = 0.0;
+        let mut largest: f64 = 0.0;
         for i in 0..3 {
             let d = to[i] - from[i];
-            dist = dist.max(d.abs());
+            largest = largest.max(d.abs());
             // The primary sub-movement falls short on average; corrections aim at the error.
             let short = if corrective {
                 0.0
@@ -788,14 +791,9 @@ impl ScriptedOperator {
                 from[i] + d * (1.0 - short) + self.config.scatter * d.abs() * self.rng.normal();
         }
         let duration = match self.config.timing {
-            Timing::ConstantSpeed => (dist / self.speed).max(self.config.min_move_s),
+            Timing::ConstantSpeed => (largest / self.speed).max(self.config.min_move_s),
             Timing::Fitts => {
-                let amp = (0..3)
-                    .map(|i| (end[i] - from[i]).powi(2))
-                    .sum::<f64>()
-                    .sqrt();
-                let id = (1.0 + amp / width.max(1e-6)).log2();
-                let t = self.config.fitts_a_s + self.config.fitts_b_s_per_bit * id;
+                let t = self.fitts_time(dist(&from, &end), width);
                 let factor = if corrective || !self.config.stroke_timing || !via.is_empty() {
                     (1.0 + self.config.duration_spread * self.rng.normal()).max(0.5)
                 } else {
@@ -903,13 +901,15 @@ impl ScriptedOperator {
                 if self.attempts == 0 && self.config.curved_strokes {
                     // The whole stroke at once: through this and the following via points to the
                     // next pose looked at, in one sub-movement along a curve.
-                    let mut via = vec![self.hand_for(&target)];
-                    let mut g = self.goal + 1;
-                    while let Some(Goal::Via(q)) = self.goals.get(g) {
-                        via.push(self.mapping.hand_for(q));
-                        g += 1;
-                    }
+                    let g = self.stroke_end();
                     if let Some(Goal::Reach(q, accuracy)) = self.goals.get(g).copied() {
+                        let via: Vec<[f64; 3]> = self.goals[self.goal..g]
+                            .iter()
+                            .filter_map(|v| match v {
+                                Goal::Via(q) => Some(self.mapping.hand_for(q)),
+                                _ => None,
+                            })
+                            .collect();
                         let kind = self.primary_kind();
                         self.goal = g;
                         let width = self.width(self.config.tolerance(accuracy));
