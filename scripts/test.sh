@@ -12,10 +12,17 @@ cargo clippy --all-targets --quiet -- -D warnings
 cargo test --quiet --benches
 cargo test --quiet --doc
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet
-cargo test --quiet --lib --bins --tests
+# Every test binary runs even after one fails (one failure does not hide the others); the
+# fuzzer below runs too, and the script still exits non-zero.
+status=0
+cargo test --quiet --no-fail-fast --lib --bins --tests || status=$?
 # The datagram parser under libFuzzer (cargo fuzz), a bounded number of inputs. cargo fuzz passes
 # the compiler its sanitizer-coverage flags, which a stable toolchain takes with RUSTC_BOOTSTRAP.
 if ! cargo fuzz --version >/dev/null 2>&1; then
     cargo install cargo-fuzz --locked --version 0.13.2 --quiet
 fi
 (cd fuzz && RUSTC_BOOTSTRAP=1 cargo fuzz run --sanitizer none datagram -- -runs=300000 -max_len=1400 2>&1 | tail -n 3)
+if [ "$status" -ne 0 ]; then
+    echo "test.sh: the tests failed (cargo test exited $status)" >&2
+fi
+exit "$status"

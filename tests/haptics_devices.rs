@@ -5,10 +5,8 @@ mod common;
 
 use std::path::Path;
 use std::sync::{Arc, Mutex};
-use std::thread::sleep;
-use std::time::Duration;
 
-use common::{Controls, STUB};
+use common::{wait_until, Controls, STUB};
 use teletwin::haptics::openhaptics::OpenHaptics;
 use teletwin::haptics::replay::Replay;
 use teletwin::haptics::servo::ServoLoop;
@@ -134,8 +132,22 @@ fn servo_loop_clamps_times_out_and_survives_faults() {
         reads: 0,
     };
     let servo = ServoLoop::spawn(Box::new(ForceClamp::new(probe)), 1000.0, 64, 0.05).unwrap();
-    servo.command([2.0, 0.0, 0.0]);
-    sleep(Duration::from_millis(30));
+    let last_force = || forces.lock().unwrap().last().copied();
+    // Commanded as an application would, until the device has been sent the force (clamped to
+    // the continuous limit); commands older than the 50 ms timeout would be dropped, so a loaded
+    // machine that starts the loop late just takes more commands.
+    wait_until("the commanded force", || {
+        servo.command([2.0, 0.0, 0.0]);
+        last_force().is_some_and(|f| f[0] != 0.0)
+    });
+    {
+        let f = forces.lock().unwrap();
+        let sent: Vec<_> = f.iter().filter(|f| **f != [0.0; 3]).collect();
+        assert!(
+            sent.iter().all(|f| (f[0] - 0.88).abs() < 1e-12),
+            "not clamped: {sent:?}"
+        );
+    }
     let samples = servo.drain_samples();
     assert!(
         !samples.is_empty() && samples.len() <= 64,
@@ -143,22 +155,23 @@ fn servo_loop_clamps_times_out_and_survives_faults() {
         samples.len()
     );
     assert!(samples.windows(2).all(|w| w[1].t > w[0].t));
-    {
-        let f = forces.lock().unwrap();
-        let last = f.last().copied().unwrap();
-        assert!((last[0] - 0.88).abs() < 1e-12, "not clamped: {last:?}");
-    }
     // No new command for longer than the timeout: the force decays to zero.
-    sleep(Duration::from_millis(200));
-    assert_eq!(forces.lock().unwrap().last().copied().unwrap(), [0.0; 3]);
-    let faults = servo.drain_faults();
+    wait_until("the force timing out", || last_force() == Some([0.0; 3]));
+    // Every 50th read fails: the faults are reported, and the loop goes on.
+    let mut faults = Vec::new();
+    wait_until("a fault", || {
+        faults.extend(servo.drain_faults());
+        !faults.is_empty()
+    });
     assert!(
-        !faults.is_empty() && faults[0].message.contains("stopped answering"),
+        faults[0].message.contains("stopped answering"),
         "{faults:?}"
     );
+    let ticks = servo.stats().ticks;
+    wait_until("ticks after a fault", || servo.stats().ticks > ticks + 50);
     let stats = servo.stop();
     assert!(stats.ticks > 50 && stats.faults >= 1, "{stats:?}");
-    assert_eq!(forces.lock().unwrap().last().copied().unwrap(), [0.0; 3]);
+    assert_eq!(last_force(), Some([0.0; 3]));
 }
 
 #[test]
@@ -166,22 +179,22 @@ fn servo_loop_runs_the_openhaptics_backend() {
     let c = Controls::load();
     let dev = ForceClamp::new(OpenHaptics::open(Path::new(STUB)).unwrap());
     let servo = ServoLoop::spawn(Box::new(dev), 1000.0, 256, 0.1).unwrap();
-    sleep(Duration::from_millis(150));
-    let s = servo.drain_samples();
-    assert!(s.len() > 20, "{} samples", s.len());
+    let mut s = Vec::new();
+    wait_until("21 samples", || {
+        s.extend(servo.drain_samples());
+        s.len() > 20
+    });
     assert!(s.iter().all(|x| x.is_plausible()));
     // The device's own frames advance with the samples.
     assert!(s.last().unwrap().device_t > s.first().unwrap().device_t);
-    for _ in 0..20 {
+    // Commanded at the servo rate until the stand-in has applied the force, clamped.
+    let mut applied = [0.0; 3];
+    wait_until("the commanded force", || {
         servo.command([0.0, 0.0, 4.0]);
-        sleep(Duration::from_millis(2));
-    }
-    c.wait_frames(5);
-    assert!(
-        (c.last_force()[2] - 0.88).abs() < 1e-9,
-        "{:?}",
-        c.last_force()
-    );
+        applied = c.last_force();
+        applied[2] != 0.0
+    });
+    assert!((applied[2] - 0.88).abs() < 1e-9, "{applied:?}");
     drop(servo);
     assert_eq!(c.last_force(), [0.0; 3]);
     assert_eq!(unsafe { (c.running)() }, 0);
@@ -194,7 +207,7 @@ fn the_scripted_operator_runs_as_a_device_and_its_trace_replays() {
     let csv = dir.path().join("scripted.csv");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_teletwin"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
-        // The first model does the whole task in 3.5 s of real time (the calibrated one takes
+        // The first model does the whole task in about 3.5 s of real time (the calibrated one takes
         // about 10 s).
         .args([
             "haptics",
@@ -203,7 +216,7 @@ fn the_scripted_operator_runs_as_a_device_and_its_trace_replays() {
             "--operator-model",
             "legacy",
         ])
-        .args(["--duration", "3.5"])
+        .args(["--duration", "5"])
         .arg("--record")
         .arg(&csv)
         .output()

@@ -313,7 +313,7 @@ fn rerun_server(port: u16, saved: &Path) -> Server {
     let started = std::time::Instant::now();
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
         assert!(
-            started.elapsed().as_secs() < 30,
+            started.elapsed() < common::HANG,
             "the Rerun server did not start"
         );
         std::thread::sleep(std::time::Duration::from_millis(100));
@@ -402,9 +402,21 @@ fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
     ] {
         assert!(rows(&s, e) > 0, "{e} streamed");
     }
-    // Three seconds at 24 fps: frames kept coming (how many depends on the machine's load; the
-    // wall clock runs this session).
-    assert!(rows(&s, "vr/view") >= 10, "{:?}", s["vr/view"]);
+    // Frames kept coming, and every one the operator was shown reached the viewer as a VR view:
+    // counted against the session's own report (how many there are in three seconds depends on
+    // the machine's load; the wall clock runs this session).
+    let shown = text
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("operator: ")?
+                .split(", ")
+                .nth(1)?
+                .strip_suffix(" frames shown")
+        })
+        .and_then(|n| n.parse::<u64>().ok())
+        .unwrap_or_else(|| panic!("no frame count in {text}"));
+    assert!(shown >= 2, "{text}");
+    assert_eq!(rows(&s, "vr/view"), shown, "{:?}\n{text}", s["vr/view"]);
 }
 
 #[test]
@@ -493,16 +505,30 @@ fn a_session_outlives_a_viewer_that_goes_away_and_refuses_one_that_is_not_there(
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_secs(2));
+    // The viewer goes away once the session is logging to it (however long a loaded machine
+    // takes to get there), with the session's seconds still to run.
+    let mut session = session;
+    let mut stdout = std::io::BufReader::new(session.stdout.take().unwrap());
+    let mut before = String::new();
+    loop {
+        let mut line = String::new();
+        let n = std::io::BufRead::read_line(&mut stdout, &mut line).unwrap();
+        assert!(n > 0, "the session ended before logging: {before}");
+        before.push_str(&line);
+        if line.starts_with("Rerun: logging to") {
+            break;
+        }
+    }
     drop(server);
+    let mut after = String::new();
+    std::io::Read::read_to_string(&mut stdout, &mut after).unwrap();
     let out = session.wait_with_output().unwrap();
     assert!(
         out.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
+        "{before}{after}{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("operator:"));
+    assert!(after.contains("operator:"), "{after}");
     // What could not be delivered is reported, not fatal.
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(

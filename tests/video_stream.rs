@@ -221,50 +221,66 @@ fn the_stream_recovers_after_a_200_ms_blackout() {
 
 #[test]
 fn frames_and_control_round_trip_over_udp_between_threads() {
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+    use std::sync::Arc;
     let (scene, model) = scene();
     let remote_sock = UdpTransport::listen("127.0.0.1:0").unwrap();
     let addr = remote_sock.local_addr().unwrap().to_string();
     let op_sock = UdpTransport::connect(&addr).unwrap();
     let start = std::time::Instant::now();
-    let secs = 2.0;
+    // Both sites run in real time until the operator has shown 30 frames and the remote has
+    // applied 30 controls: how long that takes depends on the machine's load, what is asserted
+    // does not. `HANG` only stops a run that would never get there.
+    const WANTED: u64 = 30;
+    let stop = Arc::new(AtomicBool::new(false));
+    let applied = Arc::new(AtomicU64::new(0));
     let remote = std::thread::spawn({
         let (scene, model) = (scene.clone(), model.clone());
+        let (stop, applied) = (stop.clone(), applied.clone());
         move || {
             let mut remote = small_remote(&scene, &model, remote_sock, true, &KEY);
-            pace(start, secs + 0.3, |t| remote.step(t).unwrap());
+            pace(start, |t| {
+                remote.step(t).unwrap();
+                applied.store(remote.stats().controls, Ordering::Release);
+                !stop.load(Ordering::Acquire)
+            });
             remote.stats().controls
         }
     });
     let mut op = OperatorSite::new(&OperatorSiteConfig::default(), op_sock, &KEY).unwrap();
-    pace(start, secs, |t| {
+    pace(start, |t| {
         let h = hand(&scene, t);
         op.step(t, Some(&h)).unwrap();
+        op.stats().shown < WANTED || applied.load(Ordering::Acquire) < WANTED
     });
+    stop.store(true, Ordering::Release);
     let controls = remote.join().unwrap();
     let s = op.stats();
     println!(
-        "{} shown, {controls} controls applied, rtt {:?}",
+        "{} shown, {controls} controls applied in {:.1} s, rtt {:?}",
         s.shown,
+        start.elapsed().as_secs_f64(),
         teletwin::stats::Percentiles::of(&s.rtt_ms)
     );
-    assert!(s.shown >= 30, "{}", s.shown);
-    assert!(controls >= 30, "{controls}");
+    assert!(s.shown >= WANTED, "{}", s.shown);
+    assert!(controls >= WANTED, "{controls}");
     assert!(!s.rtt_ms.is_empty());
 }
 
-/// Call `f` at every millisecond of wall time since `start` for `secs`.
-fn pace(start: std::time::Instant, secs: f64, mut f: impl FnMut(f64)) {
+/// Call `f` at every millisecond of wall time since `start` until it returns false (at most
+/// `common::HANG`, which only a hang reaches).
+fn pace(start: std::time::Instant, mut f: impl FnMut(f64) -> bool) {
     let mut k = 0u64;
     loop {
+        assert!(start.elapsed() < common::HANG, "hung");
         let target = k as f64 * 1e-3;
-        if target > secs {
-            break;
-        }
         let now = start.elapsed().as_secs_f64();
         if now < target {
             std::thread::sleep(std::time::Duration::from_secs_f64(target - now));
         }
-        f(start.elapsed().as_secs_f64());
+        if !f(start.elapsed().as_secs_f64()) {
+            break;
+        }
         k += 1;
     }
 }

@@ -12,6 +12,8 @@ use teletwin::vr::VrView;
 
 mod common;
 
+use common::HANG;
+
 const W: u32 = 640;
 const H: u32 = 480;
 
@@ -182,19 +184,40 @@ fn scene_frame(k: u32) -> Image {
     img
 }
 
-/// Publish VR frames at 24 fps for `secs` on a thread.
-fn publisher(server: std::sync::Arc<MjpegServer>, secs: f64) -> std::thread::JoinHandle<()> {
-    std::thread::spawn(move || {
-        let mut vr = VrView::new(&LensConfig::default(), 80).unwrap();
-        let start = Instant::now();
-        let mut k = 0;
-        while start.elapsed().as_secs_f64() < secs {
-            let f = vr.process(&scene_frame(k)).unwrap();
-            server.publish(f, Some(42.0));
-            k += 1;
-            std::thread::sleep(Duration::from_millis(41));
-        }
-    })
+/// Publishes VR frames at about 24 fps on a thread until it is told to stop (or, should the test
+/// hang, a deadline no healthy run comes near). How long the machine takes to read them does not
+/// decide what the test sees: the readers stop it once they have what they need.
+struct Publisher {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<u64>,
+}
+
+impl Publisher {
+    fn start(server: std::sync::Arc<MjpegServer>) -> Self {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let thread = std::thread::spawn({
+            let stop = stop.clone();
+            move || {
+                let mut vr = VrView::new(&LensConfig::default(), 80).unwrap();
+                let start = Instant::now();
+                let mut k = 0;
+                while !stop.load(std::sync::atomic::Ordering::Acquire) && start.elapsed() < HANG {
+                    let f = vr.process(&scene_frame(k)).unwrap();
+                    server.publish(f, Some(42.0));
+                    k += 1;
+                    std::thread::sleep(Duration::from_millis(41));
+                }
+                k as u64
+            }
+        });
+        Publisher { stop, thread }
+    }
+
+    /// Stop publishing; returns how many frames were published.
+    fn stop(self) -> u64 {
+        self.stop.store(true, std::sync::atomic::Ordering::Release);
+        self.thread.join().unwrap()
+    }
 }
 
 fn get(addr: std::net::SocketAddr, path: &str) -> (String, Vec<u8>) {
@@ -209,10 +232,12 @@ fn get(addr: std::net::SocketAddr, path: &str) -> (String, Vec<u8>) {
     )
 }
 
-/// Read `n` multipart JPEG parts from `/stream.mjpg`; returns their sizes (width, height).
-fn read_parts(addr: std::net::SocketAddr, n: usize) -> Vec<(u32, u32)> {
+/// Read `n` multipart JPEG parts from `/stream.mjpg`: returns the parts' JPEG bytes, decoded by
+/// the caller once the reading is done, so that a reader's own speed does not make it skip frames.
+/// The read timeout is the hang deadline: a loaded machine may be slow, never that slow.
+fn read_parts(addr: std::net::SocketAddr, n: usize) -> Vec<Vec<u8>> {
     let mut s = TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    s.set_read_timeout(Some(HANG)).unwrap();
     write!(s, "GET /stream.mjpg HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
     let mut buf = Vec::new();
     let mut chunk = [0u8; 65536];
@@ -231,8 +256,8 @@ fn read_parts(addr: std::net::SocketAddr, n: usize) -> Vec<(u32, u32)> {
         "{head}"
     );
     let mut rest = buf[head_end..].to_vec();
-    let mut sizes = Vec::new();
-    while sizes.len() < n {
+    let mut parts = Vec::new();
+    while parts.len() < n {
         // A part: boundary line, headers, blank line, Content-Length bytes, CRLF.
         if let Some(p) = rest.windows(4).position(|w| w == b"\r\n\r\n") {
             let h = String::from_utf8_lossy(&rest[..p]).to_string();
@@ -245,10 +270,7 @@ fn read_parts(addr: std::net::SocketAddr, n: usize) -> Vec<(u32, u32)> {
                 .parse()
                 .unwrap();
             if rest.len() >= p + 4 + len + 2 {
-                let jpeg = &rest[p + 4..p + 4 + len];
-                let img = image::load_from_memory_with_format(jpeg, image::ImageFormat::Jpeg)
-                    .expect("a valid JPEG");
-                sizes.push((img.width(), img.height()));
+                parts.push(rest[p + 4..p + 4 + len].to_vec());
                 rest.drain(..p + 4 + len + 2);
                 continue;
             }
@@ -257,14 +279,21 @@ fn read_parts(addr: std::net::SocketAddr, n: usize) -> Vec<(u32, u32)> {
         assert!(k > 0, "the stream ended");
         rest.extend_from_slice(&chunk[..k]);
     }
-    sizes
+    parts
+}
+
+/// The size of a JPEG, which must decode.
+fn jpeg_size(jpeg: &[u8]) -> (u32, u32) {
+    let img =
+        image::load_from_memory_with_format(jpeg, image::ImageFormat::Jpeg).expect("a valid JPEG");
+    (img.width(), img.height())
 }
 
 #[test]
 fn several_clients_get_valid_jpeg_parts_and_slow_ones_do_not_hold_others_back() {
     let server = std::sync::Arc::new(MjpegServer::start("127.0.0.1:0").unwrap());
     let addr = server.addr();
-    let pub_thread = publisher(server.clone(), 4.0);
+    let publisher = Publisher::start(server.clone());
     // A client that connects and never reads, and one that vanishes at once.
     let mut stalled = TcpStream::connect(addr).unwrap();
     write!(stalled, "GET /stream.mjpg HTTP/1.1\r\n\r\n").unwrap();
@@ -272,44 +301,59 @@ fn several_clients_get_valid_jpeg_parts_and_slow_ones_do_not_hold_others_back() 
         let mut gone = TcpStream::connect(addr).unwrap();
         write!(gone, "GET /stream.mjpg HTTP/1.1\r\n\r\n").unwrap();
     }
-    let published_before = server.stats().frames_published;
+    const PARTS: usize = 36;
     let readers: Vec<_> = (0..3)
-        .map(|_| std::thread::spawn(move || read_parts(addr, 36)))
+        .map(|_| {
+            let server = server.clone();
+            std::thread::spawn(move || {
+                let before = server.stats().frames_published;
+                let parts = read_parts(addr, PARTS);
+                (parts, server.stats().frames_published - before)
+            })
+        })
         .collect();
-    for r in readers {
-        let sizes = r.join().unwrap();
+    let results: Vec<_> = readers.into_iter().map(|r| r.join().unwrap()).collect();
+    let published_total = publisher.stop();
+    for (parts, published) in results {
+        let sizes: Vec<_> = parts.iter().map(|j| jpeg_size(j)).collect();
         assert!(
             sizes.iter().all(|s| *s == (2 * (W - W / 16), H)),
             "{sizes:?}"
         );
+        // The stalled client did not hold this one back: it got (nearly) every frame published
+        // while it read (the newest at connecting, then each new one), rather than skipping frames
+        // while waiting. Counted, not timed: the publisher ran for as long as the readers needed.
+        assert!(
+            PARTS as f64 >= 0.8 * published as f64 - 2.0,
+            "{PARTS} frames received while {published} were published"
+        );
     }
-    // The stalled client did not hold them back: each got (nearly) every frame published while
-    // it read, rather than skipping frames while waiting.
-    let published = server.stats().frames_published - published_before;
-    assert!(
-        36.0 >= 0.8 * published as f64 - 2.0,
-        "36 frames received while {published} were published"
-    );
     let (head, body) = get(addr, "/frame.jpg");
     assert!(head.contains("image/jpeg"));
     assert_eq!(&body[..2], &[0xFF, 0xD8]);
     let (head, body) = get(addr, "/stats");
     assert!(head.contains("application/json"));
     let stats: serde_json::Value = serde_json::from_slice(&body).unwrap();
-    assert!(stats["frames_published"].as_u64().unwrap() > 30, "{stats}");
+    assert_eq!(
+        stats["frames_published"].as_u64(),
+        Some(published_total),
+        "{stats}"
+    );
+    assert!(published_total >= PARTS as u64, "{stats}");
     // A rate is reported (its value depends on how fast this machine makes the frames).
-    assert!(stats["fps"].as_f64().unwrap() > 2.0, "{stats}");
+    let fps = stats["fps"].as_f64().unwrap();
+    assert!(fps > 0.0 && fps.is_finite(), "{stats}");
     assert_eq!(stats["glass_to_glass_ms"].as_f64(), Some(42.0));
     let (head, _) = get(addr, "/nothing");
     assert!(head.starts_with("HTTP/1.1 404"), "{head}");
     let (head, body) = get(addr, "/");
     assert!(head.contains("text/html"));
     assert!(String::from_utf8_lossy(&body).contains("/stream.mjpg"));
-    pub_thread.join().unwrap();
     drop(stalled);
-    // The vanished and the stalled clients are gone once the stream notices.
+    // The vanished and the stalled clients are gone once the stream notices (a write to them
+    // fails or times out): new frames make it try.
     let t0 = Instant::now();
-    while server.stats().clients > 0 && t0.elapsed().as_secs() < 5 {
+    while server.stats().clients > 0 && t0.elapsed() < HANG {
         std::thread::sleep(Duration::from_millis(50));
         server.publish(
             VrView::new(&LensConfig::default(), 50)
@@ -386,20 +430,30 @@ fn stalled_half_open_connections_lock_no_one_out() {
             s
         })
         .collect();
-    std::thread::sleep(Duration::from_millis(200));
-    let t0 = Instant::now();
     let (head, body) = get(addr, "/");
     assert!(head.starts_with("HTTP/1.1 200"), "{head}");
     assert!(String::from_utf8_lossy(&body).contains("/stream.mjpg"));
-    // Served at once, not after the stalled ones time out.
-    assert!(
-        t0.elapsed() < Duration::from_millis(1000),
-        "{:?}",
-        t0.elapsed()
+    // Served at once, not after the stalled ones time out: when the page came, the server still
+    // held every stalled connection open (it closes them when their time to send a head is up).
+    // Observed, not timed: a read that would block means the server has not closed it yet.
+    let still_open = stalled
+        .iter()
+        .filter(|s| {
+            let mut s: &TcpStream = s;
+            s.set_nonblocking(true).unwrap();
+            let open = matches!(s.read(&mut [0u8; 1]), Err(e) if e.kind() == std::io::ErrorKind::WouldBlock);
+            s.set_nonblocking(false).unwrap();
+            open
+        })
+        .count();
+    assert_eq!(
+        still_open,
+        stalled.len(),
+        "the page waited for the stalled clients"
     );
     // The stalled ones are closed once their time to send a head is up.
     for mut s in stalled {
-        s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+        s.set_read_timeout(Some(HANG)).unwrap();
         let mut buf = Vec::new();
         let _ = s.read_to_end(&mut buf);
         let text = String::from_utf8_lossy(&buf);
@@ -443,12 +497,13 @@ fn chromium_screenshot(
 fn a_real_browser_shows_two_eye_images_side_by_side() {
     let server = std::sync::Arc::new(MjpegServer::start("127.0.0.1:0").unwrap());
     let addr = server.addr();
-    let pub_thread = publisher(server.clone(), 7.0);
+    // Frames keep coming for as long as the browser takes, however loaded the machine.
+    let publisher = Publisher::start(server.clone());
     let dir = tempfile::tempdir().unwrap();
     let shot = dir.path().join("page.png");
     let profile = dir.path().join("profile");
     let o = chromium_screenshot(&format!("http://{addr}/"), &shot, &profile, 4000);
-    pub_thread.join().unwrap();
+    publisher.stop();
     assert!(
         shot.exists(),
         "no screenshot: {}",
@@ -484,7 +539,9 @@ fn cyan_in_each_eye(display: &str) -> (f64, f64) {
     let port = common::free_tcp_port();
     let mut run = std::process::Command::new(env!("CARGO_BIN_EXE_teletwin"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(["run", "--latency-ms", "800", "--duration", "10"])
+        // Longer than any screenshot takes; stopped by Ctrl-C once the screenshot is taken, so
+        // that a slow browser start on a loaded machine never finds the session over.
+        .args(["run", "--latency-ms", "800", "--duration", "300"])
         .args(["--display", display, "--vr", &format!("127.0.0.1:{port}")])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
@@ -492,16 +549,18 @@ fn cyan_in_each_eye(display: &str) -> (f64, f64) {
         .unwrap();
     let started = std::time::Instant::now();
     while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(
-            started.elapsed().as_secs() < 60,
-            "the VR page did not start"
-        );
+        assert!(started.elapsed() < HANG, "the VR page did not start");
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
     let dir = tempfile::tempdir().unwrap();
     let shot = dir.path().join("page.png");
     let url = format!("http://127.0.0.1:{port}/");
     let o = chromium_screenshot(&url, &shot, &dir.path().join("profile"), 5000);
+    let stopped = std::process::Command::new("kill")
+        .args(["-INT", &run.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(stopped.success());
     assert!(run.wait().unwrap().success());
     assert!(
         shot.exists(),

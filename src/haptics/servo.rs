@@ -324,21 +324,37 @@ mod tests {
         }
     }
 
+    /// Polls `f` until it gives a value; panics after two minutes (only a hang takes that long,
+    /// however loaded the machine: the test waits for events, not for fixed times).
+    fn poll<T>(mut f: impl FnMut() -> Option<T>) -> T {
+        let t0 = std::time::Instant::now();
+        loop {
+            if let Some(v) = f() {
+                return v;
+            }
+            assert!(t0.elapsed().as_secs() < 120, "hung");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
     #[test]
     fn served_reads_give_the_newest_sample_then_the_fault() {
-        let mut d = Served::spawn(Box::new(Clocked { fail_from: 0.3 }), 1000.0).unwrap();
+        let mut d = Served::spawn(Box::new(Clocked { fail_from: 1.0 }), 1000.0).unwrap();
         assert_eq!(d.name(), "clocked");
-        std::thread::sleep(Duration::from_millis(100));
-        let a = d.read(7.0).unwrap();
+        let a = poll(|| d.read(7.0).ok().filter(|a| a.device_t > 0.05));
         // Stamped with the reader's time; the device's own clock kept.
         assert_eq!(a.t, 7.0);
-        assert!(a.device_t > 0.05 && a.joints[0] == a.device_t, "{a:?}");
-        std::thread::sleep(Duration::from_millis(50));
-        let b = d.read(7.05).unwrap();
-        assert!(b.device_t > a.device_t);
-        std::thread::sleep(Duration::from_millis(300));
-        let e = d.read(7.4).unwrap_err();
+        assert!(a.joints[0] == a.device_t, "{a:?}");
+        // The next read gives a newer sample once the loop has taken one.
+        let b = poll(|| {
+            d.read(7.05)
+                .ok()
+                .filter(|b| b.t == 7.05 && b.device_t != a.device_t)
+        });
+        assert!(b.device_t > a.device_t, "{a:?} then {b:?}");
+        // From 1 s of the device's clock on it fails: the fault comes through as an error.
+        let e = poll(|| d.read(7.4).err());
         assert!(e.to_string().contains("test fault"), "{e}");
-        assert!(d.stats().ticks > 100);
+        poll(|| (d.stats().ticks > 100).then_some(()));
     }
 }

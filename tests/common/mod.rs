@@ -6,6 +6,20 @@ use std::time::{Duration, Instant};
 
 use libloading::Library;
 
+/// How long a test waits for something that a healthy run does at once, however loaded the
+/// machine: only a real hang reaches it. Tests wait for events (frames, counts, lines), never for
+/// a fixed time that their assertions silently depend on.
+pub const HANG: Duration = Duration::from_secs(120);
+
+/// Poll `done` every millisecond until it holds; panics, naming `what`, after [`HANG`].
+pub fn wait_until(what: &str, mut done: impl FnMut() -> bool) {
+    let t = Instant::now();
+    while !done() {
+        assert!(t.elapsed() < HANG, "{what}: not within {HANG:?}");
+        sleep(Duration::from_millis(1));
+    }
+}
+
 /// The stand-in libHD, built by build.rs.
 pub const STUB: &str = env!("TELETWIN_HD_STUB");
 /// The stand-in without `hdScheduleAsynchronous`.
@@ -60,14 +74,11 @@ impl Controls {
     pub fn frames(&self) -> i64 {
         unsafe { (self.frames)() }
     }
-    /// Wait until the stand-in's servo thread has run `n` more frames (at most 5 s: the machine
-    /// may be loaded).
+    /// Wait until the stand-in's servo thread has run `n` more frames (the machine may be
+    /// loaded; panics only on a hang).
     pub fn wait_frames(&self, n: i64) {
         let start = self.frames();
-        let t = Instant::now();
-        while self.frames() < start + n && t.elapsed() < Duration::from_secs(5) {
-            sleep(Duration::from_millis(1));
-        }
+        wait_until("the stand-in's servo frames", || self.frames() >= start + n);
     }
 }
 
