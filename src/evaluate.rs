@@ -25,6 +25,7 @@ use std::time::Instant;
 use serde::Serialize;
 
 use crate::filters::{self, Angles, FilterError, Horizon, PredictorConfig};
+pub use crate::plot::Series;
 use crate::trace::Trace;
 
 /// Scores of one predictor at one latency on one trace (or on several, combined).
@@ -59,21 +60,6 @@ pub struct Score {
     pub compute_ms: f64,
     /// Wall time per frame, microseconds.
     pub compute_us_per_frame: f64,
-}
-
-/// The predictions of every predictor at one latency, for plots and CSV.
-#[derive(Debug, Clone, Default)]
-pub struct Series {
-    /// Latency, milliseconds.
-    pub latency_ms: f64,
-    /// Segment index of each scored frame.
-    pub segment: Vec<usize>,
-    /// Target time of each scored frame, seconds.
-    pub t: Vec<f64>,
-    /// True angles at the target time, radians.
-    pub truth: Vec<Angles>,
-    /// Per predictor (in the order asked), its predictions, radians.
-    pub predicted: Vec<(String, Vec<Angles>)>,
 }
 
 /// The evaluation of several predictors at several latencies on one trace.

@@ -3,7 +3,7 @@
 //!
 //! The modules follow the loop (see `ARCHITECTURE.md`). The leaves know nothing of the session:
 //! [`filters`] (predictors), [`trace`] (recorded motion), [`sim`] (the physics twin),
-//! [`haptics`] (devices and the scripted operator), [`media`] (the frame: render, codec, source),
+//! [`haptics`] (devices), [`human`] (the scripted operator: a model of a person), [`media`] (the frame: render, codec, source),
 //! [`net`] (wire format, transports, key) and [`vr`] (the Cardboard view). [`session`] puts them
 //! into the loop — the two sites, the one operator-station tick, the clocks, the live loops.
 //! Above it: [`trial`] (the session on the virtual clock, sweeps and reports), [`telemetry`]
@@ -19,6 +19,7 @@ pub mod bench;
 pub mod evaluate;
 pub mod filters;
 pub mod haptics;
+pub mod human;
 pub mod media;
 pub mod net;
 pub mod plot;

@@ -6,7 +6,24 @@ use std::sync::OnceLock;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
-use crate::evaluate::Series;
+use crate::filters::Angles;
+
+/// What a plot of predictions draws: the true angles and every predictor's at one latency, on
+/// the frames scored ([`crate::evaluate`] makes them from a trace, a trial report from what the
+/// display showed).
+#[derive(Debug, Clone, Default)]
+pub struct Series {
+    /// Latency, milliseconds.
+    pub latency_ms: f64,
+    /// Segment index of each scored frame.
+    pub segment: Vec<usize>,
+    /// Target time of each scored frame, seconds.
+    pub t: Vec<f64>,
+    /// True angles at the target time, radians.
+    pub truth: Vec<Angles>,
+    /// Per predictor (in the order asked), its predictions, radians.
+    pub predicted: Vec<(String, Vec<Angles>)>,
+}
 
 /// Errors of plotting.
 #[derive(Debug, thiserror::Error)]

@@ -7,8 +7,8 @@
 
 use std::path::{Path, PathBuf};
 
-use teletwin::haptics::fit::{self, Fit, MeasureConfig};
-use teletwin::haptics::operator::{OperatorConfig, FITTED};
+use teletwin::human::fit::{self, Fit, MeasureConfig};
+use teletwin::human::operator::{OperatorConfig, FITTED};
 use teletwin::sim::{Model, Scene};
 use teletwin::trace::{self, LoadOptions, TraceFormat};
 use teletwin::trial::validity::{self, LKF_VS_HOLD_MAX};

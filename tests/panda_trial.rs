@@ -9,7 +9,7 @@
 
 use std::path::Path;
 
-use teletwin::haptics::task::{task_goals, TaskError};
+use teletwin::human::task::{task_goals, TaskError};
 use teletwin::sim::drive::Drive;
 use teletwin::sim::{Model, Scene, Twin};
 use teletwin::trial::{run_trial, TrialConfig};

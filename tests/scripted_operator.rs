@@ -46,7 +46,7 @@ fn completes_the_task_without_latency() {
             .unwrap();
     let model = Model::from_file(&scene.urdf_path()).unwrap();
     let cfg = TrialConfig {
-        operator: teletwin::haptics::operator::OperatorConfig::legacy(),
+        operator: teletwin::human::operator::OperatorConfig::legacy(),
         ..Default::default()
     };
     let t = run_trial(&scene, &model, &cfg)

@@ -17,7 +17,7 @@
 
 use std::path::Path;
 
-use teletwin::haptics::operator::OperatorConfig;
+use teletwin::human::operator::OperatorConfig;
 use teletwin::sim::{Model, Scene};
 use teletwin::trial::{sweep, SweepSpec, TrialConfig};
 

@@ -416,7 +416,7 @@ impl OperatorModelArgs {
     pub(crate) fn config(
         &self,
         seed: u64,
-    ) -> anyhow::Result<teletwin::haptics::operator::OperatorConfig> {
+    ) -> anyhow::Result<teletwin::human::operator::OperatorConfig> {
         use anyhow::Context;
         let base = self.operator_model.config(seed);
         let Some(path) = &self.operator_params else {
@@ -427,7 +427,7 @@ impl OperatorModelArgs {
         let c = base
             .with_params(&text)
             .with_context(|| format!("--operator-params {}", path.display()))?;
-        Ok(teletwin::haptics::operator::OperatorConfig { seed, ..c })
+        Ok(teletwin::human::operator::OperatorConfig { seed, ..c })
     }
 }
 
@@ -446,8 +446,8 @@ pub(crate) enum OperatorModel {
 
 impl OperatorModel {
     /// The model's parameters with `seed`.
-    pub(crate) fn config(self, seed: u64) -> teletwin::haptics::operator::OperatorConfig {
-        use teletwin::haptics::operator::OperatorConfig;
+    pub(crate) fn config(self, seed: u64) -> teletwin::human::operator::OperatorConfig {
+        use teletwin::human::operator::OperatorConfig;
         let base = match self {
             OperatorModel::Human => OperatorConfig::default(),
             OperatorModel::Shaped => OperatorConfig::shaped(),

@@ -168,10 +168,10 @@ pub(crate) fn haptics(a: HapticsArgs) -> Result<()> {
     let device: Box<dyn HapticDevice> = match a.device.open(a.libhd.as_deref())? {
         Some(d) => d,
         None => {
-            use teletwin::haptics::operator::Rehearsal;
+            use teletwin::human::operator::Rehearsal;
             let (scene, model) = load_scene(&a.scene)?;
             let config = a.model.config(a.seed)?;
-            let op = teletwin::haptics::task::scripted_operator(&scene, &model, &config)?;
+            let op = teletwin::human::task::scripted_operator(&scene, &model, &config)?;
             let scene_name = a.scene.display();
             println!("scripted operator (seed {}): the task of {scene_name} in front of an ideal display", a.seed);
             Box::new(Rehearsal::new(op, 24.0))
@@ -899,7 +899,7 @@ pub(crate) fn vr(a: VrArgs) -> Result<()> {
 }
 
 fn operator_fit(a: &FitArgs) -> Result<()> {
-    use teletwin::haptics::fit;
+    use teletwin::human::fit;
     let raw = trace::load(
         &a.trace,
         teletwin::trace::TraceFormat::Auto,

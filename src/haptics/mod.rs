@@ -6,9 +6,8 @@
 //! - [`openhaptics::OpenHaptics`]: a real Phantom Omni / Geomagic Touch through OpenHaptics' HDAPI
 //!   (libHD), loaded at run time by path, no link-time dependency;
 //! - [`replay::Replay`]: plays a recorded trace;
-//! - [`operator::ScriptedOperator`]: a model of a person doing the scene's task ([`task`]), who
-//!   acts only on what the display shows (and what the hand feels); [`operator::Rehearsal`] puts
-//!   it in front of an ideal display;
+//! - the scripted operator, a model of a person, is a device too; it lives in [`crate::human`]
+//!   (it plans on the scene, which no device here knows of);
 //!
 //! decorators that wrap any device: [`ForceClamp`] (the safety clamp every session uses),
 //! [`Recorder`] (writes the device's trace as the project's CSV) and [`servo::Served`] (the
@@ -18,14 +17,10 @@
 //! Time is given to devices (`now`, seconds on the loop's clock); the OpenHaptics device also has
 //! its own clock (its servo frames), reported as the state's `device_t`.
 
-pub mod fit;
 pub mod guard;
 pub mod openhaptics;
-pub mod operator;
-pub mod profile;
 pub mod replay;
 pub mod servo;
-pub mod task;
 pub mod vibration;
 
 use std::io::Write;
@@ -179,7 +174,7 @@ impl std::fmt::Display for DeviceSpec {
 impl DeviceSpec {
     /// Open a real device: the Omni (libHD from `libhd`, else `$TELETWIN_LIBHD`) behind the force
     /// clamp, or the replayed trace. `None` for the scripted operator, which needs a scene and is
-    /// built by [`task::scripted_operator`].
+    /// built by [`crate::human::task::scripted_operator`].
     pub fn open(
         &self,
         libhd: Option<&std::path::Path>,

@@ -52,8 +52,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{Capabilities, DeviceState, HapticDevice, HapticError};
 use crate::filters::omni;
+use crate::haptics::{Capabilities, DeviceState, HapticDevice, HapticError};
 use crate::rng::SplitMix;
 use crate::sim::scene::Mapping;
 

@@ -289,9 +289,9 @@ mod tests {
             peak_over_mean: 2.604,
         })
         .unwrap();
-        let cfg = crate::haptics::fit::MeasureConfig::default();
+        let cfg = crate::human::fit::MeasureConfig::default();
         let (ttp, pom) =
-            crate::haptics::fit::profile_reference(&|t| p.position(t), 0.639, 1.75, &cfg).unwrap();
+            crate::human::fit::profile_reference(&|t| p.position(t), 0.639, 1.75, &cfg).unwrap();
         println!("measured: time to peak {ttp:.3}, peak/mean {pom:.3}");
         assert!(ttp > 0.2 && pom < 2.0, "{ttp} {pom}");
     }

@@ -105,7 +105,7 @@ fn goals_from(poses: [[f64; 3]; 5], home: [f64; 3]) -> Vec<Goal> {
 }
 
 /// The task's goals for a Cartesian scene: the hand angles that ask for each grip point, each
-/// checked inside the Omni's joint ranges ([`super::guard::GuardConfig`]'s, without its slack),
+/// checked inside the Omni's joint ranges ([`crate::haptics::guard::GuardConfig`]'s, without its slack),
 /// inside the mapping's `bounds_m`, and reachable by the arm (the drive's own IK tracking from
 /// the previous point, given 50 controls to get there, must put the end-effector within 1 mm of
 /// it).
@@ -147,7 +147,7 @@ fn cartesian_goals(scene: &Scene, drive: &Drive) -> Result<Vec<Goal>, TaskError>
 
 /// Whether the hand angles asking for `point` are inside the Omni's joint ranges.
 fn inside_device(point: [f64; 3], hand: &[f64; 3]) -> Result<(), TaskError> {
-    let ranges = super::guard::GuardConfig::default().joint_range_rad;
+    let ranges = crate::haptics::guard::GuardConfig::default().joint_range_rad;
     for (i, (&a, (lo, hi))) in hand.iter().zip(ranges).enumerate() {
         if !(lo..=hi).contains(&a) {
             return Err(TaskError::OutsideDevice {
@@ -192,7 +192,7 @@ fn goals_for(scene: &Scene, model: &Model, drive: &Drive) -> Result<Vec<Goal>, T
     let link = model.joints[gripper].parent;
     let ik = PointIk {
         model,
-        base: crate::sim::drive::base_pose(scene),
+        base: crate::sim::scene::base_pose(scene),
         joints: [j0, j1, j2],
         link,
         // The grip point: between the finger pads' centres (the finger joint's origin plus half a

@@ -46,11 +46,12 @@ use std::collections::VecDeque;
 
 use nalgebra::Isometry3;
 
+use super::SessionError;
 use crate::media::render::{Poses, RenderError, Renderer};
 use crate::media::Image;
 use crate::net::wire::{Control, StateFrame};
 use crate::sim::drive::Drive;
-use crate::sim::physics::{PhysicsError, DT};
+use crate::sim::physics::DT;
 use crate::sim::{Model, Scene, Twin};
 
 /// What the operator's display shows.
@@ -148,7 +149,7 @@ pub struct Ghost {
 
 impl Ghost {
     /// The ghost of `scene`'s twin.
-    pub fn new(scene: &Scene, model: &Model, config: &GhostConfig) -> Result<Self, PhysicsError> {
+    pub fn new(scene: &Scene, model: &Model, config: &GhostConfig) -> Result<Self, SessionError> {
         let twin = Twin::new(scene, model)?;
         let mut g = Ghost {
             twin,

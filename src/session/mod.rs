@@ -28,8 +28,8 @@ use std::path::PathBuf;
 
 use crate::filters::FilterError;
 use crate::haptics::guard::GuardEvent;
-use crate::haptics::task::TaskError;
 use crate::haptics::HapticError;
+use crate::human::task::TaskError;
 use crate::media::codec::CodecError;
 use crate::media::render::RenderError;
 use crate::media::source::SourceError;
@@ -68,6 +68,9 @@ pub enum SessionError {
     /// The twin could not be built.
     #[error(transparent)]
     Physics(#[from] PhysicsError),
+    /// The scene's hand → arm mapping cannot be built.
+    #[error("scene: {0}")]
+    Drive(#[from] crate::sim::drive::DriveError),
     /// The predictor could not be built or fed.
     #[error(transparent)]
     Filter(#[from] FilterError),

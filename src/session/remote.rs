@@ -252,8 +252,7 @@ impl<T: Transport> RemoteSite<T> {
         };
         Ok(RemoteSite {
             model: model.clone(),
-            drive: crate::sim::drive::Drive::new(scene, model)
-                .map_err(crate::sim::PhysicsError::from)?,
+            drive: crate::sim::drive::Drive::new(scene, model)?,
             twin: Twin::new(scene, model)?,
             video,
             transport,

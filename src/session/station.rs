@@ -12,9 +12,8 @@
 //!    the picture), and make the Cardboard view of its picture; with the predictive display's
 //!    ghost ([`super::ghost`]), the scripted operator is shown the ghost instead, at the frame
 //!    rate, as soon as each frame is due: it trusts the ghost — until the video contradicts it
-//!    (the newest divergence has the grasp disagreeing, the object more than
-//!    [`DISTRUST_OBJECT_MM`] or the arm more than [`DISTRUST_ARM_DEG`] apart); then it watches
-//!    the video, as without a ghost, paying the delay, until the two agree again; with an
+//!    (the person's rule, [`crate::human::trust`]); then it watches the video, as without a
+//!    ghost, paying the delay, until the two agree again; with an
 //!    [`super::ghost::Overlay`] the ghost is drawn over the frame before the VR stage;
 //! 5. render the vibration on the device, clamped to its continuous force; a device that refuses
 //!    the command has its force zeroed and the loop goes on.
@@ -27,17 +26,12 @@ use std::time::Instant;
 use super::operator::OperatorSite;
 use super::{Event, SessionError};
 use crate::haptics::guard::{GuardConfig, InputGuard};
-use crate::haptics::operator::{OperatorConfig, ScriptedOperator, Shown};
 use crate::haptics::{clamp_force, DeviceState, HapticDevice, TraceWriter};
+use crate::human::operator::{OperatorConfig, ScriptedOperator, Shown};
+use crate::human::trust::{trusts_ghost, Disagreement};
 use crate::net::transport::Transport;
 use crate::sim::{Model, Scene};
 use crate::vr::{VrFrame, VrView};
-
-/// Object divergence beyond which the video contradicts the ghost, millimetres (a quarter of
-/// the cube: a person sees the cube is not where the ghost has it).
-pub const DISTRUST_OBJECT_MM: f64 = 10.0;
-/// Arm divergence beyond which the video contradicts the ghost, degrees.
-pub const DISTRUST_ARM_DEG: f64 = 3.0;
 
 /// The device the station reads.
 pub enum OperatorDevice {
@@ -55,7 +49,7 @@ impl OperatorDevice {
         model: &Model,
         config: &OperatorConfig,
     ) -> Result<Self, SessionError> {
-        let op = crate::haptics::task::scripted_operator(scene, model, config)?;
+        let op = crate::human::task::scripted_operator(scene, model, config)?;
         Ok(OperatorDevice::Scripted(Box::new(op)))
     }
 
@@ -165,9 +159,11 @@ impl<T: Transport> Station<T> {
         let shown = self.site.step(t, sound.as_ref())?;
         let mut vr = None;
         if let Some(g) = self.site.ghost() {
-            let trust = g.divergence().last().is_none_or(|d| {
-                d.grasp_agrees && d.object_mm <= DISTRUST_OBJECT_MM && d.arm_deg <= DISTRUST_ARM_DEG
-            });
+            let trust = trusts_ghost(g.divergence().last().map(|d| Disagreement {
+                grasp_agrees: d.grasp_agrees,
+                object_mm: d.object_mm,
+                arm_deg: d.arm_deg,
+            }));
             if trust != self.trusting_ghost {
                 self.trusting_ghost = trust;
                 self.events.push((t, Event::GhostTrusted(trust)));

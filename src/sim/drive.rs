@@ -25,7 +25,7 @@
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 
 use super::ik::ChainIk;
-use super::scene::{Mapping, Scene};
+use super::scene::{base_pose, Mapping, Scene};
 use super::urdf::{JointKind, Model};
 use crate::filters::omni;
 
@@ -332,15 +332,6 @@ impl Drive {
             Kind::Cartesian(c) => c.stats,
         }
     }
-}
-
-/// World ← arm root: the scene's base position and yaw.
-pub fn base_pose(scene: &Scene) -> Isometry3<f64> {
-    let arm = &scene.arm;
-    Isometry3::from_parts(
-        Translation3::new(arm.base_m[0], arm.base_m[1], arm.base_m[2]),
-        UnitQuaternion::from_euler_angles(0.0, 0.0, arm.base_yaw_rad),
-    )
 }
 
 impl CartesianDrive {

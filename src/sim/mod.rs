@@ -9,15 +9,17 @@
 //! - [`scene`]: the scene file (robot, table, object, target, camera, Omni → arm mapping);
 //! - [`drive`]: the hand → arm mapping the scene names (joint angles, or the stylus position onto
 //!   an end-effector by IK) and the operator's view of the arm;
-//! - [`script`]: waypoint scripts (`teletwin sim`); [`ik`]: position and pose IK on a model.
+//! - [`script`]: waypoint scripts (`teletwin sim`); [`ik`]: position and pose IK on a model;
+//! - [`shapes`]: where the twin meets rapier (its pose and shape types, and a link's inertia from
+//!   its collision shapes, handed to the URDF reader through its load options).
 
 pub mod drive;
 pub mod ik;
-pub mod inertia;
 pub mod mesh;
 pub mod physics;
 pub mod scene;
 pub mod script;
+pub mod shapes;
 pub mod urdf;
 pub mod urdf_check;
 

@@ -31,13 +31,13 @@ use rapier3d::dynamics::{
     MultibodyDofCoupling, MultibodyJointHandle, RigidBodyBuilder, RigidBodyHandle,
 };
 use rapier3d::geometry::{ColliderBuilder, ColliderHandle};
-use rapier3d::glamx::{Mat3, Quat, Vec3};
-use rapier3d::math::Pose;
+use rapier3d::glamx::{Mat3, Vec3};
 use rapier3d::pipeline::PhysicsWorld;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
 use super::scene::Scene;
+use super::shapes::{from_pose, rapier_shape, to_pose, v3};
 use super::urdf::{JointKind, Model};
 
 /// Physics step, seconds (1 kHz).
@@ -64,9 +64,6 @@ pub enum PhysicsError {
     /// rapier refused a joint.
     #[error("joint `{0}`: rapier could not insert it into the multibody")]
     Insert(String),
-    /// The scene's hand → arm mapping cannot be built.
-    #[error("scene: {0}")]
-    Drive(#[from] super::drive::DriveError),
 }
 
 /// A finger–object contact event.
@@ -193,29 +190,6 @@ pub struct Twin {
     stage_times: StageTimes,
 }
 
-fn v3(v: nalgebra::Vector3<f64>) -> Vec3 {
-    Vec3::new(v.x as f32, v.y as f32, v.z as f32)
-}
-
-pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
-    let q = iso.rotation.quaternion();
-    Pose::from_parts(
-        v3(iso.translation.vector),
-        Quat::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
-    )
-}
-
-fn from_pose(p: &Pose) -> Isometry3<f64> {
-    let t = p.translation;
-    let r = p.rotation;
-    Isometry3::from_parts(
-        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
-        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-            r.w as f64, r.x as f64, r.y as f64, r.z as f64,
-        )),
-    )
-}
-
 impl Twin {
     /// Build the twin of a scene with its arm model.
     pub fn new(scene: &Scene, model: &Model) -> Result<Self, PhysicsError> {
@@ -258,7 +232,7 @@ impl Twin {
 
         // Arm links at the home pose.
         let arm = &scene.arm;
-        let base = super::drive::base_pose(scene);
+        let base = super::scene::base_pose(scene);
         let find = |name: &str| {
             model
                 .joint(name)
@@ -361,12 +335,11 @@ impl Twin {
         for (li, link) in model.links.iter().enumerate() {
             let body = bodies[carrier[li]];
             for c in &link.collisions {
-                let (shape, local) = super::inertia::rapier_shape(c).map_err(|message| {
-                    PhysicsError::MeshCollision {
+                let (shape, local) =
+                    rapier_shape(c).map_err(|message| PhysicsError::MeshCollision {
                         link: link.name.clone(),
                         message,
-                    }
-                })?;
+                    })?;
                 let builder = ColliderBuilder::new(shape);
                 let is_finger = finger_links.contains(&li);
                 let friction = if is_finger { arm.finger_friction } else { 0.5 };

@@ -6,6 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
 /// Errors of scene loading.
@@ -441,6 +442,7 @@ impl Scene {
                 .map(|p| self.dir.join(p))
                 .collect(),
             inertia: self.physics.inertia,
+            geometry_inertia: Some(super::shapes::TWIN_INERTIA),
             ..super::urdf::LoadOptions::from_env()
         }
     }
@@ -595,6 +597,15 @@ impl Scene {
         }
         Ok(())
     }
+}
+
+/// World ← arm root: the scene's base position and yaw.
+pub fn base_pose(scene: &Scene) -> Isometry3<f64> {
+    let arm = &scene.arm;
+    Isometry3::from_parts(
+        Translation3::new(arm.base_m[0], arm.base_m[1], arm.base_m[2]),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, arm.base_yaw_rad),
+    )
 }
 
 #[cfg(test)]

@@ -1,5 +1,9 @@
-//! A link's rotational inertia from its collision geometry, for `[physics] inertia =
-//! "from-geometry"` (MuJoCo's `inertiafromgeom` does the like): every collision shape of the link
+//! Where the twin's geometry meets rapier: poses and vectors in rapier's types (f32, glam), URDF
+//! shapes as rapier's, and a link's rotational inertia from its collision geometry. The rest of
+//! `sim/` sees nalgebra's f64 types; the URDF reader ([`super::urdf`]) knows nothing of rapier
+//! and is handed [`from_geometry`] through its load options ([`super::urdf::GeometryInertia`]).
+//!
+//! The inertia is for `[physics] inertia = "from-geometry"` (MuJoCo's `inertiafromgeom` does the like): every collision shape of the link
 //! (boxes, cylinders, spheres, capsules, and meshes as their convex hulls, as the twin collides
 //! them) at uniform density, scaled to the mass the URDF gives, about the centre of mass and in
 //! the inertial frame the URDF gives. The mass and the centre of mass stay the file's; only the
@@ -8,10 +12,40 @@
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use rapier3d::dynamics::MassProperties;
 use rapier3d::geometry::SharedShape;
-use rapier3d::glamx::Vec3;
+use rapier3d::glamx::{Quat, Vec3};
+use rapier3d::math::Pose;
 
-use super::physics::to_pose;
-use super::urdf::{Placed, Shape};
+use super::urdf::{GeometryInertia, Placed, Shape};
+
+/// The twin's inertia from collision shapes ([`from_geometry`]), for
+/// [`super::urdf::LoadOptions::geometry_inertia`].
+pub const TWIN_INERTIA: GeometryInertia = GeometryInertia(from_geometry);
+
+/// A vector as rapier's (f32).
+pub(crate) fn v3(v: nalgebra::Vector3<f64>) -> Vec3 {
+    Vec3::new(v.x as f32, v.y as f32, v.z as f32)
+}
+
+/// A pose as rapier's (f32, glam).
+pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
+    let q = iso.rotation.quaternion();
+    Pose::from_parts(
+        v3(iso.translation.vector),
+        Quat::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
+}
+
+/// A rapier pose as nalgebra's (f64).
+pub(crate) fn from_pose(p: &Pose) -> Isometry3<f64> {
+    let t = p.translation;
+    let r = p.rotation;
+    Isometry3::from_parts(
+        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            r.w as f64, r.x as f64, r.y as f64, r.z as f64,
+        )),
+    )
+}
 
 /// The shape of one URDF collision and its pose in the link's frame, as rapier takes it (URDF
 /// cylinders lie along z, rapier's along y); for a mesh whose vertices cannot be read or span no
@@ -50,7 +84,7 @@ pub(crate) fn rapier_shape(c: &Placed) -> Result<(SharedShape, Isometry3<f64>), 
 
 /// The inertia (kg·m², in the frame `inertial`, about its origin) of the shapes `collisions` at
 /// uniform density with total mass `mass`; `None` when they have no volume.
-pub(crate) fn from_geometry(
+pub fn from_geometry(
     collisions: &[Placed],
     mass: f64,
     inertial: &Isometry3<f64>,

@@ -88,6 +88,12 @@ pub enum UrdfError {
         /// The mass given.
         mass: f64,
     },
+    /// `inertia = "from-geometry"` was asked for without a way to compute shapes' inertia.
+    #[error("link `{link}`: inertia = \"from-geometry\" needs the collision shapes' inertia, and these load options give no way to compute it (`LoadOptions::geometry_inertia`; a scene's options give the twin's)")]
+    NoGeometryInertia {
+        /// The link whose inertia needed it.
+        link: String,
+    },
     /// A link's inertia is not physical.
     #[error("link `{link}`: inertia is not positive definite or violates the triangle inequality (principal moments {moments:?}); a scene's `[physics] inertia = \"balance\"` sets such moments to their mean, `inertia = \"from-geometry\"` takes the inertia of the link's collision shapes")]
     BadInertia {
@@ -145,8 +151,9 @@ pub enum InertiaRepair {
     /// (or are not positive), as MuJoCo's `balanceinertia` does; each change is noted.
     Balance,
     /// Replace such an inertia by that of the link's collision shapes at uniform density, with
-    /// the file's mass and centre of mass ([`super::inertia`]; MuJoCo's `inertiafromgeom` does
-    /// the like); each change is noted. A link without collision shapes stays an error.
+    /// the file's mass and centre of mass ([`LoadOptions::geometry_inertia`], the twin's
+    /// [`super::shapes::from_geometry`] in a scene's options; MuJoCo's `inertiafromgeom` does the
+    /// like); each change is noted. A link without collision shapes stays an error.
     #[serde(rename = "from-geometry")]
     FromGeometry,
 }
@@ -162,6 +169,31 @@ pub struct LoadOptions {
     pub ament_prefix_path: Option<String>,
     /// What to do with an inertia that is not physical.
     pub inertia: InertiaRepair,
+    /// How [`InertiaRepair::FromGeometry`] computes a link's inertia from its collision shapes:
+    /// the reader itself knows no physics engine. A scene's options
+    /// ([`super::scene::Scene::urdf_options`]) give the twin's ([`super::shapes::TWIN_INERTIA`]:
+    /// the shapes as the twin collides them); without one, `FromGeometry` is refused.
+    pub geometry_inertia: Option<GeometryInertia>,
+}
+
+/// The inertia (kg·m², in the frame `inertial`, about its origin) of collision shapes at uniform
+/// density with total mass `mass`; `None` when they have no volume.
+#[derive(Clone, Copy)]
+pub struct GeometryInertia(pub InertiaOfShapes);
+
+/// The function behind [`GeometryInertia`]: collision shapes, total mass, the inertial frame.
+pub type InertiaOfShapes = fn(&[Placed], f64, &Isometry3<f64>) -> Option<Matrix3<f64>>;
+
+impl std::fmt::Debug for GeometryInertia {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("GeometryInertia(..)")
+    }
+}
+
+impl PartialEq for GeometryInertia {
+    fn eq(&self, other: &Self) -> bool {
+        std::ptr::fn_addr_eq(self.0, other.0)
+    }
 }
 
 impl LoadOptions {
@@ -461,7 +493,7 @@ fn check_inertia(
     mass: f64,
     i: &urdf_rs::Inertia,
     repair: InertiaRepair,
-    from_geometry: impl FnOnce() -> Option<Matrix3<f64>>,
+    from_geometry: Option<impl FnOnce() -> Option<Matrix3<f64>>>,
     notes: &mut Vec<String>,
 ) -> Result<Matrix3<f64>, UrdfError> {
     let m = Matrix3::new(
@@ -495,6 +527,11 @@ fn check_inertia(
             return Ok(Matrix3::identity() * mean);
         }
         if repair == InertiaRepair::FromGeometry {
+            let Some(from_geometry) = from_geometry else {
+                return Err(UrdfError::NoGeometryInertia {
+                    link: link.to_string(),
+                });
+            };
             if let Some(g) = from_geometry() {
                 let mut ge: Vec<f64> = g.symmetric_eigen().eigenvalues.iter().copied().collect();
                 ge.sort_by(|a, b| a.total_cmp(b));
@@ -589,7 +626,10 @@ impl Model {
                 mass,
                 &l.inertial.inertia,
                 opts.inertia,
-                || super::inertia::from_geometry(&collisions, mass, &inertial_pose),
+                opts.geometry_inertia.map(|g| {
+                    let (collisions, inertial_pose) = (&collisions, &inertial_pose);
+                    move || g.0(collisions, mass, inertial_pose)
+                }),
                 &mut notes,
             )?;
             link_index.insert(l.name.as_str(), links.len());

@@ -23,11 +23,11 @@ pub mod thesis;
 pub mod validity;
 
 pub use report::{summarize, SweepRow, TrialRecord};
-pub use sweep::{sweep, SweepSpec, TrialRun};
+pub use sweep::{sweep, SweepSpec};
 
 use crate::filters::{self, Horizon, PredictorConfig};
-use crate::haptics::operator::OperatorConfig;
 use crate::haptics::vibration::VibrationConfig;
+use crate::human::operator::OperatorConfig;
 use crate::media::codec::CodecConfig;
 use crate::net::handshake::Keying;
 use crate::net::transport::{emulated_pair, NetemConfig, TransportError};
@@ -209,6 +209,21 @@ pub struct TrialMetrics {
     pub ghost_corrections: Option<u64>,
 }
 
+/// One trial of a sweep.
+#[derive(Debug, Clone)]
+pub struct TrialRun {
+    /// What the display showed.
+    pub display: Display,
+    /// Predictor.
+    pub filter: String,
+    /// Latency, milliseconds.
+    pub latency_ms: f64,
+    /// Operator seed.
+    pub seed: u64,
+    /// What it measured.
+    pub result: TrialResult,
+}
+
 /// What a trial measured.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrialResult {
@@ -323,9 +338,7 @@ pub fn run_trial(
     )?;
     let site = match cfg.display {
         Display::Video => site,
-        Display::Ghost => site.with_ghost(
-            Ghost::new(scene, model, &GhostConfig::default()).map_err(SessionError::from)?,
-        ),
+        Display::Ghost => site.with_ghost(Ghost::new(scene, model, &GhostConfig::default())?),
     };
     let vr = match (full, cfg.vr) {
         (true, true) => Some(VrView::new(&Default::default(), 80).map_err(SessionError::from)?),

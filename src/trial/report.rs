@@ -7,8 +7,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use super::sweep::TrialRun;
-use super::{thesis, TrialMetrics};
+use super::{thesis, TrialMetrics, TrialRun};
 use crate::session::ghost::Display;
 use crate::stats::mean_finite;
 
@@ -544,7 +543,7 @@ pub fn write_angles(out: &Path, run: &TrialRun) -> Result<(), ReportError> {
     let path = out.join(&name);
     std::fs::write(&path, csv).map_err(io_err(&path))?;
     let a = &run.result.angles;
-    let series = crate::evaluate::Series {
+    let series = crate::plot::Series {
         latency_ms: run.latency_ms,
         segment: vec![0; a.len()],
         t: a.iter().map(|x| x.t).collect(),

@@ -4,7 +4,7 @@
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::report::{summarize, SweepRow, TrialRecord};
-use super::{run_trial, TrialConfig, TrialError, TrialResult};
+use super::{run_trial, TrialConfig, TrialError, TrialResult, TrialRun};
 use crate::session::ghost::Display;
 use crate::sim::{Model, Scene};
 
@@ -31,21 +31,6 @@ pub struct SweepSpec {
     /// Log the first repeat of each predictor × latency to a Rerun recording in this folder
     /// ([`crate::telemetry::trial_file`]).
     pub rrd_dir: Option<std::path::PathBuf>,
-}
-
-/// One trial of a sweep.
-#[derive(Debug, Clone)]
-pub struct TrialRun {
-    /// What the display showed.
-    pub display: Display,
-    /// Predictor.
-    pub filter: String,
-    /// Latency, milliseconds.
-    pub latency_ms: f64,
-    /// Operator seed.
-    pub seed: u64,
-    /// What it measured.
-    pub result: TrialResult,
 }
 
 /// Run `spec.repeats` trials (seeds `seed`, `seed + 1`, …) for every display × filter × latency, on

@@ -19,12 +19,12 @@
 //!    is the mean over the task's strokes of log2(1 + A/W), A a stroke's amplitude in the hand's
 //!    joint space and W twice its goal's tolerance.
 //! 4. **Kinematics**, not a target: the operator's movements measured by
-//!    [`crate::haptics::fit::measure`], to read beside the person's.
+//!    [`crate::human::fit::measure`], to read beside the person's.
 
 use crate::evaluate::{self, Score};
 use crate::filters::PredictorConfig;
-use crate::haptics::fit::{self, Kinematics, MeasureConfig};
-use crate::haptics::operator::{target_width, Goal, OperatorConfig, Timing, FITTED};
+use crate::human::fit::{self, Kinematics, MeasureConfig};
+use crate::human::operator::{target_width, Goal, OperatorConfig, Timing, FITTED};
 use crate::sim::{Model, Scene};
 use crate::trace::{Segment, Trace, TraceFormat, TraceSample};
 
@@ -133,11 +133,11 @@ pub fn task_id_bits(
     model: &Model,
     config: &OperatorConfig,
 ) -> Result<f64, TrialError> {
-    let goals = crate::haptics::task::task_goals(scene, model)
-        .map_err(|e| TrialError::Session(e.into()))?;
+    let goals =
+        crate::human::task::task_goals(scene, model).map_err(|e| TrialError::Session(e.into()))?;
     let m = &scene.view_mapping();
     let home = crate::sim::drive::Drive::new(scene, model)
-        .map_err(|e| TrialError::Session(crate::haptics::task::TaskError::from(e).into()))?
+        .map_err(|e| TrialError::Session(crate::human::task::TaskError::from(e).into()))?
         .home_view();
     let mut at = m.hand_for(&home);
     let mut ids = Vec::new();
