@@ -75,6 +75,7 @@ fn kind(e: &UrdfError) -> (&'static str, bool) {
 fn sweep(files: &[PathBuf], inertia: InertiaRepair) -> (usize, BTreeMap<&'static str, usize>) {
     let opts = LoadOptions {
         inertia,
+        geometry_inertia: Some(teletwin::sim::shapes::TWIN_INERTIA),
         ..LoadOptions::default()
     };
     let mut loaded = 0;
@@ -124,6 +125,16 @@ fn every_pybullet_data_urdf_loads_or_says_why() {
                 "{name} ({} files), inertia {inertia:?}: {loaded} load; {tally:?}",
                 set.len()
             );
+            // The tally the README reports: a repair that stopped working cannot pass unseen.
+            let expected = match (name, inertia) {
+                ("outside random_urdfs/", InertiaRepair::Strict) => 67,
+                ("outside random_urdfs/", InertiaRepair::Balance) => 78,
+                ("outside random_urdfs/", InertiaRepair::FromGeometry) => 80,
+                (_, InertiaRepair::Strict) => 0,
+                (_, InertiaRepair::Balance) => 1000,
+                (_, InertiaRepair::FromGeometry) => 999,
+            };
+            assert_eq!(loaded, expected, "{name}, inertia {inertia:?}: {tally:?}");
         }
     }
     // The Panda and the iiwa load as they are; the xArm6's link2 is off the triangle inequality

@@ -402,8 +402,16 @@ fn massless_links_are_frames_and_bad_inertias_can_be_balanced_with_a_note() {
         Model::load(&p, &balanced).is_err(),
         "zeros have no mean to balance to"
     );
+    // Without a way to compute the shapes' inertia, the reader says so rather than guess.
+    let without = LoadOptions {
+        inertia: InertiaRepair::FromGeometry,
+        ..Default::default()
+    };
+    let e = Model::load(&p, &without).unwrap_err().to_string();
+    assert!(e.contains("geometry_inertia"), "{e}");
     let from_geometry = LoadOptions {
         inertia: InertiaRepair::FromGeometry,
+        geometry_inertia: Some(teletwin::sim::shapes::TWIN_INERTIA),
         ..Default::default()
     };
     let m = Model::load(&p, &from_geometry).unwrap();
