@@ -26,6 +26,9 @@ use crate::sim::script::{carry_swing, Script, Swing};
 use crate::sim::{Model, Scene, Twin};
 use crate::stats::Percentiles;
 use crate::trial::{run_trial, TrialConfig, TrialError, VideoMode};
+use crate::vr::lens::LensConfig;
+use crate::vr::server::MjpegServer;
+use crate::vr::VrView;
 
 /// Errors of the benchmarks.
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +61,9 @@ pub enum BenchError {
     /// A site failed.
     #[error(transparent)]
     Session(#[from] SessionError),
+    /// The MJPEG server could not start.
+    #[error(transparent)]
+    Server(#[from] crate::vr::server::ServerError),
     /// A stage gave nothing for a frame it was given.
     #[error("{0}")]
     HeldBack(&'static str),
@@ -211,7 +217,7 @@ pub fn video(
 
 /// `teletwin bench vr`: the VR stage and the MJPEG server on 24 frames of the twin as the
 /// operator would see them (rendered over the background, the arm moving), `n` frames measured.
-pub fn vr(scene: &Scene, model: &Model, n: usize) -> Result<crate::vr::VrBench, BenchError> {
+pub fn vr(scene: &Scene, model: &Model, n: usize) -> Result<VrBench, BenchError> {
     let mut twin = Twin::new(scene, model)?;
     let mut r = Renderer::new(scene, model, scene.camera.width, scene.camera.height)?;
     r.set_background(VideoSource::open(&scene.background_source())?.frame());
@@ -223,7 +229,161 @@ pub fn vr(scene: &Scene, model: &Model, n: usize) -> Result<crate::vr::VrBench, 
         }
         frames.push(r.render(&Poses::of(&twin, model))?);
     }
-    Ok(crate::vr::bench(&frames, n, 5, 5.0)?)
+    vr_stage(&frames, n, 5, 5.0)
+}
+
+/// What `teletwin bench vr` measured.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct VrBench {
+    /// Frames processed.
+    pub frames: usize,
+    /// Input size.
+    pub input: (u32, u32),
+    /// Output size.
+    pub output: (u32, u32),
+    /// Stereo + distortion (one remap) per frame, ms: median, p95.
+    pub remap_ms: (f64, f64),
+    /// The whole stage with JPEG encoding per frame, ms: median, p95.
+    pub total_ms: (f64, f64),
+    /// Mean JPEG size, bytes.
+    pub jpeg_bytes: f64,
+    /// Clients of the server test.
+    pub clients: usize,
+    /// Frames per second each of them received: the lowest and the highest.
+    pub client_fps: (f64, f64),
+    /// Frames per second published.
+    pub published_fps: f64,
+}
+
+impl std::fmt::Display for VrBench {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "VR stage, {} frames of {}×{} → {}×{} (stereo + Cardboard v1 correction, JPEG quality 80):",
+            self.frames, self.input.0, self.input.1, self.output.0, self.output.1
+        )?;
+        writeln!(f, "| stage | median (ms) | p95 (ms) |\n|---|---:|---:|")?;
+        writeln!(
+            f,
+            "| stereo + distortion (one remap) | {:.2} | {:.2} |",
+            self.remap_ms.0, self.remap_ms.1
+        )?;
+        writeln!(
+            f,
+            "| whole stage (remap + JPEG) | {:.2} | {:.2} |",
+            self.total_ms.0, self.total_ms.1
+        )?;
+        write!(
+            f,
+            "JPEG {:.0} bytes; server: {:.1} fps published, {} clients received {:.1}–{:.1} fps each",
+            self.jpeg_bytes, self.published_fps, self.clients, self.client_fps.0, self.client_fps.1
+        )
+    }
+}
+
+fn median_p95(v: &[f64]) -> (f64, f64) {
+    let p = crate::stats::Percentiles::of(v);
+    (p.median, p.p95)
+}
+
+/// Measure the VR stage on `frames` (cycled) and the server with `clients` readers (Motion JPEG
+/// clients that count the parts they get) at 24 fps for `serve_s` seconds.
+fn vr_stage(
+    frames: &[Image],
+    n: usize,
+    clients: usize,
+    serve_s: f64,
+) -> Result<VrBench, BenchError> {
+    use std::io::{Read, Write};
+    use std::time::{Duration, Instant};
+    let first = frames
+        .first()
+        .ok_or(BenchError::HeldBack("no frames to measure"))?;
+    let mut view = VrView::new(&LensConfig::default(), 80)?;
+    let (mut remap, mut total, mut bytes) = (Vec::new(), Vec::new(), 0usize);
+    let mut out = None;
+    for k in 0..n + 5 {
+        let f = &frames[k % frames.len()];
+        let t0 = Instant::now();
+        view.remap(f)?;
+        let t1 = Instant::now();
+        let v = view.process(f)?;
+        let t2 = Instant::now();
+        if k >= 5 {
+            remap.push((t1 - t0).as_secs_f64() * 1e3);
+            // process() is the whole stage: the remap again, then the JPEG.
+            total.push((t2 - t1).as_secs_f64() * 1e3);
+            bytes += v.jpeg.len();
+        }
+        out = Some((v.width, v.height));
+    }
+    // The server: publish at 24 fps, `clients` readers count the parts they get.
+    let server = std::sync::Arc::new(MjpegServer::start("127.0.0.1:0")?);
+    let addr = server.addr();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let readers: Vec<_> = (0..clients)
+        .map(|_| {
+            let stop = stop.clone();
+            std::thread::spawn(move || -> usize {
+                let Ok(mut s) = std::net::TcpStream::connect(addr) else {
+                    return 0;
+                };
+                let _ = s.set_read_timeout(Some(Duration::from_millis(500)));
+                if write!(s, "GET /stream.mjpg HTTP/1.1\r\n\r\n").is_err() {
+                    return 0;
+                }
+                let mut buf = vec![0u8; 1 << 16];
+                let mut parts = 0;
+                let marker = b"--teletwinframe";
+                let mut tail: Vec<u8> = Vec::new();
+                while !stop.load(std::sync::atomic::Ordering::Acquire) {
+                    match s.read(&mut buf) {
+                        Ok(0) => break,
+                        Ok(k) => {
+                            tail.extend_from_slice(&buf[..k]);
+                            parts += tail.windows(marker.len()).filter(|w| w == marker).count();
+                            let keep = tail.len().saturating_sub(marker.len());
+                            tail.drain(..keep);
+                        }
+                        Err(_) => {}
+                    }
+                }
+                parts
+            })
+        })
+        .collect();
+    std::thread::sleep(Duration::from_millis(200));
+    let start = Instant::now();
+    let mut published = 0usize;
+    let mut next = start;
+    while start.elapsed().as_secs_f64() < serve_s {
+        let frame = view.process(&frames[published % frames.len()])?;
+        server.publish(frame, None);
+        published += 1;
+        next += Duration::from_secs_f64(1.0 / 24.0);
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        }
+    }
+    let secs = start.elapsed().as_secs_f64();
+    std::thread::sleep(Duration::from_millis(100));
+    stop.store(true, std::sync::atomic::Ordering::Release);
+    let counts: Vec<usize> = readers.into_iter().map(|r| r.join().unwrap_or(0)).collect();
+    let fps: Vec<f64> = counts.iter().map(|c| *c as f64 / secs).collect();
+    let lo = fps.iter().cloned().fold(f64::INFINITY, f64::min);
+    let hi = fps.iter().cloned().fold(0.0, f64::max);
+    Ok(VrBench {
+        frames: n,
+        input: (first.width, first.height),
+        output: out.unwrap_or((0, 0)),
+        remap_ms: median_p95(&remap),
+        total_ms: median_p95(&total),
+        jpeg_bytes: bytes as f64 / n.max(1) as f64,
+        clients,
+        client_fps: (lo, hi),
+        published_fps: published as f64 / secs,
+    })
 }
 
 /// One row of `teletwin bench trials`.

@@ -75,7 +75,7 @@ pub enum TelemetryError {
     },
     /// A frame could not be encoded for the log.
     #[error("encoding a frame for Rerun: {0}")]
-    Frame(String),
+    Frame(#[from] crate::media::jpeg::JpegError),
     /// Rerun refused to log or flush.
     #[error("Rerun: {0}")]
     Log(String),
@@ -579,7 +579,7 @@ pub struct OperatorProbe {
     shown: u64,
     rtt: usize,
     rejected: u64,
-    video: crate::vr::server::VideoCounts,
+    video: crate::session::VideoCounts,
     ghost_static: bool,
     divergence: usize,
 }
@@ -701,8 +701,7 @@ impl OperatorProbe {
             return Ok(());
         }
         if let Some(img) = &d.image {
-            let jpeg = crate::vr::encode_jpeg(img, tel.config.jpeg_quality)
-                .map_err(|e| TelemetryError::Frame(e.to_string()))?;
+            let jpeg = crate::media::jpeg::encode(img, tel.config.jpeg_quality)?;
             tel.rec
                 .log(
                     "video/decoded",
@@ -712,8 +711,7 @@ impl OperatorProbe {
                 .map_err(log_err)?;
         }
         if let Some(img) = ghosted {
-            let jpeg = crate::vr::encode_jpeg(img, tel.config.jpeg_quality)
-                .map_err(|e| TelemetryError::Frame(e.to_string()))?;
+            let jpeg = crate::media::jpeg::encode(img, tel.config.jpeg_quality)?;
             tel.rec
                 .log(
                     "video/ghost",

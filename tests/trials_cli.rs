@@ -85,6 +85,15 @@ fn trials_write_summary_csv_and_plot() {
     }
     let csv = std::fs::read_to_string(out.join("trials.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1 + 8);
+    assert!(
+        csv.starts_with("filter,latency_ms,seed,completion_ms,success,submovements,frames,"),
+        "{csv}"
+    );
+    let columns = csv.lines().next().unwrap().split(',').count();
+    assert!(
+        csv.lines().all(|l| l.split(',').count() == columns),
+        "{csv}"
+    );
     let png = std::fs::read(out.join("completion_vs_latency.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     // Bad input is an error, not a panic.

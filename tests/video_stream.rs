@@ -128,6 +128,52 @@ fn in_order(shown: &[(f64, u32)]) {
     }
 }
 
+/// Compute charged through the stopwatch: with every render + encode measured at 30 ms and every
+/// decode at 5 ms, each frame is shown exactly 35 ms (to the 1 ms tick) later than with nothing
+/// charged. The sites read no clock of their own, so the charge is what their stopwatch says.
+#[test]
+fn charged_compute_delays_each_frame_by_what_the_stopwatch_measured() {
+    use std::collections::BTreeMap;
+    use std::time::Duration;
+    use teletwin::session::clock::Stopwatch;
+    let run = |charge: bool| -> BTreeMap<u32, f64> {
+        let (scene, model) = scene();
+        let (op_end, remote_end) =
+            emulated_pair(&NetemConfig::delay(50.0), &NetemConfig::delay(50.0)).unwrap();
+        let mut remote = small_remote(&scene, &model, remote_end, charge, &SHARED);
+        remote.set_stopwatch(Stopwatch::Fixed(Duration::from_millis(30)));
+        let config = OperatorSiteConfig {
+            charge_compute: charge,
+            ..Default::default()
+        };
+        let mut op = OperatorSite::new(&config, op_end, &SHARED).unwrap();
+        op.set_stopwatch(Stopwatch::Fixed(Duration::from_millis(5)));
+        let mut shown = BTreeMap::new();
+        for k in 0..=2000u64 {
+            let t = k as f64 * 1e-3;
+            if op.step(t, Some(&hand(&scene, t))).unwrap() {
+                let d = op.latest().unwrap();
+                shown.insert(d.frame_id, d.shown_at);
+            }
+            remote.step(t).unwrap();
+        }
+        shown
+    };
+    let (free, charged) = (run(false), run(true));
+    let mut matched = 0;
+    for (id, at) in &charged {
+        if let Some(f) = free.get(id) {
+            let later_ms = (at - f) * 1e3;
+            assert!(
+                (later_ms - 35.0).abs() <= 1.0 + 1e-6,
+                "frame {id} shown {later_ms:.3} ms later"
+            );
+            matched += 1;
+        }
+    }
+    assert!(matched >= 30, "{matched} frames in both runs");
+}
+
 #[test]
 fn frames_stream_over_the_emulated_link_with_their_latency() {
     let (op, shown) = run_emulated(3.0, 200.0, |_, _, _| {});

@@ -10,9 +10,8 @@ use super::args::*;
 use teletwin::filters::{self, PredictorConfig};
 use teletwin::net::handshake::Keying;
 use teletwin::net::transport::{NetemConfig, UdpTransport};
-use teletwin::session::ghost::{Ghost, GhostConfig, Overlay};
 use teletwin::session::live::{self, Outputs};
-use teletwin::session::station::OperatorDevice;
+use teletwin::session::station::{OperatorDevice, StationOptions, StationParts};
 use teletwin::session::{OperatorSiteConfig, RemoteSiteConfig};
 use teletwin::sim::{Model, Scene};
 use teletwin::telemetry::{OperatorProbe, RemoteProbe, Sink, Telemetry, TelemetryConfig};
@@ -584,40 +583,28 @@ fn operator_setup(
     Ok((config, device))
 }
 
-/// The predictive display's ghost and, with video, its overlay, when `--display ghost`.
-fn ghost_output(
+/// The operator station's stages as the flags ask for them (`--display ghost`, `--vr ADDR`),
+/// and the server the Cardboard view is published on.
+fn station_parts(
     side: &OperatorSide,
     video: &VideoArgs,
     scene: &Scene,
     model: &Model,
-) -> Result<Option<(Ghost, Option<Overlay>)>> {
-    if side.display != DisplayArg::Ghost {
-        return Ok(None);
-    }
-    let ghost = Ghost::new(scene, model, &GhostConfig::default())?;
-    let overlay = if video.state_only {
-        None
-    } else {
-        Some(Overlay::new(
-            scene,
-            model,
-            scene.camera.width,
-            scene.camera.height,
-        )?)
+) -> Result<(StationParts, Option<teletwin::vr::server::MjpegServer>)> {
+    let options = StationOptions {
+        ghost: side.display == DisplayArg::Ghost,
+        vr: side.vr.is_some(),
     };
-    Ok(Some((ghost, overlay)))
-}
-
-fn vr_output(
-    side: &OperatorSide,
-) -> Result<Option<(teletwin::vr::VrView, teletwin::vr::server::MjpegServer)>> {
-    let Some(addr) = &side.vr else {
-        return Ok(None);
+    let parts = StationParts::build(scene, model, &options, !video.state_only)?;
+    let server = match &side.vr {
+        Some(addr) => {
+            let server = start_server(addr, &side.access)?;
+            println!("Cardboard view on {}", server.url());
+            Some(server)
+        }
+        None => None,
     };
-    let view = teletwin::vr::VrView::new(&Default::default(), 80)?;
-    let server = start_server(addr, &side.access)?;
-    println!("Cardboard view on {}", server.url());
-    Ok(Some((view, server)))
+    Ok((parts, server))
 }
 
 pub(crate) fn remote(a: RemoteArgs) -> Result<()> {
@@ -669,10 +656,11 @@ pub(crate) fn operator(a: OperatorArgs) -> Result<()> {
         config.horizon_s * 1e3,
         a.video.duration
     );
+    let (parts, vr_server) = station_parts(&a.side, &a.video, &scene, &model)?;
     let outputs = Outputs {
+        parts,
         save_frame: a.save_frame.clone(),
-        vr: vr_output(&a.side)?,
-        ghost: ghost_output(&a.side, &a.video, &scene, &model)?,
+        vr_server,
         ..Default::default()
     };
     let report = live::run_operator(
@@ -735,10 +723,11 @@ pub(crate) fn session(a: RunArgs) -> Result<()> {
     if let Some(t) = &telemetry {
         println!("Rerun: logging to {}", t.sink());
     }
+    let (parts, vr_server) = station_parts(&a.side, &a.video, &scene, &model)?;
     let outputs = Outputs {
+        parts,
         save_frame: a.save_frame.clone(),
-        vr: vr_output(&a.side)?,
-        ghost: ghost_output(&a.side, &a.video, &scene, &model)?,
+        vr_server,
         record,
         observer: telemetry
             .as_ref()

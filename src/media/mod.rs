@@ -4,12 +4,14 @@
 //! - [`Image`]: an RGBA picture, the type every stage that touches pixels shares;
 //! - [`render`]: the twin drawn with wgpu, offscreen, over a background frame;
 //! - [`codec`]: HEVC through FFmpeg (libx265 and the `hevc` decoder);
+//! - [`jpeg`]: JPEG (the VR view, the recording's frames);
 //! - [`source`]: the background (OpenCV `VideoCapture`: a camera, a video file, or a still).
 //!
 //! A leaf of the loop: it knows the twin's scene and model (to draw them) and nothing of the
 //! network or the session.
 
 pub mod codec;
+pub mod jpeg;
 pub mod render;
 pub mod source;
 

@@ -5,6 +5,8 @@
 //!   reports, with NAL-aligned fragmentation;
 //! - [`fec`]: Reed–Solomon repair over each frame's fragments, sized to the reported loss, and
 //!   in-order frame assembly through repair and retransmission;
+//! - [`video`]: the video's policy on the link: the remote site's frame sender (fragments,
+//!   repair, the resend ring) and the operator's frame receiver;
 //! - [`transport`]: the [`transport::Transport`] trait, real UDP, and an emulated link (netem's
 //!   model: delay, jitter, random and Gilbert–Elliott loss, reordering, duplication, a bandwidth
 //!   cap);
@@ -18,4 +20,5 @@ pub mod fec;
 pub mod handshake;
 pub mod key;
 pub mod transport;
+pub mod video;
 pub mod wire;

@@ -5,6 +5,11 @@
 //!   counts the ticks skipped.
 //! - [`VirtualClock`]: tick k is at k ms, at once, for trials: as fast as the machine goes, and the
 //!   same seed gives the same run.
+//!
+//! A stage never reads the wall clock itself: what it measures of its own compute (a render, an
+//! encode, a decode, a prediction, the VR stage) it measures with the [`Stopwatch`] its loop's
+//! clock hands it ([`Clock::stopwatch`]), and with compute charging on, that is what moves the
+//! time its output leaves.
 
 use std::time::{Duration, Instant};
 
@@ -23,6 +28,55 @@ pub trait Clock {
     /// Whether time is real: stages then charge their compute time to the time their output
     /// leaves (see [`super::RemoteSiteConfig::charge_compute`]).
     fn is_real(&self) -> bool;
+    /// How the stages on this clock measure their compute. Compute takes real time on either
+    /// clock, so both give [`Stopwatch::Real`].
+    fn stopwatch(&self) -> Stopwatch {
+        Stopwatch::Real
+    }
+}
+
+/// How a stage measures its own compute (see the module docs).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub enum Stopwatch {
+    /// Monotonic real time.
+    #[default]
+    Real,
+    /// Every span measured is this long: compute charging made exact, for tests.
+    Fixed(Duration),
+}
+
+impl Stopwatch {
+    /// Start measuring.
+    pub fn start(self) -> Lap {
+        match self {
+            Stopwatch::Real => Lap::Real(Instant::now()),
+            Stopwatch::Fixed(d) => Lap::Fixed(d),
+        }
+    }
+}
+
+/// A span being measured ([`Stopwatch::start`]).
+#[derive(Debug, Clone, Copy)]
+pub enum Lap {
+    /// Since this instant.
+    Real(Instant),
+    /// Always this long.
+    Fixed(Duration),
+}
+
+impl Lap {
+    /// How long since the start.
+    pub fn elapsed(&self) -> Duration {
+        match self {
+            Lap::Real(at) => at.elapsed(),
+            Lap::Fixed(d) => *d,
+        }
+    }
+
+    /// How long since the start, seconds.
+    pub fn secs(&self) -> f64 {
+        self.elapsed().as_secs_f64()
+    }
 }
 
 /// Real time (see the module docs).
@@ -124,6 +178,16 @@ mod tests {
         assert_eq!(c.tick(), 2e-3);
         assert_eq!(c.now(), 3e-3);
         assert!(!c.is_real());
+    }
+
+    #[test]
+    fn a_fixed_stopwatch_measures_its_span_and_a_real_one_real_time() {
+        let lap = Stopwatch::Fixed(Duration::from_millis(7)).start();
+        std::thread::sleep(Duration::from_millis(2));
+        assert_eq!(lap.elapsed(), Duration::from_millis(7));
+        let lap = VirtualClock::new().stopwatch().start();
+        std::thread::sleep(Duration::from_millis(2));
+        assert!(lap.elapsed() >= Duration::from_millis(2));
     }
 
     #[test]

@@ -12,10 +12,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use super::clock::{Clock, WallClock};
-use super::ghost::{Ghost, Overlay};
 use super::operator::{OperatorSite, OperatorSiteConfig};
 use super::remote::{RemoteSite, RemoteSiteConfig};
-use super::station::{OperatorDevice, Recording, Station};
+use super::station::{OperatorDevice, Recording, Station, StationParts};
 use super::{RemoteObserver, SessionError, StationObserver};
 use crate::haptics::servo::Served;
 use crate::media::source::save_png;
@@ -24,7 +23,6 @@ use crate::net::transport::{emulated_pair, Emulated, NetemConfig, Transport};
 use crate::sim::{Model, Scene};
 use crate::stats::Percentiles;
 use crate::vr::server::MjpegServer;
-use crate::vr::VrView;
 
 /// Set when the user asks the loops to stop (Ctrl-C, see [`stop_on_ctrl_c`]); every loop checks
 /// it each tick and then ends cleanly: force off, files flushed and closed.
@@ -175,12 +173,14 @@ pub struct OperatorReport {
     pub hellos: u64,
     /// Frames displayed.
     pub shown: u64,
+    /// Of those, frames replaced by a newer one within the same tick (never on screen).
+    pub superseded: u64,
     /// Frames skipped (lost, undecodable, waiting for a keyframe).
     pub skipped: u64,
     /// Keyframe requests sent.
     pub keyframe_requests: u64,
     /// The video through the link: repaired, retransmitted, concealed, lost.
-    pub video: crate::vr::server::VideoCounts,
+    pub video: super::VideoCounts,
     /// Datagrams rejected.
     pub rejected: u64,
     /// Of which, by reason (the wire format's checks).
@@ -219,8 +219,8 @@ impl std::fmt::Display for OperatorReport {
         }
         writeln!(
             f,
-            "operator: {:.1} s, {} frames shown, {} skipped, {} keyframe requests, {} datagrams rejected{}, {} device samples refused",
-            self.seconds, self.shown, self.skipped, self.keyframe_requests, self.rejected,
+            "operator: {:.1} s, {} frames shown, {} replaced within a tick, {} skipped, {} keyframe requests, {} datagrams rejected{}, {} device samples refused",
+            self.seconds, self.shown, self.superseded, self.skipped, self.keyframe_requests, self.rejected,
             rejections(&self.rejected_by_reason, &self.rejected_sources), self.refused_samples
         )?;
         if self.video.repaired + self.video.retransmitted + self.video.lost + self.video.nacks > 0 {
@@ -243,8 +243,8 @@ impl std::fmt::Display for OperatorReport {
         if self.vr_ms.n > 0 {
             write!(
                 f,
-                "\noperator: VR stage median {:.2} ms (p95 {:.2}), {} JPEG parts served",
-                self.vr_ms.median, self.vr_ms.p95, self.vr_served
+                "\noperator: VR stage {} views, median {:.2} ms (p95 {:.2}), {} JPEG parts served",
+                self.vr_ms.n, self.vr_ms.median, self.vr_ms.p95, self.vr_served
             )?;
         }
         if self.ghost_arm_deg.n > 0 {
@@ -293,6 +293,7 @@ pub fn run_remote<T: Transport>(
     // released.
     let mut clock = WallClock::from(start());
     let mut site = site?;
+    site.set_stopwatch(clock.stopwatch());
     loop {
         let t = clock.tick();
         if t > seconds || stopped() {
@@ -307,29 +308,29 @@ pub fn run_remote<T: Transport>(
     Ok(remote_report(&site, clock.now(), clock.skipped()))
 }
 
-/// Where the operator loop's displayed frames and samples also go.
+/// What the operator loop's station is built with, and where its displayed frames and samples
+/// also go.
 pub struct Outputs<'a, T: Transport> {
+    /// The station's ghost, overlay and VR stage ([`StationParts::build`]).
+    pub parts: StationParts,
     /// Write the last displayed frame here (PNG).
     pub save_frame: Option<PathBuf>,
-    /// The VR stage and the MJPEG server its views are published on.
-    pub vr: Option<(VrView, MjpegServer)>,
+    /// The MJPEG server the VR stage's views are published on.
+    pub vr_server: Option<MjpegServer>,
     /// Record every sample the device gives.
     pub record: Option<Recording>,
     /// Looks at the station after every tick and is told every event.
     pub observer: Option<Box<dyn StationObserver<T> + 'a>>,
-    /// The predictive display: the operator-side twin, and the overlay that draws it over the
-    /// decoded frames (with video).
-    pub ghost: Option<(Ghost, Option<Overlay>)>,
 }
 
 impl<T: Transport> Default for Outputs<'_, T> {
     fn default() -> Self {
         Outputs {
+            parts: StationParts::default(),
             save_frame: None,
-            vr: None,
+            vr_server: None,
             record: None,
             observer: None,
-            ghost: None,
         }
     }
 }
@@ -346,26 +347,16 @@ pub fn run_operator<T: Transport>(
 ) -> Result<OperatorReport, SessionError> {
     let site = OperatorSite::new(config, transport, keying);
     let mut clock = WallClock::from(start());
-    let mut site = site?;
-    let mut overlay = None;
-    if let Some((g, o)) = outputs.ghost {
-        site = site.with_ghost(g);
-        overlay = o;
-    }
+    let site = site?;
     let device = match device {
         OperatorDevice::Device(d) => OperatorDevice::Device(Box::new(
             Served::spawn(d, SERVO_HZ).map_err(SessionError::Thread)?,
         )),
         scripted => scripted,
     };
-    let (view, server) = match outputs.vr {
-        Some((v, s)) => (Some(v), Some(s)),
-        None => (None, None),
-    };
-    let mut station = Station::new(site, device, view);
-    if let Some(o) = overlay {
-        station = station.with_overlay(o);
-    }
+    let server = outputs.vr_server;
+    let mut station = Station::new(site, device, outputs.parts);
+    station.set_stopwatch(clock.stopwatch());
     if let Some(r) = outputs.record {
         station.record(r);
     }
@@ -396,7 +387,7 @@ pub fn run_operator<T: Transport>(
             // The transport's count (by source) includes what the wire format rejected; over the
             // emulated link only the wire format counts.
             srv.note_rejected(site.transport().rejected_total().max(site.rejected()));
-            srv.note_video(site.video_counts());
+            srv.note_video(&site.video_counts());
         }
         if let (Some(srv), Some(f)) = (&server, tick.vr) {
             let g2g = station.site().latest().and_then(|d| d.glass_to_glass_s);
@@ -417,6 +408,7 @@ pub fn run_operator<T: Transport>(
         established_s: s.established_at,
         hellos: s.hellos,
         shown: s.shown,
+        superseded: s.superseded,
         skipped: s.skipped,
         keyframe_requests: s.keyframe_requests,
         video: site.video_counts(),

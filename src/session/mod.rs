@@ -39,9 +39,11 @@ use crate::sim::physics::PhysicsError;
 use crate::vr::server::ServerError;
 use crate::vr::VrError;
 
-pub use operator::{Displayed, HorizonSource, OperatorSite, OperatorSiteConfig, OperatorStats};
+pub use operator::{
+    Displayed, HorizonSource, OperatorSite, OperatorSiteConfig, OperatorStats, VideoCounts,
+};
 pub use remote::{EncodedFrame, FecMode, RemoteSite, RemoteSiteConfig, RemoteStats};
-pub use station::{Station, Tick};
+pub use station::{Station, StationOptions, StationParts, Tick};
 
 /// Errors of a session: its sites, its station and its loops. Each keeps its cause.
 #[derive(Debug, thiserror::Error)]

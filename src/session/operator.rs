@@ -4,7 +4,7 @@
 //! Each `step(t, hand)` does one 1 ms tick at loop time `t`: until the session is established,
 //! say hello (the handshake, [`crate::net::handshake`]); once per frame predict the hand one
 //! horizon ahead and send it up (once the session is established); receive: assemble video
-//! frames in order from their fragments and repairs ([`crate::net::fec::Assembler`]), ask again
+//! frames in order from their fragments and repairs ([`crate::net::video::FrameReceiver`]), ask again
 //! (NACK) for what is missing when the measured round trip leaves time before the frame's display
 //! deadline, decode, match each frame with its state, and display it; every 250 ms report the
 //! video datagrams lost, so the remote sizes its repair. After a frame that never completed,
@@ -15,20 +15,20 @@
 //! input it reflects to its display — is measured.
 
 use std::collections::BTreeMap;
-use std::time::Instant;
 
+use super::clock::Stopwatch;
 use super::SessionError;
 use crate::filters::{self, Predictor, Sample};
 use crate::haptics::vibration::{Vibration, VibrationConfig};
 use crate::haptics::DeviceState;
 use crate::media::codec::Decoder;
 use crate::media::Image;
-use crate::net::fec::{Assembler, AssemblyStats, Frame, LossMeter};
+use crate::net::fec::AssemblyStats;
 use crate::net::handshake::{Keying, Link, Opened, Role};
 use crate::net::transport::Transport;
-use crate::net::wire::{
-    Control, Feedback, Header, Kind, LossReport, Nack, StateFrame, FLAG_KEYFRAME, MAX_DATAGRAM,
-};
+pub use crate::net::video::Recovery;
+use crate::net::video::{FrameReceiver, ReceiverConfig};
+use crate::net::wire::{Control, Feedback, Header, Kind, StateFrame, MAX_DATAGRAM};
 
 /// What the operator site sends and how.
 #[derive(Debug, Clone)]
@@ -58,24 +58,6 @@ pub struct OperatorSiteConfig {
     pub nack_budget_s: Option<f64>,
     /// What follows a frame that never completed (default: ask for a keyframe).
     pub recovery: Recovery,
-}
-
-/// What the operator site does after a video frame that never completed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
-pub enum Recovery {
-    /// Ask for a keyframe and show nothing until it comes (a clean picture, a frozen display).
-    #[default]
-    #[serde(rename = "keyframe")]
-    Keyframe,
-    /// Keep decoding the frames that follow: the decoder conceals what they reference of the
-    /// lost one, and the encoder's intra refresh (which the remote must run) heals the picture
-    /// within `heal_frames`; the frames until then are shown and counted concealed. A keyframe
-    /// is asked for only when decoding fails.
-    #[serde(rename = "refresh")]
-    Refresh {
-        /// Frames after the loss until the picture is taken as healed (two refresh periods).
-        heal_frames: u32,
-    },
 }
 
 impl Default for OperatorSiteConfig {
@@ -134,6 +116,25 @@ pub struct Displayed {
     pub glass_to_glass_s: Option<f64>,
 }
 
+/// The video's frames through the link, as the operator site counted them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct VideoCounts {
+    /// Frames shown.
+    pub shown: u64,
+    /// Of which repaired by forward error correction.
+    pub repaired: u64,
+    /// Of which completed by a retransmission.
+    pub retransmitted: u64,
+    /// Of which shown while a lost frame's damage may show (intra refresh heals it).
+    pub concealed: u64,
+    /// Frames that never completed.
+    pub lost: u64,
+    /// NACKs sent.
+    pub nacks: u64,
+    /// Video datagrams (fragments and repairs) lost, as a share of those sent.
+    pub datagram_loss: f64,
+}
+
 /// What the operator site has done.
 #[derive(Debug, Clone, Default)]
 pub struct OperatorStats {
@@ -145,6 +146,10 @@ pub struct OperatorStats {
     pub established_at: Option<f64>,
     /// Frames displayed.
     pub shown: u64,
+    /// Of those, frames replaced by a newer one within the same step (two completed in one
+    /// tick): decoded and counted in `shown`, but the picture the VR stage, the telemetry and the
+    /// scripted operator see is the newest.
+    pub superseded: u64,
     /// Frames skipped: lost, undecodable, or waiting for a keyframe.
     pub skipped: u64,
     /// Frames shown while the picture may still show a lost frame's damage
@@ -176,6 +181,22 @@ pub struct OperatorStats {
     pub horizon_ms: Vec<f64>,
 }
 
+/// Seal `payload` under `header` and send it at `t`; false (nothing sent) before the session.
+fn seal<T: Transport>(
+    link: &mut Link,
+    transport: &mut T,
+    buf: &mut Vec<u8>,
+    t: f64,
+    header: Header,
+    payload: &[u8],
+) -> Result<bool, SessionError> {
+    if !link.seal(header, payload, buf)? {
+        return Ok(false);
+    }
+    transport.send(t, buf)?;
+    Ok(true)
+}
+
 /// The operator site (see the module docs).
 pub struct OperatorSite<T: Transport> {
     transport: T,
@@ -183,15 +204,10 @@ pub struct OperatorSite<T: Transport> {
     hello_sent: Vec<u8>,
     config: OperatorSiteConfig,
     predictor: Box<dyn Predictor>,
-    assembler: Assembler,
-    meter: LossMeter,
-    next_report: f64,
-    nacked: BTreeMap<u32, f64>,
-    concealing_until: Option<u32>,
+    /// With video: the receiver and the decoder.
+    receiver: Option<FrameReceiver>,
     decoder: Option<Decoder>,
     states: BTreeMap<u32, StateFrame>,
-    need_keyframe: bool,
-    last_request: f64,
     next_up: f64,
     vibration: Vibration,
     latest: Option<Displayed>,
@@ -201,16 +217,8 @@ pub struct OperatorSite<T: Transport> {
     buf: Vec<u8>,
     rx_buf: Vec<u8>,
     stats: OperatorStats,
+    stopwatch: Stopwatch,
 }
-
-/// How often a keyframe request is repeated while none comes, seconds.
-const KEYFRAME_RETRY_S: f64 = 0.25;
-/// How often the operator reports the video's loss, seconds.
-const REPORT_INTERVAL_S: f64 = 0.25;
-/// How long the newest frame must have been quiet before its gaps count as losses, seconds.
-const NACK_QUIET_S: f64 = 0.002;
-/// Time allowed beyond the round trip for a retransmission to be sent and arrive, seconds.
-const NACK_MARGIN_S: f64 = 0.003;
 
 impl<T: Transport> OperatorSite<T> {
     /// An operator site talking through `transport`, keyed by `keying`.
@@ -230,19 +238,20 @@ impl<T: Transport> OperatorSite<T> {
             link: Link::new(keying, Role::Operator).map_err(SessionError::Random)?,
             hello_sent: Vec::new(),
             predictor: filters::build(&config.filter, &config.predictors)?,
-            assembler: Assembler::new(),
-            meter: LossMeter::new(),
-            next_report: REPORT_INTERVAL_S,
-            nacked: BTreeMap::new(),
-            concealing_until: None,
+            receiver: config.video.then(|| {
+                FrameReceiver::new(ReceiverConfig {
+                    fps: config.fps,
+                    nack: config.nack,
+                    nack_budget_s: config.nack_budget_s,
+                    recovery: config.recovery,
+                })
+            }),
             decoder: if config.video {
                 Some(Decoder::new()?)
             } else {
                 None
             },
             states: BTreeMap::new(),
-            need_keyframe: false,
-            last_request: f64::NEG_INFINITY,
             next_up: 0.0,
             vibration: Vibration::new(&config.vibration).map_err(SessionError::Config)?,
             latest: None,
@@ -253,7 +262,14 @@ impl<T: Transport> OperatorSite<T> {
             rx_buf: Vec::with_capacity(MAX_DATAGRAM),
             stats: OperatorStats::default(),
             config: config.clone(),
+            stopwatch: Stopwatch::Real,
         })
+    }
+
+    /// Measure prediction and decoding with `stopwatch` (the loop's clock's,
+    /// [`super::clock::Clock::stopwatch`]; real time until set).
+    pub fn set_stopwatch(&mut self, stopwatch: Stopwatch) {
+        self.stopwatch = stopwatch;
     }
 
     /// Run the operator-side twin (the predictive display's ghost): every control sent is
@@ -279,9 +295,9 @@ impl<T: Transport> OperatorSite<T> {
     }
 
     /// The video's frames through the link so far.
-    pub fn video_counts(&self) -> crate::vr::server::VideoCounts {
+    pub fn video_counts(&self) -> VideoCounts {
         let s = &self.stats;
-        crate::vr::server::VideoCounts {
+        VideoCounts {
             shown: s.shown,
             repaired: s.assembly.repaired,
             retransmitted: s.assembly.retransmitted,
@@ -358,21 +374,14 @@ impl<T: Transport> OperatorSite<T> {
 
     /// Seal and send; false (nothing sent) before the session.
     fn send(&mut self, t: f64, header: Header, payload: &[u8]) -> Result<bool, SessionError> {
-        if !self.link.seal(header, payload, &mut self.buf)? {
-            return Ok(false);
-        }
-        self.transport.send(t, &self.buf)?;
-        Ok(true)
-    }
-
-    fn request_keyframe(&mut self, t: f64) -> Result<(), SessionError> {
-        self.need_keyframe = true;
-        if t - self.last_request >= KEYFRAME_RETRY_S {
-            self.last_request = t;
-            self.stats.keyframe_requests +=
-                self.send(t, Header::new(Kind::KeyframeRequest), &[])? as u64;
-        }
-        Ok(())
+        seal(
+            &mut self.link,
+            &mut self.transport,
+            &mut self.buf,
+            t,
+            header,
+            payload,
+        )
     }
 
     /// One 1 ms tick at loop time `t` with the hand's latest sound sample (None: hold, send
@@ -387,10 +396,10 @@ impl<T: Transport> OperatorSite<T> {
             self.next_up += 1.0 / self.config.fps;
             if let Some(h) = hand {
                 let horizon = self.horizon_s();
-                let started = Instant::now();
+                let lap = self.stopwatch.start();
                 self.predictor.observe(&Sample::new(t, h.joints))?;
                 let q = self.predictor.predict(horizon);
-                self.stats.predictor_time += started.elapsed();
+                self.stats.predictor_time += lap.elapsed();
                 self.stats.horizon_ms.push(horizon * 1e3);
                 let c = Control {
                     joints: q,
@@ -413,6 +422,7 @@ impl<T: Transport> OperatorSite<T> {
             g.step_to(t);
         }
         let mut shown = false;
+        let shown_before = self.stats.shown;
         while self.transport.recv(t, &mut self.rx_buf)? {
             let (h, payload) = match self.link.open(t, &self.rx_buf) {
                 Opened::Data {
@@ -455,10 +465,9 @@ impl<T: Transport> OperatorSite<T> {
                     }
                 }
                 Kind::Video | Kind::Repair => {
-                    self.meter.observe(h.kind, h.sequence);
-                    // A fragment or repair that contradicts its frame is dropped (counted by the
-                    // assembler); the frame may still complete from the rest.
-                    let _ = self.assembler.push(t, &h, payload);
+                    if let Some(rx) = &mut self.receiver {
+                        rx.push(t, &h, payload);
+                    }
                 }
                 Kind::Feedback => {
                     let Ok(fb) = Feedback::decode(&payload) else {
@@ -476,35 +485,9 @@ impl<T: Transport> OperatorSite<T> {
             }
         }
         if self.decoder.is_some() {
-            self.ask_again(t)?;
-            while let Some(f) = self.assembler.pop(t) {
-                shown |= self.video_frame(t, f)?;
-            }
-            self.stats.assembly = self.assembler.stats().clone();
-            if t + 1e-9 >= self.next_report {
-                self.next_report += REPORT_INTERVAL_S;
-                let b = self.assembler.take_bursts();
-                let r = LossReport {
-                    followed: b.followed,
-                    again: b.again,
-                    ..self.meter.take()
-                };
-                if r.expected > 0 {
-                    self.stats.reports +=
-                        self.send(t, Header::new(Kind::Report), &r.encode())? as u64;
-                }
-                let total = &mut self.stats.video_datagrams;
-                *total = LossReport {
-                    followed: total.followed + b.followed,
-                    again: total.again + b.again,
-                    ..self.meter.total()
-                };
-            }
+            shown |= self.receive_video(t)?;
         }
-        // Still waiting for a keyframe: ask again now and then.
-        if self.need_keyframe && self.decoder.is_some() {
-            self.request_keyframe(t)?;
-        }
+        self.stats.superseded += (self.stats.shown - shown_before).saturating_sub(1);
         Ok(shown)
     }
 
@@ -516,89 +499,73 @@ impl<T: Transport> OperatorSite<T> {
         recent.iter().copied().reduce(f64::min).map(|ms| ms * 1e-3)
     }
 
-    /// Send a NACK for each frame that cannot complete, once per round trip, when the
-    /// retransmission can arrive before the frame's display deadline; hold the frame until then.
-    fn ask_again(&mut self, t: f64) -> Result<(), SessionError> {
-        let Some(rtt) = self.round_trip_s().filter(|_| self.config.nack) else {
-            return Ok(());
+    /// The video's part of a tick: NACKs, the frames that are ready decoded and displayed, the
+    /// loss report and the keyframe requests ([`FrameReceiver`]). Returns whether a frame was
+    /// displayed.
+    fn receive_video(&mut self, t: f64) -> Result<bool, SessionError> {
+        let rtt = self.round_trip_s();
+        let (link, transport, buf) = (&mut self.link, &mut self.transport, &mut self.buf);
+        let Some(rx) = &mut self.receiver else {
+            return Ok(false);
         };
-        let budget = self.config.nack_budget_s.unwrap_or(1.0 / self.config.fps);
-        if let Some(d) = self.assembler.delivered() {
-            self.nacked = self.nacked.split_off(&d.wrapping_add(1));
-        }
-        for m in self.assembler.missing() {
-            let deadline = m.first_at + budget;
-            let newest = self.assembler.newest_seen() == Some(m.frame_id);
-            if (newest && t - m.last_at < NACK_QUIET_S) || t + rtt + NACK_MARGIN_S > deadline {
-                continue;
-            }
-            if self
-                .nacked
-                .get(&m.frame_id)
-                .is_some_and(|&at| t - at < rtt + NACK_MARGIN_S)
-            {
-                continue;
-            }
-            let nack = Nack {
-                missing: m.fragments.unwrap_or_default(),
+        rx.ask_again(t, rtt, |h, p| seal(link, transport, buf, t, h, p))?;
+        let mut shown = false;
+        loop {
+            let (link, transport, buf) = (&mut self.link, &mut self.transport, &mut self.buf);
+            let Some(rx) = &mut self.receiver else {
+                break;
             };
-            let mut h = Header::new(Kind::Nack);
-            h.frame_id = m.frame_id;
-            if self.send(t, h, &nack.encode())? {
-                self.stats.nacks += 1;
-                self.nacked.insert(m.frame_id, t);
-                self.assembler.hold(t, m.frame_id, deadline);
-            }
+            let Some(f) = rx.next(t, |h, p| seal(link, transport, buf, t, h, p))? else {
+                break;
+            };
+            let Some(dec) = &mut self.decoder else {
+                break;
+            };
+            let lap = self.stopwatch.start();
+            let decoded = dec.decode(&f.data);
+            let spent = lap.secs();
+            shown |= self.video_frame(t, &f.header, decoded, spent)?;
         }
-        Ok(())
+        let (link, transport, buf) = (&mut self.link, &mut self.transport, &mut self.buf);
+        if let Some(rx) = &mut self.receiver {
+            rx.end_tick(t, |h, p| seal(link, transport, buf, t, h, p))?;
+            let r = rx.stats();
+            let s = &mut self.stats;
+            s.skipped = r.skipped;
+            s.concealed = r.concealed;
+            s.assembly = r.assembly.clone();
+            s.nacks = r.nacks;
+            s.reports = r.reports;
+            s.keyframe_requests = r.keyframe_requests;
+            s.video_datagrams = r.video_datagrams;
+        }
+        Ok(shown)
     }
 
-    fn video_frame(&mut self, t: f64, f: Frame) -> Result<bool, SessionError> {
-        let (h, au) = (&f.header, &f.data[..]);
-        let keyframe = h.flags & FLAG_KEYFRAME != 0;
-        if f.skipped > 0 {
-            // A frame was lost: what follows references it.
-            self.stats.skipped += f.skipped as u64;
-            if !keyframe {
-                match self.config.recovery {
-                    Recovery::Keyframe => self.request_keyframe(t)?,
-                    Recovery::Refresh { heal_frames } => {
-                        self.concealing_until = Some(h.frame_id.saturating_add(heal_frames))
-                    }
-                }
-            }
-        }
-        if keyframe {
-            self.concealing_until = None;
-        }
-        if self.need_keyframe && !keyframe {
-            self.stats.skipped += 1;
-            return Ok(false);
-        }
-        let Some(dec) = &mut self.decoder else {
+    /// A frame the receiver gave, decoded (`decoded`, in `spent` seconds): displayed with its
+    /// state, or skipped if it could not be decoded.
+    fn video_frame(
+        &mut self,
+        t: f64,
+        h: &Header,
+        decoded: Result<Option<Image>, crate::media::codec::CodecError>,
+        spent: f64,
+    ) -> Result<bool, SessionError> {
+        let Some(rx) = &mut self.receiver else {
             return Ok(false);
         };
-        let started = Instant::now();
-        let image = match dec.decode(au) {
+        let image = match decoded {
             Ok(Some(img)) => img,
             Ok(None) => return Ok(false),
             Err(_) => {
                 self.stats.decode_errors += 1;
-                self.stats.skipped += 1;
-                self.request_keyframe(t)?;
+                let (link, transport, buf) = (&mut self.link, &mut self.transport, &mut self.buf);
+                rx.undecodable(t, |h, p| seal(link, transport, buf, t, h, p))?;
                 return Ok(false);
             }
         };
-        let spent = started.elapsed().as_secs_f64();
         self.stats.decode_ms.push(spent * 1e3);
-        if keyframe {
-            self.need_keyframe = false;
-        }
-        match self.concealing_until {
-            Some(u) if h.frame_id <= u => self.stats.concealed += 1,
-            Some(_) => self.concealing_until = None,
-            None => {}
-        }
+        rx.decoded(h);
         let state = self.states.remove(&h.frame_id);
         let at = if self.config.charge_compute {
             t + spent

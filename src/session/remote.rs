@@ -6,29 +6,28 @@
 //! twin; once per frame (24 fps) send a state datagram (what the
 //! frame shows, with the operator time stamp of the newest control applied) and then, with video,
 //! render the twin over the background, encode it and send it as NAL-aligned fragments and the
-//! Reed–Solomon repairs the reported loss calls for ([`FecMode`], [`crate::net::fec`]); send
-//! again the fragments a NACK asks for (of the last 16 frames, at most 3 times a frame); at the
+//! Reed–Solomon repairs the reported loss calls for ([`FecMode`], [`crate::net::video::FrameSender`]);
+//! send again the fragments a NACK asks for (of the last 16 frames, at most 3 times a frame); at the
 //! feedback rate send the contacts and the echo. Nothing is sent, rendered or encoded before a
 //! session is established; a new session (an operator that joins or restarts) starts with a
-//! keyframe. Time comes from the caller; the site reads no
-//! clock except to measure its own compute time, which is added to the time its output leaves
-//! when [`RemoteSiteConfig::charge_compute`] is set (the wall clock's truth).
+//! keyframe. Time comes from the caller; the site reads no clock: it measures its own compute
+//! time with the [`super::clock::Stopwatch`] it is given, and that time is added to the time its
+//! output leaves when [`RemoteSiteConfig::charge_compute`] is set (the wall clock's truth).
 
-use std::collections::VecDeque;
 use std::io::Write;
-use std::time::Instant;
 
+use super::clock::Stopwatch;
 use super::SessionError;
 use crate::media::codec::{CodecConfig, Encoder};
 use crate::media::render::{Poses, Renderer};
 use crate::media::source::VideoSource;
 use crate::media::Image;
-use crate::net::fec::{repair_count, Protector, FEC_FRAGMENT};
 use crate::net::handshake::{Keying, Link, Opened, Role};
 use crate::net::transport::Transport;
+pub use crate::net::video::FecMode;
+use crate::net::video::FrameSender;
 use crate::net::wire::{
-    fragment_even, fragment_nal_aligned, Control, Feedback, Header, Kind, LossReport, Nack,
-    StateFrame, FLAG_KEYFRAME, FLAG_RETRANSMITTED, MAX_DATAGRAM, MAX_PAYLOAD,
+    Control, Feedback, Header, Kind, LossReport, Nack, StateFrame, MAX_DATAGRAM,
 };
 use crate::sim::{Model, Scene, Twin};
 
@@ -47,79 +46,6 @@ pub struct RemoteSiteConfig {
     /// Forward error correction of the video (default: sized to the loss the operator reports,
     /// none while it reports none).
     pub fec: FecMode,
-}
-
-/// How many Reed–Solomon repair datagrams go with each video frame ([`crate::net::fec`]).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub enum FecMode {
-    /// None; fragments fill whole datagrams (the thesis's stream).
-    Off,
-    /// Sized per frame to the loss and mean burst the operator reports, so that a frame is lost
-    /// with probability at most `residual` ([`crate::net::fec::repair_count`]).
-    Auto {
-        /// Target share of frames lost after repair (default 0.01).
-        residual: f64,
-    },
-    /// A fixed share of each frame's fragment count, rounded up (at least one).
-    Fixed(f64),
-}
-
-impl Default for FecMode {
-    fn default() -> Self {
-        FecMode::Auto { residual: 0.01 }
-    }
-}
-
-impl FecMode {
-    /// Check the domain.
-    pub fn validate(&self) -> Result<(), String> {
-        match *self {
-            FecMode::Auto { residual } if !(residual > 0.0 && residual < 1.0) => {
-                Err(format!("fec residual {residual} is not in (0, 1)"))
-            }
-            FecMode::Fixed(share) if !(share > 0.0 && share <= 2.0) => {
-                Err(format!("fec share {share} is not in (0, 2]"))
-            }
-            _ => Ok(()),
-        }
-    }
-}
-
-impl std::str::FromStr for FecMode {
-    type Err = String;
-    /// `off`, `auto`, `auto:RESIDUAL` or a share such as `0.25`.
-    fn from_str(s: &str) -> Result<Self, String> {
-        let m = match s {
-            "off" => FecMode::Off,
-            "auto" => FecMode::default(),
-            _ => match s.strip_prefix("auto:") {
-                Some(r) => FecMode::Auto {
-                    residual: r.parse().map_err(|_| format!("`{r}` is not a number"))?,
-                },
-                None => FecMode::Fixed(s.parse().map_err(|_| {
-                    format!("fec `{s}`: expected off, auto, auto:RESIDUAL or a share like 0.25")
-                })?),
-            },
-        };
-        m.validate()?;
-        Ok(m)
-    }
-}
-
-/// The loss the repair is sized by until the operator's first report: the first keyframe, the
-/// frame most exposed to loss, is sent before any report can have come.
-pub const PRIOR_LOSS: f64 = 0.02;
-
-/// Frames kept for retransmission.
-const RESEND_FRAMES: usize = 16;
-/// Most times one frame is sent again.
-const MAX_RESENDS: u8 = 3;
-
-/// A frame's fragments as sent, kept for NACKs.
-struct SentFrame {
-    header: Header,
-    fragments: Vec<(u16, Vec<u8>)>,
-    resends: u8,
 }
 
 impl Default for RemoteSiteConfig {
@@ -197,15 +123,31 @@ pub struct RemoteSite<T: Transport> {
     save: Option<(std::path::PathBuf, Box<dyn Write + Send>)>,
     source: Option<VideoSource>,
     last_encoded: Option<EncodedFrame>,
-    protector: Protector,
-    sent: VecDeque<SentFrame>,
+    sender: FrameSender,
     keep_rendered: bool,
     last_rendered: Option<Image>,
-    /// Loss and mean burst the repair is sized by.
-    loss: (f64, f64),
     buf: Vec<u8>,
     rx_buf: Vec<u8>,
     stats: RemoteStats,
+    stopwatch: Stopwatch,
+}
+
+/// Seal `payload` under `header` and send it at `t`, counted (before a session, nothing is
+/// sealed or sent).
+fn seal<T: Transport>(
+    link: &mut Link,
+    transport: &mut T,
+    buf: &mut Vec<u8>,
+    stats: &mut RemoteStats,
+    t: f64,
+    header: Header,
+    payload: &[u8],
+) -> Result<(), SessionError> {
+    if link.seal(header, payload, buf)? {
+        transport.send(t, buf)?;
+        stats.datagrams += 1;
+    }
+    Ok(())
 }
 
 /// A frame as the remote site encoded and sent it.
@@ -267,15 +209,20 @@ impl<T: Transport> RemoteSite<T> {
             save: None,
             source,
             last_encoded: None,
-            protector: Protector::new(),
+            sender: FrameSender::new(config.fec),
             keep_rendered: false,
             last_rendered: None,
-            sent: VecDeque::with_capacity(RESEND_FRAMES + 1),
-            loss: (PRIOR_LOSS, 1.0),
             buf: Vec::with_capacity(MAX_DATAGRAM),
             rx_buf: Vec::with_capacity(MAX_DATAGRAM),
             stats: RemoteStats::default(),
+            stopwatch: Stopwatch::Real,
         })
+    }
+
+    /// Measure rendering and encoding with `stopwatch` (the loop's clock's,
+    /// [`super::clock::Clock::stopwatch`]; real time until set).
+    pub fn set_stopwatch(&mut self, stopwatch: Stopwatch) {
+        self.stopwatch = stopwatch;
     }
 
     /// Show `image` behind the twin from now on.
@@ -389,11 +336,16 @@ impl<T: Transport> RemoteSite<T> {
     }
 
     fn send(&mut self, t: f64, header: Header, payload: &[u8]) -> Result<(), SessionError> {
-        if self.link.seal(header, payload, &mut self.buf)? {
-            self.transport.send(t, &self.buf)?;
-            self.stats.datagrams += 1;
-        }
-        Ok(())
+        let stats = &mut self.stats;
+        seal(
+            &mut self.link,
+            &mut self.transport,
+            &mut self.buf,
+            stats,
+            t,
+            header,
+            payload,
+        )
     }
 
     /// One 1 ms tick at loop time `t`.
@@ -453,14 +405,24 @@ impl<T: Transport> RemoteSite<T> {
                 Kind::Nack => {
                     if let Ok(n) = Nack::decode(&payload) {
                         self.stats.nacks += 1;
-                        self.resend(t, h.frame_id, &n)?;
+                        let (link, transport, buf, stats) = (
+                            &mut self.link,
+                            &mut self.transport,
+                            &mut self.buf,
+                            &mut self.stats,
+                        );
+                        let sent = self.sender.resend(h.frame_id, &n, |h, p| {
+                            seal(link, transport, buf, stats, t, h, p)
+                        })?;
+                        self.stats.retransmitted += sent as u64;
                     }
                 }
                 Kind::Report => {
                     if let Ok(r) = LossReport::decode(&payload) {
                         self.stats.reports += 1;
                         self.stats.reported_loss = r.loss();
-                        self.take_report(&r);
+                        self.sender.take_report(&r);
+                        self.stats.loss_estimate = self.sender.loss_estimate();
                     }
                 }
                 _ => {}
@@ -487,60 +449,6 @@ impl<T: Transport> RemoteSite<T> {
         Ok(())
     }
 
-    /// Fold a loss report into the estimate the repair is sized by: a report over too few
-    /// datagrams (or too few losses, for the burst) to say much moves it less.
-    fn take_report(&mut self, r: &LossReport) {
-        if r.expected == 0 {
-            return;
-        }
-        let weight = (r.expected as f64 / 50.0).min(1.0) * 0.5;
-        let (loss, burst) = &mut self.loss;
-        *loss += weight * (r.loss() - *loss);
-        if let Some(b) = r.mean_burst() {
-            let weight = (r.followed as f64 / 10.0).min(1.0) * 0.5;
-            *burst += weight * (b - *burst);
-        }
-        self.stats.loss_estimate = self.loss;
-    }
-
-    /// Send again the fragments of `frame_id` a NACK names (all of them for an empty list), if
-    /// the frame is still kept and has not been sent again too often.
-    fn resend(&mut self, t: f64, frame_id: u32, nack: &Nack) -> Result<(), SessionError> {
-        let Some(i) = self.sent.iter().position(|f| f.header.frame_id == frame_id) else {
-            return Ok(());
-        };
-        let f = &mut self.sent[i];
-        if f.resends >= MAX_RESENDS {
-            return Ok(());
-        }
-        f.resends += 1;
-        let n = f.fragments.len();
-        let wanted: Vec<usize> = if nack.missing.is_empty() {
-            (0..n).collect()
-        } else {
-            nack.missing
-                .iter()
-                .map(|&x| x as usize)
-                .filter(|&x| x < n)
-                .collect()
-        };
-        let base = f.header;
-        let mut out = Vec::with_capacity(wanted.len());
-        for j in wanted {
-            let (flags, payload) = &self.sent[i].fragments[j];
-            let mut vh = base;
-            vh.fragment = j as u16;
-            vh.fragments = n as u16;
-            vh.flags = base.flags | flags | FLAG_RETRANSMITTED;
-            out.push((vh, payload.clone()));
-        }
-        for (vh, payload) in out {
-            self.send(t, vh, &payload)?;
-            self.stats.retransmitted += 1;
-        }
-        Ok(())
-    }
-
     fn send_frame(&mut self, t: f64) -> Result<(), SessionError> {
         let o = self.twin.object_pose().translation.vector;
         let state = StateFrame {
@@ -561,7 +469,7 @@ impl<T: Transport> RemoteSite<T> {
             self.stats.frames += 1;
             return self.send(t, h, &state.encode());
         };
-        let started = Instant::now();
+        let lap = self.stopwatch.start();
         if let Some(src) = self.source.as_mut().filter(|s| s.is_live()) {
             // A camera that stops giving frames leaves the last one behind the twin.
             if let Ok(img) = src.next_frame() {
@@ -569,9 +477,9 @@ impl<T: Transport> RemoteSite<T> {
             }
         }
         let image = v.renderer.render(&Poses::of(&self.twin, &self.model))?;
-        let rendered = started.elapsed().as_secs_f64();
+        let rendered = lap.secs();
         let au = v.encoder.encode(&image)?;
-        let spent = started.elapsed().as_secs_f64();
+        let spent = lap.secs();
         if self.keep_rendered {
             self.last_rendered = Some(image);
         }
@@ -596,53 +504,21 @@ impl<T: Transport> RemoteSite<T> {
         self.stats.frames += 1;
         self.stats.keyframes += au.keyframe as u64;
         self.stats.video_bytes += au.data.len() as u64;
-        // With repair, even fragments: a repair shard is as long as the longest.
-        let fragments = if self.config.fec == FecMode::Off {
-            fragment_nal_aligned(&au.data, MAX_PAYLOAD)
-        } else {
-            fragment_even(&au.data, FEC_FRAGMENT)
-        };
-        let n = fragments.len() as u16;
         let mut base = Header::new(Kind::Video);
         base.frame_id = frame_id;
-        base.fragments = n;
-        base.flags = if au.keyframe { FLAG_KEYFRAME } else { 0 };
         base.sim_time = h.sim_time;
         base.state_id = h.state_id;
-        for (i, (flags, payload)) in fragments.iter().enumerate() {
-            let mut vh = base;
-            vh.fragment = i as u16;
-            vh.flags |= flags;
-            self.send(t_out, vh, payload)?;
-        }
-        let k = fragments.len();
-        let m = match self.config.fec {
-            FecMode::Off => 0,
-            FecMode::Auto { residual } => repair_count(k, self.loss.0, self.loss.1, residual),
-            FecMode::Fixed(share) => ((k as f64 * share).ceil() as usize).max(1),
-        };
-        if m > 0 {
-            let refs: Vec<&[u8]> = fragments.iter().map(|(_, p)| p.as_slice()).collect();
-            let repairs = self.protector.repairs(&refs, m)?;
-            let count = repairs.len() as u16;
-            for (j, r) in repairs.into_iter().enumerate() {
-                let mut rh = base;
-                rh.kind = Kind::Repair;
-                rh.fragment = j as u16;
-                rh.fragments = count;
-                self.stats.repairs += 1;
-                self.stats.repair_bytes += r.len() as u64;
-                self.send(t_out, rh, &r)?;
-            }
-        }
-        self.sent.push_back(SentFrame {
-            header: base,
-            fragments,
-            resends: 0,
-        });
-        while self.sent.len() > RESEND_FRAMES {
-            self.sent.pop_front();
-        }
+        let (link, transport, buf, stats) = (
+            &mut self.link,
+            &mut self.transport,
+            &mut self.buf,
+            &mut self.stats,
+        );
+        let sent = self.sender.send(base, &au.data, au.keyframe, |h, p| {
+            seal(link, transport, buf, stats, t_out, h, p)
+        })?;
+        self.stats.repairs += sent.repairs as u64;
+        self.stats.repair_bytes += sent.repair_bytes as u64;
         // Kept (moved, not copied) as the newest frame sent, for whoever logs the stream.
         self.last_encoded = Some(EncodedFrame {
             frame_id,

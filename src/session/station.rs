@@ -19,10 +19,14 @@
 //!    the command has its force zeroed and the loop goes on.
 //!
 //! What changed is reported as typed [`Event`]s ([`Station::events`], those of the last tick).
+//!
+//! Every station — a trial's, a live loop's, the CLI's — is built the same way: the caller says
+//! what it wants ([`StationOptions`]), [`StationParts::build`] makes the stages for it, and
+//! [`Station::new`] puts them together with the site and the device.
 
 use std::io::Write;
-use std::time::Instant;
 
+use super::clock::Stopwatch;
 use super::operator::OperatorSite;
 use super::{Event, SessionError};
 use crate::haptics::guard::{GuardConfig, InputGuard};
@@ -78,6 +82,63 @@ pub struct Tick {
     pub vr: Option<VrFrame>,
 }
 
+/// What an operator station has besides its site and its device.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StationOptions {
+    /// The predictive display: an operator-side twin (the ghost) that the scripted operator
+    /// watches while it agrees with the video; with video, drawn over every displayed frame.
+    pub ghost: bool,
+    /// The Cardboard view of every displayed frame (Cardboard v1 lens, JPEG quality
+    /// [`VR_JPEG_QUALITY`]); with video only (a state-only site has no pictures to show).
+    pub vr: bool,
+}
+
+/// The JPEG quality of the Cardboard view.
+pub const VR_JPEG_QUALITY: u8 = 80;
+
+/// The stages a station is built with ([`StationParts::build`]).
+#[derive(Default)]
+pub struct StationParts {
+    /// The operator-side twin of the predictive display.
+    pub ghost: Option<super::ghost::Ghost>,
+    /// What draws the ghost over the decoded frames.
+    pub overlay: Option<super::ghost::Overlay>,
+    /// The VR stage.
+    pub vr: Option<VrView>,
+}
+
+impl StationParts {
+    /// The stages `options` ask for, for a site with (`video`) or without pictures.
+    pub fn build(
+        scene: &Scene,
+        model: &Model,
+        options: &StationOptions,
+        video: bool,
+    ) -> Result<Self, SessionError> {
+        let ghost = if options.ghost {
+            Some(super::ghost::Ghost::new(
+                scene,
+                model,
+                &super::ghost::GhostConfig::default(),
+            )?)
+        } else {
+            None
+        };
+        let overlay = if options.ghost && video {
+            let (w, h) = (scene.camera.width, scene.camera.height);
+            Some(super::ghost::Overlay::new(scene, model, w, h)?)
+        } else {
+            None
+        };
+        let vr = if options.vr && video {
+            Some(VrView::new(&Default::default(), VR_JPEG_QUALITY)?)
+        } else {
+            None
+        };
+        Ok(StationParts { ghost, overlay, vr })
+    }
+}
+
 /// The operator station (see the module docs).
 pub struct Station<T: Transport> {
     site: OperatorSite<T>,
@@ -95,19 +156,25 @@ pub struct Station<T: Transport> {
     trusting_ghost: bool,
     overlay: Option<super::ghost::Overlay>,
     ghosted: Option<crate::media::Image>,
+    stopwatch: Stopwatch,
 }
 
 impl<T: Transport> Station<T> {
-    /// A station reading `device` into `site`, with the Omni's input guard; `vr` makes the
-    /// Cardboard view of every displayed frame.
-    pub fn new(site: OperatorSite<T>, mut device: OperatorDevice, vr: Option<VrView>) -> Self {
+    /// A station reading `device` into `site`, with the Omni's input guard and `parts`: the
+    /// ghost runs in the site, the overlay draws it over each displayed frame, the VR stage
+    /// makes the Cardboard view of each.
+    pub fn new(site: OperatorSite<T>, mut device: OperatorDevice, parts: StationParts) -> Self {
         let force_limit = device.device().capabilities().max_continuous_force_n;
+        let site = match parts.ghost {
+            Some(g) => site.with_ghost(g),
+            None => site,
+        };
         Station {
             site,
             device,
             guard: InputGuard::new(GuardConfig::default()),
             force_limit,
-            vr,
+            vr: parts.vr,
             record: None,
             guard_seen: 0,
             buttons: 0,
@@ -116,16 +183,17 @@ impl<T: Transport> Station<T> {
             vr_ms: Vec::new(),
             next_ghost_frame: 0.0,
             trusting_ghost: true,
-            overlay: None,
+            overlay: parts.overlay,
             ghosted: None,
+            stopwatch: Stopwatch::Real,
         }
     }
 
-    /// Draw the site's ghost over every displayed frame with `overlay` (the predictive display):
-    /// the VR stage, the VR page and the log get the frame with the ghost on it.
-    pub fn with_overlay(mut self, overlay: super::ghost::Overlay) -> Self {
-        self.overlay = Some(overlay);
-        self
+    /// Measure the station's stages (the site's and the VR stage) with `stopwatch`: the loop's
+    /// clock's ([`super::clock::Clock::stopwatch`]).
+    pub fn set_stopwatch(&mut self, stopwatch: Stopwatch) {
+        self.stopwatch = stopwatch;
+        self.site.set_stopwatch(stopwatch);
     }
 
     /// The newest displayed frame with the ghost drawn over it, with an overlay.
@@ -198,9 +266,9 @@ impl<T: Transport> Station<T> {
             }
             let img = self.ghosted.as_ref().or(d.image.as_ref());
             if let (Some(view), Some(img)) = (&mut self.vr, img) {
-                let started = Instant::now();
+                let lap = self.stopwatch.start();
                 vr = Some(view.process(img)?);
-                self.vr_ms.push(started.elapsed().as_secs_f64() * 1e3);
+                self.vr_ms.push(lap.secs() * 1e3);
             }
         }
         if self.site.vibrating() != self.vibrating {

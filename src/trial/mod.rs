@@ -32,9 +32,9 @@ use crate::media::codec::CodecConfig;
 use crate::net::handshake::Keying;
 use crate::net::transport::{emulated_pair, NetemConfig, TransportError};
 use crate::session::clock::{Clock, VirtualClock};
-use crate::session::ghost::{Display, Ghost, GhostConfig, Overlay};
+use crate::session::ghost::Display;
 use crate::session::operator::Recovery;
-use crate::session::station::OperatorDevice;
+use crate::session::station::{OperatorDevice, StationOptions, StationParts};
 use crate::session::{
     Event, FecMode, HorizonSource, OperatorSite, OperatorSiteConfig, RemoteObserver, RemoteSite,
     RemoteSiteConfig, SessionError, Station, StationObserver,
@@ -42,7 +42,6 @@ use crate::session::{
 use crate::sim::{Model, Scene};
 use crate::stats::mean_finite;
 use crate::telemetry::{OperatorProbe, RemoteProbe, Sink, Telemetry, TelemetryConfig};
-use crate::vr::VrView;
 
 /// Errors of trials.
 #[derive(Debug, thiserror::Error)]
@@ -336,21 +335,15 @@ pub fn run_trial(
         op_end,
         &Keying::Session(key),
     )?;
-    let site = match cfg.display {
-        Display::Video => site,
-        Display::Ghost => site.with_ghost(Ghost::new(scene, model, &GhostConfig::default())?),
+    let options = StationOptions {
+        ghost: cfg.display == Display::Ghost,
+        vr: cfg.vr,
     };
-    let vr = match (full, cfg.vr) {
-        (true, true) => Some(VrView::new(&Default::default(), 80).map_err(SessionError::from)?),
-        _ => None,
-    };
+    let parts = StationParts::build(scene, model, &options, full)?;
     let device = OperatorDevice::scripted(scene, model, &cfg.operator)?;
-    let mut station = Station::new(site, device, vr);
-    if full && cfg.display == Display::Ghost {
-        let (w, h) = (scene.camera.width, scene.camera.height);
-        let overlay = Overlay::new(scene, model, w, h).map_err(SessionError::from)?;
-        station = station.with_overlay(overlay);
-    }
+    let mut station = Station::new(site, device, parts);
+    station.set_stopwatch(clock.stopwatch());
+    remote.set_stopwatch(clock.stopwatch());
     let telemetry = match &cfg.rrd {
         Some(p) => Some(Telemetry::open(
             &Sink::File(p.clone()),

@@ -33,6 +33,15 @@ pub enum ReportError {
         #[source]
         source: serde_json::Error,
     },
+    /// A CSV file could not be written.
+    #[error("{path}")]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: csv::Error,
+    },
     /// A plot could not be drawn.
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),
@@ -475,37 +484,8 @@ pub fn write_sweep(
         ),
     )
     .map_err(io_err(&md))?;
-    let mut csv = String::from("filter,latency_ms,seed,completion_ms,success,submovements,frames,frames_lost,rtt_ms,sse_deg2,compute_ms,drops,knocked_over,glass_to_glass_ms,display,ghost_arm_deg,ghost_object_mm,frames_repaired,frames_concealed\n");
-    let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_default();
-    for rec in records {
-        let r = &rec.metrics;
-        csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{:.1},{},{},{},{},{}\n",
-            rec.filter,
-            rec.latency_ms,
-            rec.seed,
-            r.completion_s
-                .map(|t| format!("{:.0}", t * 1e3))
-                .unwrap_or_default(),
-            r.success,
-            r.submovements,
-            r.frames,
-            r.frames_lost,
-            r.rtt_ms,
-            r.sse_deg2,
-            r.compute_ms,
-            r.drops,
-            r.knocked_over,
-            r.glass_to_glass_ms,
-            rec.display,
-            opt(r.ghost_arm_deg),
-            opt(r.ghost_object_mm),
-            r.frames_repaired,
-            r.frames_concealed
-        ));
-    }
     let csv_path = out.join("trials.csv");
-    std::fs::write(&csv_path, csv).map_err(io_err(&csv_path))?;
+    write_trials_csv(&csv_path, records)?;
     let series: Vec<(String, f64, f64, f64)> = rows
         .iter()
         .map(|r| {
@@ -523,6 +503,74 @@ pub fn write_sweep(
         &out.join("completion_vs_latency.png"),
     )?;
     Ok(())
+}
+
+/// One line of `trials.csv`: a trial's record, its times rounded as the file gives them.
+#[derive(serde::Serialize)]
+struct CsvRow<'a> {
+    filter: &'a str,
+    latency_ms: f64,
+    seed: u64,
+    completion_ms: Option<f64>,
+    success: bool,
+    submovements: usize,
+    frames: usize,
+    frames_lost: usize,
+    rtt_ms: f64,
+    sse_deg2: f64,
+    compute_ms: f64,
+    drops: usize,
+    knocked_over: bool,
+    glass_to_glass_ms: f64,
+    display: Display,
+    ghost_arm_deg: Option<f64>,
+    ghost_object_mm: Option<f64>,
+    frames_repaired: usize,
+    frames_concealed: usize,
+}
+
+impl<'a> CsvRow<'a> {
+    fn of(rec: &'a TrialRecord) -> Self {
+        let r = &rec.metrics;
+        let round = |x: f64, digits: i32| {
+            let k = 10f64.powi(digits);
+            (x * k).round() / k
+        };
+        CsvRow {
+            filter: &rec.filter,
+            latency_ms: rec.latency_ms,
+            seed: rec.seed,
+            completion_ms: r.completion_s.map(|t| round(t * 1e3, 0)),
+            success: r.success,
+            submovements: r.submovements,
+            frames: r.frames,
+            frames_lost: r.frames_lost,
+            rtt_ms: round(r.rtt_ms, 1),
+            sse_deg2: r.sse_deg2,
+            compute_ms: r.compute_ms,
+            drops: r.drops,
+            knocked_over: r.knocked_over,
+            glass_to_glass_ms: round(r.glass_to_glass_ms, 1),
+            display: rec.display,
+            ghost_arm_deg: r.ghost_arm_deg.map(|x| round(x, 3)),
+            ghost_object_mm: r.ghost_object_mm.map(|x| round(x, 3)),
+            frames_repaired: r.frames_repaired,
+            frames_concealed: r.frames_concealed,
+        }
+    }
+}
+
+/// `trials.csv`: one row per trial ([`CsvRow`]), the header from its fields.
+fn write_trials_csv(path: &Path, records: &[TrialRecord]) -> Result<(), ReportError> {
+    let csv_err = |e: csv::Error| ReportError::Csv {
+        path: path.to_path_buf(),
+        source: e,
+    };
+    let mut w = csv::Writer::from_path(path).map_err(csv_err)?;
+    for rec in records {
+        w.serialize(CsvRow::of(rec)).map_err(csv_err)?;
+    }
+    w.flush().map_err(io_err(path))
 }
 
 /// Write a trial's angle trace into `out` as `angles_FILTER_LATENCYms.csv` (t, the hand's three

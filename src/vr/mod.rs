@@ -6,10 +6,10 @@ pub mod lens;
 pub mod server;
 
 use opencv::core::{self, Mat, Vector};
+use opencv::imgproc;
 use opencv::prelude::*;
-use opencv::{imgcodecs, imgproc};
 
-use crate::media::Image;
+use crate::media::{jpeg, Image};
 use lens::{LensConfig, Maps};
 
 /// Errors of the VR stage.
@@ -27,9 +27,9 @@ pub enum VrError {
     /// A setting is out of its domain.
     #[error("VR settings: {0}")]
     Config(String),
-    /// A frame that is not RGBA of its stated size.
-    #[error("frame of {0}×{1} with {2} bytes is not RGBA")]
-    Frame(u32, u32, usize),
+    /// The frame could not be read or the view encoded.
+    #[error(transparent)]
+    Jpeg(#[from] crate::media::jpeg::JpegError),
     /// The video source failed.
     #[error(transparent)]
     Source(#[from] crate::media::source::SourceError),
@@ -143,8 +143,10 @@ impl VrView {
         })
     }
 
-    fn remap(&mut self, frame: &Image) -> Result<(), VrError> {
-        to_bgr(frame, &mut self.bgr)?;
+    /// Only the stereo pair and the lens correction of `frame` (no JPEG), kept for the next
+    /// [`VrView::process`]; what `teletwin bench vr` times on its own.
+    pub fn remap(&mut self, frame: &Image) -> Result<(), VrError> {
+        jpeg::to_bgr(frame, &mut self.bgr)?;
         self.prepare(frame.width, frame.height)?;
         let Some(p) = &self.prepared else {
             return Err(VrError::Config("no tables".into()));
@@ -191,89 +193,12 @@ impl VrView {
     /// Make the VR pair of `frame` and encode it as JPEG.
     pub fn process(&mut self, frame: &Image) -> Result<VrFrame, VrError> {
         self.remap(frame)?;
-        jpeg(&self.out, self.quality, &mut self.jpeg)?;
+        jpeg::encode_bgr(&self.out, self.quality, &mut self.jpeg)?;
         Ok(VrFrame {
             jpeg: self.jpeg.to_vec(),
             width: self.out.cols() as u32,
             height: self.out.rows() as u32,
         })
-    }
-}
-
-/// An RGBA frame into `bgr` (OpenCV's channel order), its size checked.
-fn to_bgr(frame: &Image, bgr: &mut Mat) -> Result<(), VrError> {
-    let (w, h) = (frame.width, frame.height);
-    if frame.data.len() != w as usize * h as usize * 4 || w == 0 {
-        return Err(VrError::Frame(w, h, frame.data.len()));
-    }
-    let src = Mat::from_slice(&frame.data).map_err(cv("wrapping the frame"))?;
-    let src = src.reshape(4, h as i32).map_err(cv("wrapping the frame"))?;
-    imgproc::cvt_color(&src, bgr, imgproc::COLOR_RGBA2BGR, 0).map_err(cv("RGBA → BGR"))
-}
-
-/// A BGR image as JPEG at `quality` into `out`.
-fn jpeg(bgr: &Mat, quality: i32, out: &mut Vector<u8>) -> Result<(), VrError> {
-    let params = Vector::from_slice(&[imgcodecs::IMWRITE_JPEG_QUALITY, quality]);
-    imgcodecs::imencode(".jpg", bgr, out, &params)
-        .map(|_| ())
-        .map_err(cv("JPEG encoding"))
-}
-
-/// Encode an RGBA image as JPEG at `quality` (1–100).
-pub fn encode_jpeg(image: &Image, quality: i32) -> Result<Vec<u8>, VrError> {
-    let mut bgr = Mat::default();
-    to_bgr(image, &mut bgr)?;
-    let mut out = Vector::<u8>::new();
-    jpeg(&bgr, quality.clamp(1, 100), &mut out)?;
-    Ok(out.to_vec())
-}
-
-/// What `teletwin bench vr` measured.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct VrBench {
-    /// Frames processed.
-    pub frames: usize,
-    /// Input size.
-    pub input: (u32, u32),
-    /// Output size.
-    pub output: (u32, u32),
-    /// Stereo + distortion (one remap) per frame, ms: median, p95.
-    pub remap_ms: (f64, f64),
-    /// The whole stage with JPEG encoding per frame, ms: median, p95.
-    pub total_ms: (f64, f64),
-    /// Mean JPEG size, bytes.
-    pub jpeg_bytes: f64,
-    /// Clients of the server test.
-    pub clients: usize,
-    /// Frames per second each of them received: the lowest and the highest.
-    pub client_fps: (f64, f64),
-    /// Frames per second published.
-    pub published_fps: f64,
-}
-
-impl std::fmt::Display for VrBench {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        writeln!(
-            f,
-            "VR stage, {} frames of {}×{} → {}×{} (stereo + Cardboard v1 correction, JPEG quality 80):",
-            self.frames, self.input.0, self.input.1, self.output.0, self.output.1
-        )?;
-        writeln!(f, "| stage | median (ms) | p95 (ms) |\n|---|---:|---:|")?;
-        writeln!(
-            f,
-            "| stereo + distortion (one remap) | {:.2} | {:.2} |",
-            self.remap_ms.0, self.remap_ms.1
-        )?;
-        writeln!(
-            f,
-            "| whole stage (remap + JPEG) | {:.2} | {:.2} |",
-            self.total_ms.0, self.total_ms.1
-        )?;
-        write!(
-            f,
-            "JPEG {:.0} bytes; server: {:.1} fps published, {} clients received {:.1}–{:.1} fps each",
-            self.jpeg_bytes, self.published_fps, self.clients, self.client_fps.0, self.client_fps.1
-        )
     }
 }
 
@@ -307,106 +232,4 @@ pub fn serve(
         }
     }
     Ok(())
-}
-
-fn median_p95(v: &[f64]) -> (f64, f64) {
-    let p = crate::stats::Percentiles::of(v);
-    (p.median, p.p95)
-}
-
-/// Measure the VR stage on `frames` (cycled) and the server with `clients` readers at 24 fps
-/// for `serve_s` seconds.
-pub fn bench(frames: &[Image], n: usize, clients: usize, serve_s: f64) -> Result<VrBench, VrError> {
-    use std::io::{Read, Write};
-    use std::time::{Duration, Instant};
-    let first = frames
-        .first()
-        .ok_or_else(|| VrError::Config("no frames to measure".into()))?;
-    let mut view = VrView::new(&LensConfig::default(), 80)?;
-    let (mut remap, mut total, mut bytes) = (Vec::new(), Vec::new(), 0usize);
-    let mut out = None;
-    for k in 0..n + 5 {
-        let f = &frames[k % frames.len()];
-        let t0 = Instant::now();
-        view.remap(f)?;
-        let t1 = Instant::now();
-        let v = view.process(f)?;
-        let t2 = Instant::now();
-        if k >= 5 {
-            remap.push((t1 - t0).as_secs_f64() * 1e3);
-            // process() is the whole stage: the remap again, then the JPEG.
-            total.push((t2 - t1).as_secs_f64() * 1e3);
-            bytes += v.jpeg.len();
-        }
-        out = Some((v.width, v.height));
-    }
-    // The server: publish at 24 fps, `clients` readers count the parts they get.
-    let server = std::sync::Arc::new(
-        server::MjpegServer::start("127.0.0.1:0").map_err(|e| VrError::Config(e.to_string()))?,
-    );
-    let addr = server.addr();
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let readers: Vec<_> = (0..clients)
-        .map(|_| {
-            let stop = stop.clone();
-            std::thread::spawn(move || -> usize {
-                let Ok(mut s) = std::net::TcpStream::connect(addr) else {
-                    return 0;
-                };
-                let _ = s.set_read_timeout(Some(Duration::from_millis(500)));
-                if write!(s, "GET /stream.mjpg HTTP/1.1\r\n\r\n").is_err() {
-                    return 0;
-                }
-                let mut buf = vec![0u8; 1 << 16];
-                let mut parts = 0;
-                let marker = b"--teletwinframe";
-                let mut tail: Vec<u8> = Vec::new();
-                while !stop.load(std::sync::atomic::Ordering::Acquire) {
-                    match s.read(&mut buf) {
-                        Ok(0) => break,
-                        Ok(k) => {
-                            tail.extend_from_slice(&buf[..k]);
-                            parts += tail.windows(marker.len()).filter(|w| w == marker).count();
-                            let keep = tail.len().saturating_sub(marker.len());
-                            tail.drain(..keep);
-                        }
-                        Err(_) => {}
-                    }
-                }
-                parts
-            })
-        })
-        .collect();
-    std::thread::sleep(Duration::from_millis(200));
-    let start = Instant::now();
-    let mut published = 0usize;
-    let mut next = start;
-    while start.elapsed().as_secs_f64() < serve_s {
-        let frame = view.process(&frames[published % frames.len()])?;
-        server.publish(frame, None);
-        published += 1;
-        next += Duration::from_secs_f64(1.0 / 24.0);
-        let now = Instant::now();
-        if next > now {
-            std::thread::sleep(next - now);
-        }
-    }
-    let secs = start.elapsed().as_secs_f64();
-    std::thread::sleep(Duration::from_millis(100));
-    stop.store(true, std::sync::atomic::Ordering::Release);
-    let counts: Vec<usize> = readers.into_iter().map(|r| r.join().unwrap_or(0)).collect();
-    let fps: Vec<f64> = counts.iter().map(|c| *c as f64 / secs).collect();
-    let lo = fps.iter().cloned().fold(f64::INFINITY, f64::min);
-    let hi = fps.iter().cloned().fold(0.0, f64::max);
-    Ok(VrBench {
-        frames: n,
-        input: (first.width, first.height),
-        output: out.unwrap_or((0, 0)),
-        remap_ms: median_p95(&remap),
-        total_ms: median_p95(&total),
-        jpeg_bytes: bytes as f64 / n.max(1) as f64,
-        clients,
-        client_fps: (lo, hi),
-        published_fps: published as f64 / secs,
-    })
 }

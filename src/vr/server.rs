@@ -169,7 +169,7 @@ struct Shared {
     pending: AtomicUsize,
     forbidden: AtomicU64,
     datagrams_rejected: AtomicU64,
-    video: Mutex<VideoCounts>,
+    video: Mutex<serde_json::Value>,
     served: AtomicU64,
     published: AtomicU64,
     refused: AtomicU64,
@@ -196,27 +196,9 @@ pub struct ServerStats {
     /// Datagrams the session's operator site has rejected or dropped unread (its wire format's
     /// checks, strangers' datagrams), as the session reports them ([`MjpegServer::note_rejected`]).
     pub datagrams_rejected: u64,
-    /// The video through the link, as the session reports it ([`MjpegServer::note_video`]).
-    pub video: VideoCounts,
-}
-
-/// The video's frames through the link, as the operator site counted them.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
-pub struct VideoCounts {
-    /// Frames shown.
-    pub shown: u64,
-    /// Of which repaired by forward error correction.
-    pub repaired: u64,
-    /// Of which completed by a retransmission.
-    pub retransmitted: u64,
-    /// Of which shown while a lost frame's damage may show (intra refresh heals it).
-    pub concealed: u64,
-    /// Frames that never completed.
-    pub lost: u64,
-    /// NACKs sent.
-    pub nacks: u64,
-    /// Video datagrams (fragments and repairs) lost, as a share of those sent.
-    pub datagram_loss: f64,
+    /// The video through the link, as the session reports it ([`MjpegServer::note_video`]):
+    /// whatever counts the session keeps (an empty object until it reports).
+    pub video: serde_json::Value,
 }
 
 /// Errors of the server.
@@ -264,7 +246,7 @@ impl MjpegServer {
             pending: AtomicUsize::new(0),
             forbidden: AtomicU64::new(0),
             datagrams_rejected: AtomicU64::new(0),
-            video: Mutex::new(VideoCounts::default()),
+            video: Mutex::new(serde_json::Value::Object(Default::default())),
             served: AtomicU64::new(0),
             published: AtomicU64::new(0),
             refused: AtomicU64::new(0),
@@ -323,9 +305,11 @@ impl MjpegServer {
         self.shared.datagrams_rejected.store(n, Ordering::Release);
     }
 
-    /// Tell `/stats` what the video's frames met on the link so far.
-    pub fn note_video(&self, counts: VideoCounts) {
-        *self.shared.video.lock().unwrap_or_else(|e| e.into_inner()) = counts;
+    /// Tell `/stats` what the video's frames met on the link so far: the session's counts, as it
+    /// serializes them (the server shows them; it does not read them).
+    pub fn note_video(&self, counts: &impl serde::Serialize) {
+        let v = serde_json::to_value(counts).unwrap_or(serde_json::Value::Null);
+        *self.shared.video.lock().unwrap_or_else(|e| e.into_inner()) = v;
     }
 
     /// The numbers `/stats` gives.
@@ -370,7 +354,7 @@ fn stats(sh: &Shared) -> ServerStats {
         refused: sh.refused.load(Ordering::Acquire),
         forbidden: sh.forbidden.load(Ordering::Acquire),
         datagrams_rejected: sh.datagrams_rejected.load(Ordering::Acquire),
-        video: *sh.video.lock().unwrap_or_else(|e| e.into_inner()),
+        video: sh.video.lock().unwrap_or_else(|e| e.into_inner()).clone(),
     }
 }
 
