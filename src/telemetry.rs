@@ -231,7 +231,13 @@ impl Telemetry {
                     target: sink.to_string(),
                     message,
                 })?;
-                builder.connect_grpc_opts(url).map_err(open_err)?
+                let sink_ = connected_sink(&url).map_err(|message| TelemetryError::Open {
+                    target: sink.to_string(),
+                    message,
+                })?;
+                let rec = builder.buffered().map_err(open_err)?;
+                rec.set_sink(Box::new(sink_));
+                rec
             }
         };
         let t = Telemetry {
@@ -810,6 +816,38 @@ fn viewer_listening(url: &str) -> Result<(), String> {
         "no Rerun viewer is listening at {authority}: start one with `rerun`, or save the \
          session with --rrd FILE"
     ))
+}
+
+/// How long [`Telemetry::open`] waits for the viewer to take the gRPC connection.
+pub const CONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// A gRPC sink to the viewer at `url`, once it is connected. The SDK's client retries a
+/// connection for ever and queues what is logged meanwhile; a viewer that went away before it
+/// connected would leave every later log and the final flush waiting on that queue. Waiting here
+/// makes it a clear error before the session starts; once connected, a viewer that goes away
+/// ends the connection and what is logged after is dropped at once.
+fn connected_sink(url: &str) -> Result<rerun::sink::GrpcSink, String> {
+    use rerun::sink::GrpcSinkConnectionState as State;
+    let uri: rerun::external::re_uri::ProxyUri = url
+        .parse()
+        .map_err(|e| format!("`{url}` is not a Rerun gRPC URL: {e}"))?;
+    let sink = rerun::sink::GrpcSink::new(uri);
+    let asked = std::time::Instant::now();
+    loop {
+        match sink.status() {
+            State::Connected => return Ok(sink),
+            State::Disconnected(r) => {
+                return Err(format!("the viewer at {url} closed the connection ({r:?})"));
+            }
+            State::Connecting { .. } if asked.elapsed() > CONNECT_TIMEOUT => {
+                return Err(format!(
+                    "the viewer at {url} did not take the connection within {} s",
+                    CONNECT_TIMEOUT.as_secs()
+                ));
+            }
+            State::Connecting { .. } => std::thread::sleep(std::time::Duration::from_millis(10)),
+        }
+    }
 }
 
 /// A recording file's name for a trial.

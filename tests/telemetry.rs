@@ -402,21 +402,23 @@ fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
     ] {
         assert!(rows(&s, e) > 0, "{e} streamed");
     }
-    // Frames kept coming, and every one the operator was shown reached the viewer as a VR view:
+    // Frames kept coming, and every one on the operator's screen reached the viewer as a VR view:
     // counted against the session's own report (how many there are in three seconds depends on
-    // the machine's load; the wall clock runs this session).
-    let shown = text
-        .lines()
-        .find_map(|l| {
-            l.strip_prefix("operator: ")?
-                .split(", ")
-                .nth(1)?
-                .strip_suffix(" frames shown")
-        })
-        .and_then(|n| n.parse::<u64>().ok())
-        .unwrap_or_else(|| panic!("no frame count in {text}"));
+    // the machine's load; the wall clock runs this session). Two frames that complete in one tick
+    // are both decoded and counted shown, but only the newer is on screen and made a VR view.
+    let count = |prefix: &str, suffix: &str| -> u64 {
+        text.lines()
+            .filter_map(|l| l.strip_prefix("operator: "))
+            .flat_map(|l| l.split(", "))
+            .find_map(|f| f.strip_prefix(prefix)?.strip_suffix(suffix)?.parse().ok())
+            .unwrap_or_else(|| panic!("no '{prefix}N{suffix}' in {text}"))
+    };
+    let shown = count("", " frames shown");
+    let replaced = count("", " replaced within a tick");
+    let views = count("VR stage ", " views");
     assert!(shown >= 2, "{text}");
-    assert_eq!(rows(&s, "vr/view"), shown, "{:?}\n{text}", s["vr/view"]);
+    assert_eq!(views, shown - replaced, "{text}");
+    assert_eq!(rows(&s, "vr/view"), views, "{:?}\n{text}", s["vr/view"]);
 }
 
 #[test]
@@ -490,7 +492,7 @@ fn a_session_outlives_a_viewer_that_goes_away_and_refuses_one_that_is_not_there(
     let port = common::free_tcp_port();
     let server = rerun_server(port, &dir.path().join("r.rrd"));
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
-    let session = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+    let mut session = Command::new(env!("CARGO_BIN_EXE_teletwin"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .args([
             "run",
@@ -505,21 +507,37 @@ fn a_session_outlives_a_viewer_that_goes_away_and_refuses_one_that_is_not_there(
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // The viewer goes away while the session runs. (Dropping it as soon as the session prints
-    // that it logs to it once hung the session in a loaded run: an open finding, kept out of
-    // this test until it is fixed.)
-    std::thread::sleep(std::time::Duration::from_secs(2));
+    // The viewer goes away as soon as the session logs to it: the stderr is read on a thread
+    // (a full pipe would stall the session), the stdout up to the line that says so.
+    let stderr = session.stderr.take().unwrap();
+    let err_reader = std::thread::spawn(move || {
+        let mut e = String::new();
+        std::io::Read::read_to_string(&mut { stderr }, &mut e).map(|_| e)
+    });
+    let mut stdout = std::io::BufReader::new(session.stdout.take().unwrap());
+    let mut text = String::new();
+    while !text.contains("Rerun: logging to") {
+        let n = std::io::BufRead::read_line(&mut stdout, &mut text).unwrap();
+        assert!(n > 0, "the session ended before it logged: {text}");
+    }
     drop(server);
-    let out = session.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("operator:"));
+    // It ends on its own (a session that hung on the vanished viewer is killed and reported).
+    let asked = std::time::Instant::now();
+    let status = loop {
+        if let Some(st) = session.try_wait().unwrap() {
+            break st;
+        }
+        if asked.elapsed() > common::HANG {
+            session.kill().unwrap();
+            panic!("the session hung after its viewer went away: {text}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    std::io::Read::read_to_string(&mut stdout, &mut text).unwrap();
+    let err = err_reader.join().unwrap().unwrap();
+    assert!(status.success(), "{text}{err}");
+    assert!(text.contains("operator:"), "{text}");
     // What could not be delivered is reported, not fatal.
-    let err = String::from_utf8_lossy(&out.stderr);
     assert!(
         !err.contains("warning:") || err.contains("did not reach the viewer"),
         "{err}"
