@@ -836,58 +836,8 @@ impl ScriptedOperator {
     }
 
     fn advance(&mut self, now: f64) {
-        // Carry on with the sub-movements under way: the hand is their sum.
-        if !self.moves.is_empty() {
-            let profile = |tau: f64, kind: Kind| match self.config.profile {
-                Profile::MinimumJerk => crate::sim::script::min_jerk(tau),
-                Profile::ConstantSpeed => constant_speed(tau, self.config.ramp),
-                Profile::Fitted => self.profiles[kind as usize].position(tau),
-            };
-            let mut hand = self.base;
-            for m in &self.moves {
-                let u = profile((now - m.t0) / m.duration, m.kind);
-                match &m.path {
-                    None => {
-                        for i in 0..3 {
-                            hand[i] += m.delta[i] * u;
-                        }
-                    }
-                    Some(path) => {
-                        let (p, p0) = (path.at(u), path.start());
-                        for i in 0..3 {
-                            hand[i] += p[i] - p0[i];
-                        }
-                    }
-                }
-            }
-            self.hand = hand;
-            let (done, going): (Vec<Move>, Vec<Move>) = self
-                .moves
-                .iter()
-                .cloned()
-                .partition(|m| now >= m.t0 + m.duration);
-            for m in &done {
-                for i in 0..3 {
-                    self.base[i] += m.delta[i];
-                }
-            }
-            self.moves = going;
-            if self.moves.is_empty() {
-                self.waiting_since = Some(now);
-                return;
-            }
-            // A via point is passed in one stroke: once its movement has run `overlap` of its
-            // duration, the next goal's movement is added to it.
-            let via_passed = matches!(self.goals.get(self.goal), Some(Goal::Via(_)))
-                && self.attempts > 0
-                && self.moves.last().is_some_and(|m| {
-                    let overlap = self.overlaps[m.kind as usize];
-                    overlap < 1.0 && now >= m.t0 + overlap * m.duration
-                });
-            if !via_passed {
-                return;
-            }
-            self.next_goal(now, 0.0);
+        if !self.moves.is_empty() && !self.carry_on(now) {
+            return;
         }
         if now < self.busy_until || self.done_at.is_some() {
             return;
@@ -897,131 +847,196 @@ impl ScriptedOperator {
             return;
         };
         match goal {
-            Goal::Via(target) => {
-                if self.attempts == 0 && self.config.curved_strokes {
-                    // The whole stroke at once: through this and the following via points to the
-                    // next pose looked at, in one sub-movement along a curve.
-                    let g = self.stroke_end();
-                    if let Some(Goal::Reach(q, accuracy)) = self.goals.get(g).copied() {
-                        let via: Vec<[f64; 3]> = self.goals[self.goal..g]
-                            .iter()
-                            .filter_map(|v| match v {
-                                Goal::Via(q) => Some(self.mapping.hand_for(q)),
-                                _ => None,
-                            })
-                            .collect();
-                        let kind = self.primary_kind();
-                        self.goal = g;
-                        let width = self.width(self.config.tolerance(accuracy));
-                        let to = self.hand_for(&q);
-                        self.start_stroke(now, &via, to, kind, width);
-                        return;
-                    }
-                }
-                if self.attempts == 0 {
-                    let to = self.hand_for(&target);
-                    let w = self.width(self.config.coarse_tolerance_rad);
-                    let kind = self.primary_kind();
-                    self.start_move(now, to, kind, w);
-                    // Nothing to look for: the next movement follows on at once.
-                    self.expect = None;
-                } else {
-                    self.next_goal(now, 0.0);
-                    self.advance(now);
-                }
-            }
-            Goal::Reach(target, accuracy) => {
-                let tolerance = self.config.tolerance(accuracy);
-                let width = self.width(tolerance);
-                if self.attempts == 0 {
-                    // The primary sub-movement needs no look: the operator knows where to go.
-                    let to = self.hand_for(&target);
-                    let kind = self.primary_kind();
-                    self.start_move(now, to, kind, width);
-                    return;
-                }
-                if !self.moves.is_empty() {
-                    return;
-                }
-                let Some(shown) = self.shown else { return };
-                let since = self.waiting_since.unwrap_or(now);
-                let err: Vec<f64> = (0..3).map(|i| target[i] - shown.arm_q[i]).collect();
-                let worst = err.iter().fold(0.0f64, |m, e| m.max(e.abs()));
-                // Seeing the arm arrive — on a frame shown after the hand stopped — is enough to
-                // go on: the operator does not wait for it to settle when it is where it should be.
-                if shown.t >= since && worst <= tolerance {
-                    // Arriving on the first look goes on at once (people chain planned movements);
-                    // an arrival waited for is a change on the display to react to.
-                    let react = if self.waited {
-                        self.config.reaction_s
-                    } else {
-                        0.0
-                    };
-                    self.next_goal(now, react);
-                    return;
-                }
-                if shown.t >= since {
-                    self.waited = true;
-                }
-                // Otherwise move and wait: act only once the display has shown the arm respond to
-                // the movement and come to rest (or, if the response never shows, after
-                // `give_up_s`), then correct.
-                let responded = self.expect.is_none() || now - since > self.config.give_up_s;
-                if shown.t < since || !responded || !self.arm_at_rest() {
-                    return;
-                }
-                {
-                    if self.attempts > self.config.max_corrections {
-                        // Good enough: people accept a pose they cannot improve.
-                        self.next_goal(now, self.config.reaction_s);
-                        return;
-                    }
-                    let m = &self.mapping;
-                    let aim = self.hand_for(&target);
-                    let mut to = self.hand;
+            Goal::Via(target) => self.toward_via(now, target),
+            Goal::Reach(target, accuracy) => self.toward_reach(now, target, accuracy),
+            Goal::Grip(close) => self.grip(now, close),
+        }
+    }
+
+    /// Carry on with the sub-movements under way: the hand is their sum. True when the goals are
+    /// to be looked at this tick: none is under way any more, or a via point was just passed.
+    fn carry_on(&mut self, now: f64) -> bool {
+        let profile = |tau: f64, kind: Kind| match self.config.profile {
+            Profile::MinimumJerk => crate::sim::script::min_jerk(tau),
+            Profile::ConstantSpeed => constant_speed(tau, self.config.ramp),
+            Profile::Fitted => self.profiles[kind as usize].position(tau),
+        };
+        let mut hand = self.base;
+        for m in &self.moves {
+            let u = profile((now - m.t0) / m.duration, m.kind);
+            match &m.path {
+                None => {
                     for i in 0..3 {
-                        // Never wander more than `max_offset_rad` from where the target should be:
-                        // an arm that does not follow (blocked, lagging) must not wind the hand up.
-                        let off = self.config.max_offset_rad;
-                        to[i] = (to[i] + err[i] / (m.sign[i] * m.scale[i]))
-                            .clamp(aim[i] - off, aim[i] + off);
+                        hand[i] += m.delta[i] * u;
                     }
-                    self.waiting_since = None;
-                    self.start_move(now + self.config.reaction_s, to, Kind::Corrective, width);
+                }
+                Some(path) => {
+                    let (p, p0) = (path.at(u), path.start());
+                    for i in 0..3 {
+                        hand[i] += p[i] - p0[i];
+                    }
                 }
             }
-            Goal::Grip(close) => {
-                let want = if close { 1 } else { 0 };
-                if self.buttons != want {
-                    self.buttons = want;
-                    self.waiting_since = Some(now);
-                    if close {
-                        self.dwell_until = now + self.config.grasp_dwell_s;
-                    }
+        }
+        self.hand = hand;
+        let (done, going): (Vec<Move>, Vec<Move>) = self
+            .moves
+            .iter()
+            .cloned()
+            .partition(|m| now >= m.t0 + m.duration);
+        for m in &done {
+            for i in 0..3 {
+                self.base[i] += m.delta[i];
+            }
+        }
+        self.moves = going;
+        if self.moves.is_empty() {
+            self.waiting_since = Some(now);
+            return false;
+        }
+        // A via point is passed in one stroke: once its movement has run `overlap` of its
+        // duration, the next goal's movement is added to it.
+        let via_passed = matches!(self.goals.get(self.goal), Some(Goal::Via(_)))
+            && self.attempts > 0
+            && self.moves.last().is_some_and(|m| {
+                let overlap = self.overlaps[m.kind as usize];
+                overlap < 1.0 && now >= m.t0 + overlap * m.duration
+            });
+        if !via_passed {
+            return false;
+        }
+        self.next_goal(now, 0.0);
+        true
+    }
+
+    /// Towards a via point: the stroke through it (with curved strokes, through every via point
+    /// to the next pose looked at), or on to the next goal once its movement is under way.
+    fn toward_via(&mut self, now: f64, target: [f64; 3]) {
+        if self.attempts == 0 && self.config.curved_strokes {
+            // The whole stroke at once: through this and the following via points to the
+            // next pose looked at, in one sub-movement along a curve.
+            let g = self.stroke_end();
+            if let Some(Goal::Reach(q, accuracy)) = self.goals.get(g).copied() {
+                let via: Vec<[f64; 3]> = self.goals[self.goal..g]
+                    .iter()
+                    .filter_map(|v| match v {
+                        Goal::Via(q) => Some(self.mapping.hand_for(q)),
+                        _ => None,
+                    })
+                    .collect();
+                let kind = self.primary_kind();
+                self.goal = g;
+                let width = self.width(self.config.tolerance(accuracy));
+                let to = self.hand_for(&q);
+                self.start_stroke(now, &via, to, kind, width);
+                return;
+            }
+        }
+        if self.attempts == 0 {
+            let to = self.hand_for(&target);
+            let w = self.width(self.config.coarse_tolerance_rad);
+            let kind = self.primary_kind();
+            self.start_move(now, to, kind, w);
+            // Nothing to look for: the next movement follows on at once.
+            self.expect = None;
+        } else {
+            self.next_goal(now, 0.0);
+            self.advance(now);
+        }
+    }
+
+    /// Towards a pose to reach: the primary sub-movement, then, on what the display shows, on to
+    /// the next goal or a corrective sub-movement.
+    fn toward_reach(&mut self, now: f64, target: [f64; 3], accuracy: Accuracy) {
+        let tolerance = self.config.tolerance(accuracy);
+        let width = self.width(tolerance);
+        if self.attempts == 0 {
+            // The primary sub-movement needs no look: the operator knows where to go.
+            let to = self.hand_for(&target);
+            let kind = self.primary_kind();
+            self.start_move(now, to, kind, width);
+            return;
+        }
+        if !self.moves.is_empty() {
+            return;
+        }
+        let Some(shown) = self.shown else { return };
+        let since = self.waiting_since.unwrap_or(now);
+        let err: Vec<f64> = (0..3).map(|i| target[i] - shown.arm_q[i]).collect();
+        let worst = err.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+        // Seeing the arm arrive — on a frame shown after the hand stopped — is enough to
+        // go on: the operator does not wait for it to settle when it is where it should be.
+        if shown.t >= since && worst <= tolerance {
+            // Arriving on the first look goes on at once (people chain planned movements);
+            // an arrival waited for is a change on the display to react to.
+            let react = if self.waited {
+                self.config.reaction_s
+            } else {
+                0.0
+            };
+            self.next_goal(now, react);
+            return;
+        }
+        if shown.t >= since {
+            self.waited = true;
+        }
+        // Otherwise move and wait: act only once the display has shown the arm respond to
+        // the movement and come to rest (or, if the response never shows, after
+        // `give_up_s`), then correct.
+        let responded = self.expect.is_none() || now - since > self.config.give_up_s;
+        if shown.t < since || !responded || !self.arm_at_rest() {
+            return;
+        }
+        {
+            if self.attempts > self.config.max_corrections {
+                // Good enough: people accept a pose they cannot improve.
+                self.next_goal(now, self.config.reaction_s);
+                return;
+            }
+            let m = &self.mapping;
+            let aim = self.hand_for(&target);
+            let mut to = self.hand;
+            for i in 0..3 {
+                // Never wander more than `max_offset_rad` from where the target should be:
+                // an arm that does not follow (blocked, lagging) must not wind the hand up.
+                let off = self.config.max_offset_rad;
+                to[i] =
+                    (to[i] + err[i] / (m.sign[i] * m.scale[i])).clamp(aim[i] - off, aim[i] + off);
+            }
+            self.waiting_since = None;
+            self.start_move(now + self.config.reaction_s, to, Kind::Corrective, width);
+        }
+    }
+
+    /// Close or open the gripper and go on once its effect is felt or shown.
+    fn grip(&mut self, now: f64, close: bool) {
+        let want = if close { 1 } else { 0 };
+        if self.buttons != want {
+            self.buttons = want;
+            self.waiting_since = Some(now);
+            if close {
+                self.dwell_until = now + self.config.grasp_dwell_s;
+            }
+            return;
+        }
+        let since = self.waiting_since.unwrap_or(now);
+        // Closing on the object is felt before it is seen when the feedback runs faster
+        // than the video: a vibration that began after the press and still goes on.
+        if close && self.config.feels_vibration {
+            if let (Some(onset), Some(last)) = (self.felt_onset, self.last_felt) {
+                if onset >= since && now - last <= FEEL_GAP_S {
+                    self.next_goal(onset, self.config.tactile_reaction_s);
                     return;
                 }
-                let since = self.waiting_since.unwrap_or(now);
-                // Closing on the object is felt before it is seen when the feedback runs faster
-                // than the video: a vibration that began after the press and still goes on.
-                if close && self.config.feels_vibration {
-                    if let (Some(onset), Some(last)) = (self.felt_onset, self.last_felt) {
-                        if onset >= since && now - last <= FEEL_GAP_S {
-                            self.next_goal(onset, self.config.tactile_reaction_s);
-                            return;
-                        }
-                    }
-                }
-                let Some(shown) = self.shown else { return };
-                // Carry on once the display shows the gripper's effect, or, if it never does (the
-                // object was knocked away), after `give_up_s`: the trial then fails honestly
-                // instead of waiting for ever.
-                if (shown.t >= since && shown.grasped == close)
-                    || now - since > self.config.give_up_s
-                {
-                    // Seeing the gripper respond is a change to react to.
-                    self.next_goal(now, self.config.reaction_s);
-                }
             }
+        }
+        let Some(shown) = self.shown else { return };
+        // Carry on once the display shows the gripper's effect, or, if it never does (the
+        // object was knocked away), after `give_up_s`: the trial then fails honestly
+        // instead of waiting for ever.
+        if (shown.t >= since && shown.grasped == close) || now - since > self.config.give_up_s {
+            // Seeing the gripper respond is a change to react to.
+            self.next_goal(now, self.config.reaction_s);
         }
     }
 

@@ -350,185 +350,187 @@ fn to_f32_4x4(m: &Matrix4<f64>) -> [[f32; 4]; 4] {
     out
 }
 
-impl Renderer {
-    /// A renderer of `scene` (with its arm `model`) at `width` × `height`.
-    pub fn new(scene: &Scene, model: &Model, width: u32, height: u32) -> Result<Self, RenderError> {
-        if !(16..=8192).contains(&width) || !(16..=8192).contains(&height) {
-            return Err(RenderError::Size(width, height));
-        }
-        // WGPU_BACKEND chooses; otherwise Vulkan (or Metal), and GL only if neither has an
-        // adapter (probing GL first would print EGL's complaints on a headless machine).
-        let tries = match wgpu::Backends::from_env() {
-            Some(b) => vec![b],
-            None => vec![
-                wgpu::Backends::VULKAN | wgpu::Backends::METAL,
-                wgpu::Backends::GL,
-            ],
-        };
-        let mut found = None;
-        let mut why = String::new();
-        for backends in tries {
-            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-            desc.backends = backends;
-            let instance = wgpu::Instance::new(desc);
-            match pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-                power_preference: wgpu::PowerPreference::HighPerformance,
-                ..Default::default()
-            })) {
-                Ok(a) => {
-                    found = Some(a);
-                    break;
-                }
-                Err(e) => why = e.to_string(),
-            }
-        }
-        let adapter = found.ok_or(RenderError::NoAdapter(why))?;
-        let info = adapter.get_info();
-        let adapter_info = format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type);
-        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("teletwin renderer"),
-            required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
+/// The GPU: `WGPU_BACKEND`'s adapter, or Vulkan (or Metal), or GL; its device and queue, and
+/// the adapter's description.
+fn gpu() -> Result<(wgpu::Device, wgpu::Queue, String), RenderError> {
+    // WGPU_BACKEND chooses; otherwise Vulkan (or Metal), and GL only if neither has an
+    // adapter (probing GL first would print EGL's complaints on a headless machine).
+    let tries = match wgpu::Backends::from_env() {
+        Some(b) => vec![b],
+        None => vec![
+            wgpu::Backends::VULKAN | wgpu::Backends::METAL,
+            wgpu::Backends::GL,
+        ],
+    };
+    let mut found = None;
+    let mut why = String::new();
+    for backends in tries {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = backends;
+        let instance = wgpu::Instance::new(desc);
+        match pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
             ..Default::default()
-        }))
-        .map_err(|e| RenderError::Device(e.to_string()))?;
+        })) {
+            Ok(a) => {
+                found = Some(a);
+                break;
+            }
+            Err(e) => why = e.to_string(),
+        }
+    }
+    let adapter = found.ok_or(RenderError::NoAdapter(why))?;
+    let info = adapter.get_info();
+    let adapter_info = format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type);
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        label: Some("teletwin renderer"),
+        required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
+        ..Default::default()
+    }))
+    .map_err(|e| RenderError::Device(e.to_string()))?;
 
-        // Geometry: the unit shapes, then each mesh's hull.
-        let (mut verts, mut idx) = (Vec::new(), Vec::new());
-        let range = |(first, count): (u32, u32)| MeshRange {
-            first,
-            count,
-            base: 0,
-        };
-        let cube = range(unit_box(&mut verts, &mut idx));
-        let cylinder = range(unit_cylinder(&mut verts, &mut idx, 32));
-        let sphere = range(unit_sphere(&mut verts, &mut idx, 24));
-        let mut items = Vec::new();
-        let rgba = |c: [f64; 4]| [c[0] as f32, c[1] as f32, c[2] as f32, c[3] as f32];
-        for (li, link) in model.links.iter().enumerate() {
-            for vis in &link.visuals {
-                let color = rgba(vis.rgba.unwrap_or([0.6, 0.6, 0.6, 1.0]));
-                let mut add = |mesh, local: Isometry3<f64>, scale| {
-                    items.push(Item {
-                        carrier: Carrier::Link(li),
-                        local,
-                        scale,
-                        mesh,
-                        color,
-                    })
-                };
-                match &vis.shape {
-                    Shape::Box(s) => add(cube, vis.pose, *s),
-                    Shape::Cylinder { radius, length } => {
-                        add(cylinder, vis.pose, [*radius, *radius, *length])
+    Ok((device, queue, adapter_info))
+}
+
+/// The vertices and indices of the unit shapes and each mesh's hull, and what is drawn: every
+/// link's visuals, the table, the target and the object.
+fn scene_geometry(
+    scene: &Scene,
+    model: &Model,
+) -> Result<Geometry, RenderError> {
+    // Geometry: the unit shapes, then each mesh's hull.
+    let (mut verts, mut idx) = (Vec::new(), Vec::new());
+    let range = |(first, count): (u32, u32)| MeshRange {
+        first,
+        count,
+        base: 0,
+    };
+    let cube = range(unit_box(&mut verts, &mut idx));
+    let cylinder = range(unit_cylinder(&mut verts, &mut idx, 32));
+    let sphere = range(unit_sphere(&mut verts, &mut idx, 24));
+    let mut items = Vec::new();
+    let rgba = |c: [f64; 4]| [c[0] as f32, c[1] as f32, c[2] as f32, c[3] as f32];
+    for (li, link) in model.links.iter().enumerate() {
+        for vis in &link.visuals {
+            let color = rgba(vis.rgba.unwrap_or([0.6, 0.6, 0.6, 1.0]));
+            let mut add = |mesh, local: Isometry3<f64>, scale| {
+                items.push(Item {
+                    carrier: Carrier::Link(li),
+                    local,
+                    scale,
+                    mesh,
+                    color,
+                })
+            };
+            match &vis.shape {
+                Shape::Box(s) => add(cube, vis.pose, *s),
+                Shape::Cylinder { radius, length } => {
+                    add(cylinder, vis.pose, [*radius, *radius, *length])
+                }
+                Shape::Sphere(r) => add(sphere, vis.pose, [*r; 3]),
+                Shape::Capsule { radius, length } => {
+                    add(cylinder, vis.pose, [*radius, *radius, *length]);
+                    for z in [-0.5 * length, 0.5 * length] {
+                        let cap = vis.pose * Isometry3::translation(0.0, 0.0, z);
+                        add(sphere, cap, [*radius; 3]);
                     }
-                    Shape::Sphere(r) => add(sphere, vis.pose, [*r; 3]),
-                    Shape::Capsule { radius, length } => {
-                        add(cylinder, vis.pose, [*radius, *radius, *length]);
-                        for z in [-0.5 * length, 0.5 * length] {
-                            let cap = vis.pose * Isometry3::translation(0.0, 0.0, z);
-                            add(sphere, cap, [*radius; 3]);
-                        }
-                    }
-                    Shape::Mesh { path, scale } => {
-                        let err = |message: String| RenderError::Mesh {
-                            link: link.name.clone(),
-                            message,
-                        };
-                        let pts = crate::sim::mesh::vertices(path, *scale)
-                            .map_err(|e| err(e.to_string()))?;
-                        let r = hull(&mut verts, &mut idx, &pts)
-                            .map_err(|m| err(format!("{}: {m}", path.display())))?;
-                        add(range(r), vis.pose, [1.0; 3]);
-                    }
+                }
+                Shape::Mesh { path, scale } => {
+                    let err = |message: String| RenderError::Mesh {
+                        link: link.name.clone(),
+                        message,
+                    };
+                    let pts =
+                        crate::sim::mesh::vertices(path, *scale).map_err(|e| err(e.to_string()))?;
+                    let r = hull(&mut verts, &mut idx, &pts)
+                        .map_err(|m| err(format!("{}: {m}", path.display())))?;
+                    add(range(r), vis.pose, [1.0; 3]);
                 }
             }
         }
-        let t = &scene.table;
-        items.push(Item {
-            carrier: Carrier::World,
-            local: Isometry3::translation(
-                t.centre_xy_m[0],
-                t.centre_xy_m[1],
-                t.top_z_m - 0.5 * t.size_m[2],
-            ),
-            scale: t.size_m,
-            mesh: cube,
-            color: [0.55, 0.42, 0.3, 1.0],
-        });
-        let g = &scene.target;
-        items.push(Item {
-            carrier: Carrier::World,
-            local: Isometry3::translation(g.centre_xy_m[0], g.centre_xy_m[1], t.top_z_m + 0.0005),
-            scale: [g.size_xy_m[0], g.size_xy_m[1], 0.001],
-            mesh: cube,
-            color: [0.15, 0.7, 0.25, 1.0],
-        });
-        items.push(Item {
-            carrier: Carrier::Object,
-            local: Isometry3::identity(),
-            scale: scene.object.size_m,
-            mesh: cube,
-            color: [0.2, 0.35, 0.85, 1.0],
-        });
+    }
+    let t = &scene.table;
+    items.push(Item {
+        carrier: Carrier::World,
+        local: Isometry3::translation(
+            t.centre_xy_m[0],
+            t.centre_xy_m[1],
+            t.top_z_m - 0.5 * t.size_m[2],
+        ),
+        scale: t.size_m,
+        mesh: cube,
+        color: [0.55, 0.42, 0.3, 1.0],
+    });
+    let g = &scene.target;
+    items.push(Item {
+        carrier: Carrier::World,
+        local: Isometry3::translation(g.centre_xy_m[0], g.centre_xy_m[1], t.top_z_m + 0.0005),
+        scale: [g.size_xy_m[0], g.size_xy_m[1], 0.001],
+        mesh: cube,
+        color: [0.15, 0.7, 0.25, 1.0],
+    });
+    items.push(Item {
+        carrier: Carrier::Object,
+        local: Isometry3::identity(),
+        scale: scene.object.size_m,
+        mesh: cube,
+        color: [0.2, 0.35, 0.85, 1.0],
+    });
 
-        use wgpu::util::DeviceExt;
-        let vertices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("vertices"),
-            contents: bytemuck::cast_slice(&verts),
-            usage: wgpu::BufferUsages::VERTEX,
-        });
-        let indices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("indices"),
-            contents: bytemuck::cast_slice(&idx),
-            usage: wgpu::BufferUsages::INDEX,
-        });
-        let instances = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("instances"),
-            size: (items.len().max(1) * std::mem::size_of::<Instance>()) as u64,
-            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+    Ok(Geometry { verts, idx, items })
+}
 
-        // Camera and lights.
-        let cam = &scene.camera;
-        let eye = Point3::from(cam.eye_m);
-        let at = Point3::from(cam.look_at_m);
-        let view = Isometry3::look_at_rh(&eye, &at, &Vector3::z());
-        let proj = Perspective3::new(
-            width as f64 / height as f64,
-            cam.fov_y_deg.to_radians(),
-            0.01,
-            20.0,
-        );
-        // OpenGL's clip z in [-1, 1] to wgpu's [0, 1].
-        let mut gl_to_wgpu = Matrix4::identity();
-        gl_to_wgpu[(2, 2)] = 0.5;
-        gl_to_wgpu[(2, 3)] = 0.5;
-        let view_proj = gl_to_wgpu * proj.to_homogeneous() * view.to_homogeneous();
-        let mut lights = [[0.0f32; 4]; 4];
-        for (k, l) in scene.lights.iter().take(4).enumerate() {
-            lights[k] = [
-                l.direction[0] as f32,
-                l.direction[1] as f32,
-                l.direction[2] as f32,
-                l.intensity as f32,
-            ];
-        }
-        let globals_data = Globals {
-            view_proj: to_f32_4x4(&view_proj),
-            lights,
-            params: [scene.lights.len().min(4) as f32, 0.3, 0.0, 0.0],
-        };
-        let globals = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("globals"),
-            contents: bytemuck::bytes_of(&globals_data),
-            usage: wgpu::BufferUsages::UNIFORM,
-        });
+/// What [`scene_geometry`] makes.
+struct Geometry {
+    verts: Vec<Vertex>,
+    idx: Vec<u32>,
+    items: Vec<Item>,
+}
 
-        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("teletwin shaders"),
-            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
-        });
+/// The camera's view-projection (wgpu's clip space) and the shaders' globals with the lights.
+fn camera(scene: &Scene, width: u32, height: u32) -> (Matrix4<f64>, Globals) {
+    // Camera and lights.
+    let cam = &scene.camera;
+    let eye = Point3::from(cam.eye_m);
+    let at = Point3::from(cam.look_at_m);
+    let view = Isometry3::look_at_rh(&eye, &at, &Vector3::z());
+    let proj = Perspective3::new(
+        width as f64 / height as f64,
+        cam.fov_y_deg.to_radians(),
+        0.01,
+        20.0,
+    );
+    // OpenGL's clip z in [-1, 1] to wgpu's [0, 1].
+    let mut gl_to_wgpu = Matrix4::identity();
+    gl_to_wgpu[(2, 2)] = 0.5;
+    gl_to_wgpu[(2, 3)] = 0.5;
+    let view_proj = gl_to_wgpu * proj.to_homogeneous() * view.to_homogeneous();
+    let mut lights = [[0.0f32; 4]; 4];
+    for (k, l) in scene.lights.iter().take(4).enumerate() {
+        lights[k] = [
+            l.direction[0] as f32,
+            l.direction[1] as f32,
+            l.direction[2] as f32,
+            l.intensity as f32,
+        ];
+    }
+    let globals_data = Globals {
+        view_proj: to_f32_4x4(&view_proj),
+        lights,
+        params: [scene.lights.len().min(4) as f32, 0.3, 0.0, 0.0],
+    };
+    (view_proj, globals_data)
+}
+
+/// The bind group layouts: the globals (view-projection, lights) and the background (texture,
+/// sampler).
+struct Layouts {
+    globals: wgpu::BindGroupLayout,
+    background: wgpu::BindGroupLayout,
+}
+
+impl Layouts {
+    fn new(device: &wgpu::Device) -> Self {
         let globals_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("globals"),
             entries: &[wgpu::BindGroupLayoutEntry {
@@ -540,14 +542,6 @@ impl Renderer {
                     min_binding_size: None,
                 },
                 count: None,
-            }],
-        });
-        let globals_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("globals"),
-            layout: &globals_layout,
-            entries: &[wgpu::BindGroupEntry {
-                binding: 0,
-                resource: globals.as_entire_binding(),
             }],
         });
         let bg_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -571,100 +565,125 @@ impl Renderer {
                 },
             ],
         });
-        let bg_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
-            mag_filter: wgpu::FilterMode::Linear,
-            min_filter: wgpu::FilterMode::Linear,
-            ..Default::default()
-        });
-        let depth_state = |write: bool| wgpu::DepthStencilState {
-            format: wgpu::TextureFormat::Depth32Float,
-            depth_write_enabled: Some(write),
-            depth_compare: Some(if write {
-                wgpu::CompareFunction::Less
-            } else {
-                wgpu::CompareFunction::Always
-            }),
-            stencil: Default::default(),
-            bias: Default::default(),
-        };
-        let target = [Some(wgpu::ColorTargetState {
-            format: wgpu::TextureFormat::Rgba8Unorm,
-            blend: None,
-            write_mask: wgpu::ColorWrites::ALL,
-        })];
-        let scene_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("scene"),
-            bind_group_layouts: &[Some(&globals_layout)],
-            immediate_size: 0,
-        });
-        let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
-        let instance_attrs = wgpu::vertex_attr_array![
-            2 => Float32x4, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
-            6 => Float32x4, 7 => Float32x4, 8 => Float32x4, 9 => Float32x4
-        ];
-        let scene_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("scene"),
-            layout: Some(&scene_layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_scene"),
-                compilation_options: Default::default(),
-                buffers: &[
-                    Some(wgpu::VertexBufferLayout {
-                        array_stride: std::mem::size_of::<Vertex>() as u64,
-                        step_mode: wgpu::VertexStepMode::Vertex,
-                        attributes: &vertex_attrs,
-                    }),
-                    Some(wgpu::VertexBufferLayout {
-                        array_stride: std::mem::size_of::<Instance>() as u64,
-                        step_mode: wgpu::VertexStepMode::Instance,
-                        attributes: &instance_attrs,
-                    }),
-                ],
-            },
-            primitive: wgpu::PrimitiveState {
-                // Unit shapes are wound outwards; negative scales are not used.
-                cull_mode: None,
-                ..Default::default()
-            },
-            depth_stencil: Some(depth_state(true)),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_scene"),
-                compilation_options: Default::default(),
-                targets: &target,
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
-        let bg_pl_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("background"),
-            bind_group_layouts: &[Some(&bg_layout)],
-            immediate_size: 0,
-        });
-        let bg_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("background"),
-            layout: Some(&bg_pl_layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_bg"),
-                compilation_options: Default::default(),
-                buffers: &[],
-            },
-            primitive: Default::default(),
-            depth_stencil: Some(depth_state(false)),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_bg"),
-                compilation_options: Default::default(),
-                targets: &target,
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        Layouts {
+            globals: globals_layout,
+            background: bg_layout,
+        }
+    }
+}
 
+/// The two render pipelines: the scene (instanced shapes, depth-tested) and the background
+/// (a full-screen triangle behind everything).
+fn pipelines(
+    device: &wgpu::Device,
+    shader: &wgpu::ShaderModule,
+    layouts: &Layouts,
+) -> (wgpu::RenderPipeline, wgpu::RenderPipeline) {
+    let (globals_layout, bg_layout) = (&layouts.globals, &layouts.background);
+    let depth_state = |write: bool| wgpu::DepthStencilState {
+        format: wgpu::TextureFormat::Depth32Float,
+        depth_write_enabled: Some(write),
+        depth_compare: Some(if write {
+            wgpu::CompareFunction::Less
+        } else {
+            wgpu::CompareFunction::Always
+        }),
+        stencil: Default::default(),
+        bias: Default::default(),
+    };
+    let target = [Some(wgpu::ColorTargetState {
+        format: wgpu::TextureFormat::Rgba8Unorm,
+        blend: None,
+        write_mask: wgpu::ColorWrites::ALL,
+    })];
+    let scene_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("scene"),
+        bind_group_layouts: &[Some(globals_layout)],
+        immediate_size: 0,
+    });
+    let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
+    let instance_attrs = wgpu::vertex_attr_array![
+        2 => Float32x4, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
+        6 => Float32x4, 7 => Float32x4, 8 => Float32x4, 9 => Float32x4
+    ];
+    let scene_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some("scene"),
+        layout: Some(&scene_layout),
+        vertex: wgpu::VertexState {
+            module: shader,
+            entry_point: Some("vs_scene"),
+            compilation_options: Default::default(),
+            buffers: &[
+                Some(wgpu::VertexBufferLayout {
+                    array_stride: std::mem::size_of::<Vertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &vertex_attrs,
+                }),
+                Some(wgpu::VertexBufferLayout {
+                    array_stride: std::mem::size_of::<Instance>() as u64,
+                    step_mode: wgpu::VertexStepMode::Instance,
+                    attributes: &instance_attrs,
+                }),
+            ],
+        },
+        primitive: wgpu::PrimitiveState {
+            // Unit shapes are wound outwards; negative scales are not used.
+            cull_mode: None,
+            ..Default::default()
+        },
+        depth_stencil: Some(depth_state(true)),
+        multisample: Default::default(),
+        fragment: Some(wgpu::FragmentState {
+            module: shader,
+            entry_point: Some("fs_scene"),
+            compilation_options: Default::default(),
+            targets: &target,
+        }),
+        multiview_mask: None,
+        cache: None,
+    });
+    let bg_pl_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("background"),
+        bind_group_layouts: &[Some(bg_layout)],
+        immediate_size: 0,
+    });
+    let bg_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some("background"),
+        layout: Some(&bg_pl_layout),
+        vertex: wgpu::VertexState {
+            module: shader,
+            entry_point: Some("vs_bg"),
+            compilation_options: Default::default(),
+            buffers: &[],
+        },
+        primitive: Default::default(),
+        depth_stencil: Some(depth_state(false)),
+        multisample: Default::default(),
+        fragment: Some(wgpu::FragmentState {
+            module: shader,
+            entry_point: Some("fs_bg"),
+            compilation_options: Default::default(),
+            targets: &target,
+        }),
+        multiview_mask: None,
+        cache: None,
+    });
+
+    (scene_pipeline, bg_pipeline)
+}
+
+/// The frame's colour and depth targets and the buffer it is read back through (rows padded to
+/// wgpu's copy alignment).
+struct Targets {
+    color: wgpu::Texture,
+    color_view: wgpu::TextureView,
+    depth_view: wgpu::TextureView,
+    readback: wgpu::Buffer,
+    padded_row: u32,
+}
+
+impl Targets {
+    fn new(device: &wgpu::Device, width: u32, height: u32) -> Self {
         let size = wgpu::Extent3d {
             width,
             height,
@@ -700,10 +719,80 @@ impl Renderer {
         });
         let color_view = color.create_view(&Default::default());
         let depth_view = depth.create_view(&Default::default());
+        Targets {
+            color,
+            color_view,
+            depth_view,
+            readback,
+            padded_row,
+        }
+    }
+}
+
+impl Renderer {
+    /// A renderer of `scene` (with its arm `model`) at `width` × `height`.
+    pub fn new(scene: &Scene, model: &Model, width: u32, height: u32) -> Result<Self, RenderError> {
+        if !(16..=8192).contains(&width) || !(16..=8192).contains(&height) {
+            return Err(RenderError::Size(width, height));
+        }
+        let (device, queue, adapter_info) = gpu()?;
+        let Geometry { verts, idx, items } = scene_geometry(scene, model)?;
+        use wgpu::util::DeviceExt;
+        let vertices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("vertices"),
+            contents: bytemuck::cast_slice(&verts),
+            usage: wgpu::BufferUsages::VERTEX,
+        });
+        let indices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("indices"),
+            contents: bytemuck::cast_slice(&idx),
+            usage: wgpu::BufferUsages::INDEX,
+        });
+        let instances = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("instances"),
+            size: (items.len().max(1) * std::mem::size_of::<Instance>()) as u64,
+            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+
+        let (view_proj, globals_data) = camera(scene, width, height);
+        let globals = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("globals"),
+            contents: bytemuck::bytes_of(&globals_data),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("teletwin shaders"),
+            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+        });
+        let layouts = Layouts::new(&device);
+        let (globals_layout, bg_layout) = (&layouts.globals, &layouts.background);
+        let globals_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("globals"),
+            layout: globals_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: globals.as_entire_binding(),
+            }],
+        });
+        let bg_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            ..Default::default()
+        });
+        let (scene_pipeline, bg_pipeline) = pipelines(&device, &shader, &layouts);
+        let Targets {
+            color,
+            color_view,
+            depth_view,
+            readback,
+            padded_row,
+        } = Targets::new(&device, width, height);
         let (bg_group, bg_texture) = Self::background_group(
             &device,
             &queue,
-            &bg_layout,
+            bg_layout,
             &bg_sampler,
             &Image::filled(2, 2, [90, 96, 104, 255]),
         );
@@ -718,7 +807,7 @@ impl Renderer {
             scene_pipeline,
             bg_pipeline,
             globals_group,
-            bg_layout,
+            bg_layout: layouts.background,
             bg_sampler,
             bg_size: (2, 2),
             vertices,

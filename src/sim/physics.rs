@@ -193,351 +193,36 @@ pub struct Twin {
 impl Twin {
     /// Build the twin of a scene with its arm model.
     pub fn new(scene: &Scene, model: &Model) -> Result<Self, PhysicsError> {
-        let mut world = PhysicsWorld::new();
-        world.gravity = Vec3::new(0.0, 0.0, -9.81);
-        world.integration_parameters.dt = DT as f32;
-        // rapier's tolerances scale with a typical object size, 1 m by default; ours are
-        // centimetres (a 4 cm cube, 1 cm fingers): without this, 2 cm speculative contacts and
-        // 5 mm allowed penetration make fingers push an object they do not touch.
-        world.integration_parameters.length_unit = LENGTH_UNIT as f32;
-        // Substeps per 1 ms step (rapier's "solver iterations") and velocity iterations per
-        // substep. Measured (`teletwin bench physics`): the multibody's mass matrix and
-        // constraint Jacobians are rebuilt every substep and cost most of a step, while each
-        // velocity iteration costs little; one substep of 6 iterations holds a carried cube
-        // better (creep 0.16 mm/s) than rapier's default 4 × 1 or the former 2 × 2, in less time.
-        world.integration_parameters.num_solver_iterations = scene.physics.substeps;
-        world.integration_parameters.num_internal_pgs_iterations = scene.physics.pgs_iterations;
-        // Contact recycling keeps a pair's contact points while the two shapes moved less than
-        // a recycle distance relative to each other: for a held cube that is always, and the
-        // stale points let it creep (1.7 mm/s in the swing test, 0.47 mm/s without recycling,
-        // other settings equal).
-        world.integration_parameters.contact_recycling = scene.physics.contact_recycling;
-
-        // Table: a fixed box whose top face is at top_z.
-        let t = &scene.table;
-        world.insert_collider(
-            ColliderBuilder::cuboid(
-                t.size_m[0] as f32 / 2.0,
-                t.size_m[1] as f32 / 2.0,
-                t.size_m[2] as f32 / 2.0,
-            )
-            .translation(Vec3::new(
-                t.centre_xy_m[0] as f32,
-                t.centre_xy_m[1] as f32,
-                (t.top_z_m - t.size_m[2] / 2.0) as f32,
-            ))
-            .friction(t.friction as f32),
-            None,
-        );
-
+        let mut world = new_world(scene);
+        insert_table(&mut world, scene);
         // Arm links at the home pose.
         let arm = &scene.arm;
         let base = super::scene::base_pose(scene);
-        let find = |name: &str| {
-            model
-                .joint(name)
-                .filter(|&j| {
-                    matches!(
-                        model.joints[j].kind,
-                        JointKind::Revolute | JointKind::Prismatic | JointKind::Continuous
-                    )
-                })
-                .ok_or_else(|| PhysicsError::NoSuchJoint(name.to_string()))
-        };
-        let arm_joints = arm
-            .joints
-            .iter()
-            .map(|name| find(name))
-            .collect::<Result<Vec<_>, _>>()?;
-        let gripper = find(&arm.gripper_joint)?;
-        let mut home = vec![0.0; model.joints.len()];
-        for (k, &j) in arm_joints.iter().enumerate() {
-            home[j] = arm.home_rad[k];
-        }
-        home[gripper] = arm.gripper_open_m;
-        let home = model.resolve_mimics(&home);
-        let poses = model.link_poses(&home);
-        let mimicking: Vec<usize> = model
-            .joints
-            .iter()
-            .enumerate()
-            .filter(|(_, j)| j.mimic.map(|m| m.0) == Some(gripper))
-            .map(|(i, _)| i)
-            .collect();
-        let finger_links = [
-            model.joints[gripper].child,
-            mimicking
-                .first()
-                .map(|&j| model.joints[j].child)
-                .unwrap_or(model.joints[gripper].child),
-        ];
-
-        // Links joined by fixed joints ride on one body (their carrier): fewer multibody links,
-        // the same physics. `carrier[l]` is the link whose body carries link l, `offset[l]` the
-        // pose of l in the carrier's frame.
-        let mut carrier: Vec<usize> = (0..model.links.len()).collect();
-        let mut offset = vec![Isometry3::identity(); model.links.len()];
-        for &ji in &model.order {
-            let j = &model.joints[ji];
-            if j.kind == JointKind::Fixed {
-                carrier[j.child] = carrier[j.parent];
-                offset[j.child] = offset[j.parent] * j.origin;
-            }
-        }
-        // Mass properties of each carrier: the sum of its links', in its frame.
-        let mut mass_of: Vec<Option<MassProperties>> = vec![None; model.links.len()];
-        for (li, link) in model.links.iter().enumerate() {
-            let (mass, inertia) = if link.mass > 0.0 {
-                (link.mass, link.inertia)
-            } else {
-                // A massless frame link still needs a little mass to be simulated.
-                (1e-3, nalgebra::Matrix3::identity() * 1e-7)
-            };
-            let r = link.inertial_pose.rotation.to_rotation_matrix();
-            let i_link = r.matrix() * inertia * r.matrix().transpose();
-            let mut cols = [Vec3::ZERO; 3];
-            for (c, col) in cols.iter_mut().enumerate() {
-                *col = Vec3::new(
-                    i_link[(0, c)] as f32,
-                    i_link[(1, c)] as f32,
-                    i_link[(2, c)] as f32,
-                );
-            }
-            let mprops = MassProperties::with_inertia_matrix(
-                v3(link.inertial_pose.translation.vector),
-                mass as f32,
-                Mat3::from_cols(cols[0], cols[1], cols[2]),
-            )
-            .transform_by(&to_pose(&offset[li]));
-            let c = carrier[li];
-            mass_of[c] = Some(match mass_of[c] {
-                Some(m) => m + mprops,
-                None => mprops,
-            });
-        }
-        let mut bodies = vec![RigidBodyHandle::invalid(); model.links.len()];
-        for li in 0..model.links.len() {
-            if carrier[li] != li {
-                continue;
-            }
-            let builder = if li == model.root {
-                RigidBodyBuilder::fixed()
-            } else {
-                RigidBodyBuilder::dynamic()
-            };
-            let mut b = builder.pose(to_pose(&(base * poses[li]))).can_sleep(false);
-            if let Some(m) = mass_of[li] {
-                b = b.additional_mass_properties(m);
-            }
-            bodies[li] = world.insert_body(b.build());
-        }
-        let mut fingers = [ColliderHandle::invalid(); 2];
-        for (li, link) in model.links.iter().enumerate() {
-            let body = bodies[carrier[li]];
-            for c in &link.collisions {
-                let (shape, local) =
-                    rapier_shape(c).map_err(|message| PhysicsError::MeshCollision {
-                        link: link.name.clone(),
-                        message,
-                    })?;
-                let builder = ColliderBuilder::new(shape);
-                let is_finger = finger_links.contains(&li);
-                let friction = if is_finger { arm.finger_friction } else { 0.5 };
-                let h = world.insert_collider(
-                    builder
-                        .position(to_pose(&(offset[li] * local)))
-                        .density(0.0)
-                        .friction(friction as f32),
-                    Some(body),
-                );
-                if is_finger {
-                    let k = if li == finger_links[0] { 0 } else { 1 };
-                    fingers[k] = h;
-                }
-            }
-        }
-
-        // Joints, root outwards (fixed joints are carried, not jointed).
-        let mut handles = vec![None; model.joints.len()];
-        for &ji in &model.order {
-            let j = &model.joints[ji];
-            let (mask, axis) = match j.kind {
-                JointKind::Revolute | JointKind::Continuous => {
-                    (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX)
-                }
-                JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
-                JointKind::Fixed => continue,
-            };
-            let axis_frame = Isometry3::from_parts(
-                Translation3::identity(),
-                UnitQuaternion::rotation_between(&nalgebra::Vector3::x(), &j.axis).unwrap_or_else(
-                    || {
-                        // The axis is −x: a half turn about z.
-                        UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::PI)
-                    },
-                ),
-            );
-            let mut b = GenericJointBuilder::new(mask)
-                .local_frame1(to_pose(&(offset[j.parent] * j.origin * axis_frame)))
-                .local_frame2(to_pose(&axis_frame))
-                .contacts_enabled(false);
-            if matches!(j.kind, JointKind::Revolute | JointKind::Prismatic)
-                && j.limits.0.is_finite()
-                && j.limits.1.is_finite()
-            {
-                b = b.limits(axis, [j.limits.0 as f32, j.limits.1 as f32]);
-            }
-            let h = world
-                .insert_multibody_joint(bodies[carrier[j.parent]], bodies[j.child], b.build())
-                .ok_or_else(|| PhysicsError::Insert(j.name.clone()))?;
-            handles[ji] = Some(h);
-        }
-
-        // Start at the home pose: set the joint coordinates, then place the bodies.
-        for &ji in &model.order {
-            let Some(h) = handles[ji] else { continue };
-            let j = &model.joints[ji];
-            if j.kind == JointKind::Fixed || home[ji] == 0.0 {
-                continue;
-            }
-            if let Some((mb, link)) = world.multibody_joints.get_mut(h) {
-                if let Some(l) = mb.link_mut(link) {
-                    l.joint.apply_displacement(&[home[ji] as f32]);
-                }
-            }
-        }
-        if let Some(h) = handles.iter().flatten().next() {
-            if let Some((mb, _)) = world.multibody_joints.get_mut(*h) {
-                mb.set_self_contacts_enabled(false);
-                mb.forward_kinematics(&world.bodies, true);
-                mb.update_rigid_bodies(&mut world.bodies, true);
-            }
-        }
-
-        // Mimic joints: couple their coordinate to the driver's.
-        for (ji, j) in model.joints.iter().enumerate() {
-            let Some((driver, mult, offset)) = j.mimic else {
-                continue;
-            };
-            let (Some(h1), Some(h2)) = (handles[driver], handles[ji]) else {
-                continue;
-            };
-            let axis_of = |k: JointKind| if k == JointKind::Prismatic { 0 } else { 3 };
-            let (l1, l2) = match (
-                world.multibody_joints.get(h1),
-                world.multibody_joints.get(h2),
-            ) {
-                (Some((_, a)), Some((_, b))) => (a, b),
-                _ => continue,
-            };
-            if let Some((mb, _)) = world.multibody_joints.get_mut(h2) {
-                mb.add_dof_coupling(MultibodyDofCoupling {
-                    link1: l1,
-                    dof1: 0,
-                    axis1: axis_of(model.joints[driver].kind),
-                    link2: l2,
-                    dof2: 0,
-                    axis2: axis_of(j.kind),
-                    coeff: mult as f32,
-                    offset: offset as f32,
-                });
-            }
-        }
-
-        // Servos.
-        let mut servos = Vec::new();
-        for (k, &ji) in arm_joints.iter().enumerate() {
-            servos.push((
-                ji,
-                arm.servo_stiffness[k],
-                arm.servo_damping[k],
-                arm.home_rad[k],
-            ));
-        }
-        servos.push((
+        let ArmJoints {
+            arm_joints,
             gripper,
-            arm.gripper_stiffness,
-            arm.gripper_damping,
-            arm.gripper_open_m,
-        ));
-        let servos: Vec<Servo> = servos
-            .into_iter()
-            .map(|(ji, k, d, target)| {
-                let j = &model.joints[ji];
-                Ok(Servo {
-                    joint: ji,
-                    handle: handles[ji].ok_or_else(|| PhysicsError::Insert(j.name.clone()))?,
-                    axis: if j.kind == JointKind::Prismatic {
-                        JointAxis::LinX
-                    } else {
-                        JointAxis::AngX
-                    },
-                    stiffness: k,
-                    damping: d,
-                    max_effort: if j.effort > 0.0 {
-                        j.effort
-                    } else {
-                        f64::INFINITY
-                    },
-                    target,
-                    feed_forward: 0.0,
-                })
-            })
-            .collect::<Result<_, PhysicsError>>()?;
-        let gravity_compensation = arm.gravity_compensation.then(|| {
-            let mut links: Vec<(usize, f64, nalgebra::Vector3<f64>)> = Vec::new();
-            let servos = arm_joints
-                .iter()
-                .map(|&ji| {
-                    let child = model.joints[ji].child;
-                    let mut carried = Vec::new();
-                    let mut stack = vec![child];
-                    while let Some(l) = stack.pop() {
-                        let at = links.iter().position(|c| c.0 == l).unwrap_or_else(|| {
-                            let link = &model.links[l];
-                            let mass = if link.mass > 0.0 { link.mass } else { 1e-3 };
-                            links.push((l, mass, link.inertial_pose.translation.vector));
-                            links.len() - 1
-                        });
-                        carried.push(at);
-                        stack.extend(
-                            model
-                                .joints
-                                .iter()
-                                .filter(|j| j.parent == l)
-                                .map(|j| j.child),
-                        );
-                    }
-                    (child, carried)
-                })
-                .collect();
-            GravityCompensation {
-                centres: vec![nalgebra::Vector3::zeros(); links.len()],
-                links,
-                servos,
-            }
-        });
-
-        // The pick object.
-        let o = &scene.object;
-        let half = [o.size_m[0] / 2.0, o.size_m[1] / 2.0, o.size_m[2] / 2.0];
-        let object = world.insert_body(
-            RigidBodyBuilder::dynamic()
-                .pose(to_pose(&Isometry3::from_parts(
-                    Translation3::new(o.start_m[0], o.start_m[1], o.start_m[2] + half[2]),
-                    UnitQuaternion::from_euler_angles(0.0, 0.0, o.start_yaw_rad),
-                )))
-                .can_sleep(false)
-                .build(),
-        );
-        let volume = o.size_m[0] * o.size_m[1] * o.size_m[2];
-        let object_collider = world.insert_collider(
-            ColliderBuilder::cuboid(half[0] as f32, half[1] as f32, half[2] as f32)
-                .density((o.mass_kg / volume) as f32)
-                .friction(o.friction as f32),
-            Some(object),
-        );
-
+            home,
+            finger_links,
+        } = arm_joints(scene, model)?;
+        let poses = model.link_poses(&home);
+        let (carrier, offset) = carriers(model);
+        let mass_of = carrier_masses(model, &carrier, &offset);
+        let bodies = insert_bodies(&mut world, model, &base, &poses, &carrier, &mass_of);
+        let fingers = insert_link_colliders(
+            &mut world,
+            model,
+            arm.finger_friction,
+            (&bodies, &carrier, &offset),
+            finger_links,
+        )?;
+        let handles = insert_joints(&mut world, model, &bodies, &carrier, &offset)?;
+        place_at_home(&mut world, model, &handles, &home);
+        couple_mimics(&mut world, model, &handles);
+        let servos = servos(model, arm, &arm_joints, gripper, &handles)?;
+        let gravity_compensation = arm
+            .gravity_compensation
+            .then(|| gravity_compensation(model, &arm_joints));
+        let (object, object_collider) = insert_object(&mut world, scene);
         let twin = Twin {
             world,
             model: model.clone(),
@@ -893,4 +578,444 @@ impl Twin {
             );
         }
     }
+}
+
+/// The world with the scene's solver settings.
+fn new_world(scene: &Scene) -> PhysicsWorld {
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vec3::new(0.0, 0.0, -9.81);
+    world.integration_parameters.dt = DT as f32;
+    // rapier's tolerances scale with a typical object size, 1 m by default; ours are
+    // centimetres (a 4 cm cube, 1 cm fingers): without this, 2 cm speculative contacts and
+    // 5 mm allowed penetration make fingers push an object they do not touch.
+    world.integration_parameters.length_unit = LENGTH_UNIT as f32;
+    // Substeps per 1 ms step (rapier's "solver iterations") and velocity iterations per
+    // substep. Measured (`teletwin bench physics`): the multibody's mass matrix and
+    // constraint Jacobians are rebuilt every substep and cost most of a step, while each
+    // velocity iteration costs little; one substep of 6 iterations holds a carried cube
+    // better (creep 0.16 mm/s) than rapier's default 4 × 1 or the former 2 × 2, in less time.
+    world.integration_parameters.num_solver_iterations = scene.physics.substeps;
+    world.integration_parameters.num_internal_pgs_iterations = scene.physics.pgs_iterations;
+    // Contact recycling keeps a pair's contact points while the two shapes moved less than
+    // a recycle distance relative to each other: for a held cube that is always, and the
+    // stale points let it creep (1.7 mm/s in the swing test, 0.47 mm/s without recycling,
+    // other settings equal).
+    world.integration_parameters.contact_recycling = scene.physics.contact_recycling;
+
+    world
+}
+
+/// The table: a fixed box whose top face is at `top_z`.
+fn insert_table(world: &mut PhysicsWorld, scene: &Scene) {
+    let t = &scene.table;
+    world.insert_collider(
+        ColliderBuilder::cuboid(
+            t.size_m[0] as f32 / 2.0,
+            t.size_m[1] as f32 / 2.0,
+            t.size_m[2] as f32 / 2.0,
+        )
+        .translation(Vec3::new(
+            t.centre_xy_m[0] as f32,
+            t.centre_xy_m[1] as f32,
+            (t.top_z_m - t.size_m[2] / 2.0) as f32,
+        ))
+        .friction(t.friction as f32),
+        None,
+    );
+}
+
+/// The arm's servoed joints, the gripper's, the home coordinates of every joint (mimics
+/// resolved) and the two finger links (the gripper joint's child and its first mimic's).
+struct ArmJoints {
+    arm_joints: Vec<usize>,
+    gripper: usize,
+    home: Vec<f64>,
+    finger_links: [usize; 2],
+}
+
+fn arm_joints(scene: &Scene, model: &Model) -> Result<ArmJoints, PhysicsError> {
+    let arm = &scene.arm;
+    let find = |name: &str| {
+        model
+            .joint(name)
+            .filter(|&j| {
+                matches!(
+                    model.joints[j].kind,
+                    JointKind::Revolute | JointKind::Prismatic | JointKind::Continuous
+                )
+            })
+            .ok_or_else(|| PhysicsError::NoSuchJoint(name.to_string()))
+    };
+    let arm_joints = arm
+        .joints
+        .iter()
+        .map(|name| find(name))
+        .collect::<Result<Vec<_>, _>>()?;
+    let gripper = find(&arm.gripper_joint)?;
+    let mut home = vec![0.0; model.joints.len()];
+    for (k, &j) in arm_joints.iter().enumerate() {
+        home[j] = arm.home_rad[k];
+    }
+    home[gripper] = arm.gripper_open_m;
+    let home = model.resolve_mimics(&home);
+    let mimicking: Vec<usize> = model
+        .joints
+        .iter()
+        .enumerate()
+        .filter(|(_, j)| j.mimic.map(|m| m.0) == Some(gripper))
+        .map(|(i, _)| i)
+        .collect();
+    let finger_links = [
+        model.joints[gripper].child,
+        mimicking
+            .first()
+            .map(|&j| model.joints[j].child)
+            .unwrap_or(model.joints[gripper].child),
+    ];
+    Ok(ArmJoints {
+        arm_joints,
+        gripper,
+        home,
+        finger_links,
+    })
+}
+
+fn carriers(model: &Model) -> (Vec<usize>, Vec<Isometry3<f64>>) {
+    // Links joined by fixed joints ride on one body (their carrier): fewer multibody links,
+    // the same physics. `carrier[l]` is the link whose body carries link l, `offset[l]` the
+    // pose of l in the carrier's frame.
+    let mut carrier: Vec<usize> = (0..model.links.len()).collect();
+    let mut offset = vec![Isometry3::identity(); model.links.len()];
+    for &ji in &model.order {
+        let j = &model.joints[ji];
+        if j.kind == JointKind::Fixed {
+            carrier[j.child] = carrier[j.parent];
+            offset[j.child] = offset[j.parent] * j.origin;
+        }
+    }
+    (carrier, offset)
+}
+
+fn carrier_masses(
+    model: &Model,
+    carrier: &[usize],
+    offset: &[Isometry3<f64>],
+) -> Vec<Option<MassProperties>> {
+    // Mass properties of each carrier: the sum of its links', in its frame.
+    let mut mass_of: Vec<Option<MassProperties>> = vec![None; model.links.len()];
+    for (li, link) in model.links.iter().enumerate() {
+        let (mass, inertia) = if link.mass > 0.0 {
+            (link.mass, link.inertia)
+        } else {
+            // A massless frame link still needs a little mass to be simulated.
+            (1e-3, nalgebra::Matrix3::identity() * 1e-7)
+        };
+        let r = link.inertial_pose.rotation.to_rotation_matrix();
+        let i_link = r.matrix() * inertia * r.matrix().transpose();
+        let mut cols = [Vec3::ZERO; 3];
+        for (c, col) in cols.iter_mut().enumerate() {
+            *col = Vec3::new(
+                i_link[(0, c)] as f32,
+                i_link[(1, c)] as f32,
+                i_link[(2, c)] as f32,
+            );
+        }
+        let mprops = MassProperties::with_inertia_matrix(
+            v3(link.inertial_pose.translation.vector),
+            mass as f32,
+            Mat3::from_cols(cols[0], cols[1], cols[2]),
+        )
+        .transform_by(&to_pose(&offset[li]));
+        let c = carrier[li];
+        mass_of[c] = Some(match mass_of[c] {
+            Some(m) => m + mprops,
+            None => mprops,
+        });
+    }
+    mass_of
+}
+
+/// One body per carrier at its home pose (`base` times the link's pose): the root fixed, the
+/// others dynamic, each with its carried mass.
+fn insert_bodies(
+    world: &mut PhysicsWorld,
+    model: &Model,
+    base: &Isometry3<f64>,
+    poses: &[Isometry3<f64>],
+    carrier: &[usize],
+    mass_of: &[Option<MassProperties>],
+) -> Vec<RigidBodyHandle> {
+    let mut bodies = vec![RigidBodyHandle::invalid(); model.links.len()];
+    for li in 0..model.links.len() {
+        if carrier[li] != li {
+            continue;
+        }
+        let builder = if li == model.root {
+            RigidBodyBuilder::fixed()
+        } else {
+            RigidBodyBuilder::dynamic()
+        };
+        let mut b = builder.pose(to_pose(&(base * poses[li]))).can_sleep(false);
+        if let Some(m) = mass_of[li] {
+            b = b.additional_mass_properties(m);
+        }
+        bodies[li] = world.insert_body(b.build());
+    }
+    bodies
+}
+
+/// Every link's collision shapes on its carrier's body; the fingers' get `finger_friction`.
+/// Returns the two fingers' colliders.
+fn insert_link_colliders(
+    world: &mut PhysicsWorld,
+    model: &Model,
+    finger_friction: f64,
+    (bodies, carrier, offset): (&[RigidBodyHandle], &[usize], &[Isometry3<f64>]),
+    finger_links: [usize; 2],
+) -> Result<[ColliderHandle; 2], PhysicsError> {
+    let mut fingers = [ColliderHandle::invalid(); 2];
+    for (li, link) in model.links.iter().enumerate() {
+        let body = bodies[carrier[li]];
+        for c in &link.collisions {
+            let (shape, local) =
+                rapier_shape(c).map_err(|message| PhysicsError::MeshCollision {
+                    link: link.name.clone(),
+                    message,
+                })?;
+            let builder = ColliderBuilder::new(shape);
+            let is_finger = finger_links.contains(&li);
+            let friction = if is_finger { finger_friction } else { 0.5 };
+            let h = world.insert_collider(
+                builder
+                    .position(to_pose(&(offset[li] * local)))
+                    .density(0.0)
+                    .friction(friction as f32),
+                Some(body),
+            );
+            if is_finger {
+                let k = if li == finger_links[0] { 0 } else { 1 };
+                fingers[k] = h;
+            }
+        }
+    }
+
+    Ok(fingers)
+}
+
+/// The multibody's joints, root outwards (fixed joints are carried, not jointed).
+fn insert_joints(
+    world: &mut PhysicsWorld,
+    model: &Model,
+    bodies: &[RigidBodyHandle],
+    carrier: &[usize],
+    offset: &[Isometry3<f64>],
+) -> Result<Vec<Option<MultibodyJointHandle>>, PhysicsError> {
+    let mut handles = vec![None; model.joints.len()];
+    for &ji in &model.order {
+        let j = &model.joints[ji];
+        let (mask, axis) = match j.kind {
+            JointKind::Revolute | JointKind::Continuous => {
+                (JointAxesMask::LOCKED_REVOLUTE_AXES, JointAxis::AngX)
+            }
+            JointKind::Prismatic => (JointAxesMask::LOCKED_PRISMATIC_AXES, JointAxis::LinX),
+            JointKind::Fixed => continue,
+        };
+        let axis_frame = Isometry3::from_parts(
+            Translation3::identity(),
+            UnitQuaternion::rotation_between(&nalgebra::Vector3::x(), &j.axis).unwrap_or_else(
+                || {
+                    // The axis is −x: a half turn about z.
+                    UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::PI)
+                },
+            ),
+        );
+        let mut b = GenericJointBuilder::new(mask)
+            .local_frame1(to_pose(&(offset[j.parent] * j.origin * axis_frame)))
+            .local_frame2(to_pose(&axis_frame))
+            .contacts_enabled(false);
+        if matches!(j.kind, JointKind::Revolute | JointKind::Prismatic)
+            && j.limits.0.is_finite()
+            && j.limits.1.is_finite()
+        {
+            b = b.limits(axis, [j.limits.0 as f32, j.limits.1 as f32]);
+        }
+        let h = world
+            .insert_multibody_joint(bodies[carrier[j.parent]], bodies[j.child], b.build())
+            .ok_or_else(|| PhysicsError::Insert(j.name.clone()))?;
+        handles[ji] = Some(h);
+    }
+
+    Ok(handles)
+}
+
+/// Start at the home pose: set the joint coordinates, then place the bodies.
+fn place_at_home(
+    world: &mut PhysicsWorld,
+    model: &Model,
+    handles: &[Option<MultibodyJointHandle>],
+    home: &[f64],
+) {
+    for &ji in &model.order {
+        let Some(h) = handles[ji] else { continue };
+        let j = &model.joints[ji];
+        if j.kind == JointKind::Fixed || home[ji] == 0.0 {
+            continue;
+        }
+        if let Some((mb, link)) = world.multibody_joints.get_mut(h) {
+            if let Some(l) = mb.link_mut(link) {
+                l.joint.apply_displacement(&[home[ji] as f32]);
+            }
+        }
+    }
+    if let Some(h) = handles.iter().flatten().next() {
+        if let Some((mb, _)) = world.multibody_joints.get_mut(*h) {
+            mb.set_self_contacts_enabled(false);
+            mb.forward_kinematics(&world.bodies, true);
+            mb.update_rigid_bodies(&mut world.bodies, true);
+        }
+    }
+}
+
+/// Mimic joints: couple their coordinate to the driver's.
+fn couple_mimics(
+    world: &mut PhysicsWorld,
+    model: &Model,
+    handles: &[Option<MultibodyJointHandle>],
+) {
+    for (ji, j) in model.joints.iter().enumerate() {
+        let Some((driver, mult, offset)) = j.mimic else {
+            continue;
+        };
+        let (Some(h1), Some(h2)) = (handles[driver], handles[ji]) else {
+            continue;
+        };
+        let axis_of = |k: JointKind| if k == JointKind::Prismatic { 0 } else { 3 };
+        let (l1, l2) = match (
+            world.multibody_joints.get(h1),
+            world.multibody_joints.get(h2),
+        ) {
+            (Some((_, a)), Some((_, b))) => (a, b),
+            _ => continue,
+        };
+        if let Some((mb, _)) = world.multibody_joints.get_mut(h2) {
+            mb.add_dof_coupling(MultibodyDofCoupling {
+                link1: l1,
+                dof1: 0,
+                axis1: axis_of(model.joints[driver].kind),
+                link2: l2,
+                dof2: 0,
+                axis2: axis_of(j.kind),
+                coeff: mult as f32,
+                offset: offset as f32,
+            });
+        }
+    }
+}
+
+/// The arm's servos (in the scene's order), then the gripper's.
+fn servos(
+    model: &Model,
+    arm: &super::scene::Arm,
+    arm_joints: &[usize],
+    gripper: usize,
+    handles: &[Option<MultibodyJointHandle>],
+) -> Result<Vec<Servo>, PhysicsError> {
+    let mut servos = Vec::new();
+    for (k, &ji) in arm_joints.iter().enumerate() {
+        servos.push((
+            ji,
+            arm.servo_stiffness[k],
+            arm.servo_damping[k],
+            arm.home_rad[k],
+        ));
+    }
+    servos.push((
+        gripper,
+        arm.gripper_stiffness,
+        arm.gripper_damping,
+        arm.gripper_open_m,
+    ));
+    servos
+        .into_iter()
+        .map(|(ji, k, d, target)| {
+            let j = &model.joints[ji];
+            Ok(Servo {
+                joint: ji,
+                handle: handles[ji].ok_or_else(|| PhysicsError::Insert(j.name.clone()))?,
+                axis: if j.kind == JointKind::Prismatic {
+                    JointAxis::LinX
+                } else {
+                    JointAxis::AngX
+                },
+                stiffness: k,
+                damping: d,
+                max_effort: if j.effort > 0.0 {
+                    j.effort
+                } else {
+                    f64::INFINITY
+                },
+                target,
+                feed_forward: 0.0,
+            })
+        })
+        .collect::<Result<_, PhysicsError>>()
+}
+
+/// What gravity compensation needs for the arm's servos: the links each one carries.
+fn gravity_compensation(model: &Model, arm_joints: &[usize]) -> GravityCompensation {
+    let mut links: Vec<(usize, f64, nalgebra::Vector3<f64>)> = Vec::new();
+    let servos = arm_joints
+        .iter()
+        .map(|&ji| {
+            let child = model.joints[ji].child;
+            let mut carried = Vec::new();
+            let mut stack = vec![child];
+            while let Some(l) = stack.pop() {
+                let at = links.iter().position(|c| c.0 == l).unwrap_or_else(|| {
+                    let link = &model.links[l];
+                    let mass = if link.mass > 0.0 { link.mass } else { 1e-3 };
+                    links.push((l, mass, link.inertial_pose.translation.vector));
+                    links.len() - 1
+                });
+                carried.push(at);
+                stack.extend(
+                    model
+                        .joints
+                        .iter()
+                        .filter(|j| j.parent == l)
+                        .map(|j| j.child),
+                );
+            }
+            (child, carried)
+        })
+        .collect();
+    GravityCompensation {
+        centres: vec![nalgebra::Vector3::zeros(); links.len()],
+        links,
+        servos,
+    }
+}
+
+/// The pick object, on the table at its start pose.
+fn insert_object(world: &mut PhysicsWorld, scene: &Scene) -> (RigidBodyHandle, ColliderHandle) {
+    let o = &scene.object;
+    let half = [o.size_m[0] / 2.0, o.size_m[1] / 2.0, o.size_m[2] / 2.0];
+    let object = world.insert_body(
+        RigidBodyBuilder::dynamic()
+            .pose(to_pose(&Isometry3::from_parts(
+                Translation3::new(o.start_m[0], o.start_m[1], o.start_m[2] + half[2]),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, o.start_yaw_rad),
+            )))
+            .can_sleep(false)
+            .build(),
+    );
+    let volume = o.size_m[0] * o.size_m[1] * o.size_m[2];
+    let object_collider = world.insert_collider(
+        ColliderBuilder::cuboid(half[0] as f32, half[1] as f32, half[2] as f32)
+            .density((o.mass_kg / volume) as f32)
+            .friction(o.friction as f32),
+        Some(object),
+    );
+
+    (object, object_collider)
 }

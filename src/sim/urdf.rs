@@ -591,56 +591,8 @@ impl Model {
         let mut link_index: HashMap<&str, usize> = HashMap::new();
         let mut notes = Vec::new();
         for l in &robot.links {
-            let mass = l.inertial.mass.value;
-            let mut visuals = Vec::new();
-            for v in &l.visual {
-                visuals.push(Placed {
-                    pose: pose(&v.origin),
-                    shape: shape(&v.geometry, &l.name, base, opts)?,
-                    // A colour given in place, or the robot-level material of that name.
-                    rgba: v.material.as_ref().and_then(|m| {
-                        m.color
-                            .as_ref()
-                            .or_else(|| {
-                                robot
-                                    .materials
-                                    .iter()
-                                    .find(|g| g.name == m.name)
-                                    .and_then(|g| g.color.as_ref())
-                            })
-                            .map(|c| c.rgba.0)
-                    }),
-                });
-            }
-            let mut collisions = Vec::new();
-            for c in &l.collision {
-                collisions.push(Placed {
-                    pose: pose(&c.origin),
-                    shape: shape(&c.geometry, &l.name, base, opts)?,
-                    rgba: None,
-                });
-            }
-            let inertial_pose = pose(&l.inertial.origin);
-            let inertia = check_inertia(
-                &l.name,
-                mass,
-                &l.inertial.inertia,
-                opts.inertia,
-                opts.geometry_inertia.map(|g| {
-                    let (collisions, inertial_pose) = (&collisions, &inertial_pose);
-                    move || g.0(collisions, mass, inertial_pose)
-                }),
-                &mut notes,
-            )?;
             link_index.insert(l.name.as_str(), links.len());
-            links.push(Link {
-                name: l.name.clone(),
-                mass,
-                inertia,
-                inertial_pose,
-                visuals,
-                collisions,
-            });
+            links.push(read_link(l, &robot, base, opts, &mut notes)?);
         }
         let joint_index: HashMap<&str, usize> = robot
             .joints
@@ -671,117 +623,15 @@ impl Model {
                 });
             }
             parent_of[child] = Some(ji);
-            let kind = match j.joint_type {
-                urdf_rs::JointType::Revolute => JointKind::Revolute,
-                urdf_rs::JointType::Continuous => JointKind::Continuous,
-                urdf_rs::JointType::Prismatic => JointKind::Prismatic,
-                urdf_rs::JointType::Fixed => JointKind::Fixed,
-                ref other => {
-                    return Err(UrdfError::UnsupportedJoint {
-                        joint: j.name.clone(),
-                        kind: format!("{other:?}").to_lowercase(),
-                    })
-                }
-            };
-            let a = Vector3::from(j.axis.xyz.0);
-            // A fixed joint has no axis (the URDF spec ignores it; pybullet_data's Panda gives
-            // its flange joint a zero one).
-            let axis = match Unit::try_new(a, 1e-12) {
-                Some(axis) => axis,
-                None if kind == JointKind::Fixed => Vector3::x_axis(),
-                None => {
-                    return Err(UrdfError::BadJoint {
-                        joint: j.name.clone(),
-                        message: format!("axis {:?} is zero", j.axis.xyz.0),
-                    })
-                }
-            };
-            let mut limits = match kind {
-                JointKind::Revolute | JointKind::Prismatic => (j.limit.lower, j.limit.upper),
-                _ => (f64::NEG_INFINITY, f64::INFINITY),
-            };
-            if limits.0.is_nan() || limits.1.is_nan() {
-                return Err(UrdfError::BadJoint {
-                    joint: j.name.clone(),
-                    message: format!("limit {} to {} is not a number", limits.0, limits.1),
-                });
-            }
-            if limits.0 > limits.1 {
-                // Bullet's rule, which pybullet's URDFs rely on: a lower limit above the upper
-                // one means the joint is not limited.
-                notes.push(format!(
-                    "joint `{}`: lower limit {} is above upper limit {}: taken as no limit (as Bullet does)",
-                    j.name, limits.0, limits.1
-                ));
-                limits = (f64::NEG_INFINITY, f64::INFINITY);
-            }
-            let mimic = match &j.mimic {
-                None => None,
-                Some(m) => {
-                    let target = joint_index.get(m.joint.as_str()).copied().ok_or_else(|| {
-                        UrdfError::BadJoint {
-                            joint: j.name.clone(),
-                            message: format!("mimics joint `{}`, which does not exist", m.joint),
-                        }
-                    })?;
-                    if target == ji {
-                        return Err(UrdfError::BadJoint {
-                            joint: j.name.clone(),
-                            message: "mimics itself".into(),
-                        });
-                    }
-                    Some((target, m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0)))
-                }
-            };
-            joints.push(Joint {
-                name: j.name.clone(),
-                kind,
-                parent,
-                child,
-                origin: pose(&j.origin),
-                axis,
-                limits,
-                effort: j.limit.effort,
-                velocity: j.limit.velocity,
-                mimic,
-            });
+            joints.push(read_joint(
+                j,
+                ji,
+                (parent, child),
+                &joint_index,
+                &mut notes,
+            )?);
         }
-        let roots: Vec<usize> = (0..links.len())
-            .filter(|&l| parent_of[l].is_none())
-            .collect();
-        if roots.len() != 1 {
-            // With a cycle, every link on it has a parent: name a joint of the cycle.
-            if roots.is_empty() {
-                if let Some(j) = joints.first() {
-                    return Err(UrdfError::Cycle {
-                        joint: j.name.clone(),
-                    });
-                }
-            }
-            return Err(UrdfError::Roots(
-                roots.iter().map(|&l| links[l].name.clone()).collect(),
-            ));
-        }
-        let root = roots[0];
-        // Breadth-first from the root; joints never reached lie on a cycle.
-        let mut children: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
-        for (ji, j) in joints.iter().enumerate() {
-            children[j.parent].push(ji);
-        }
-        let mut order = Vec::with_capacity(joints.len());
-        let mut queue = std::collections::VecDeque::from([root]);
-        while let Some(l) = queue.pop_front() {
-            for &ji in &children[l] {
-                order.push(ji);
-                queue.push_back(joints[ji].child);
-            }
-        }
-        if order.len() != joints.len() {
-            let missing = (0..joints.len()).find(|j| !order.contains(j)).unwrap_or(0);
-            return Err(UrdfError::Cycle {
-                joint: joints[missing].name.clone(),
-            });
-        }
+        let (root, order) = tree(&links, &joints, &parent_of)?;
         Ok(Model {
             name: robot.name,
             links,
@@ -838,4 +688,197 @@ impl Model {
         }
         poses
     }
+}
+
+/// One `<link>`: its visuals (a colour given in place, or the robot-level material of that
+/// name), its collision shapes, and its mass and inertia, checked (and repaired, as the options
+/// say, with a note in `notes`).
+fn read_link(
+    l: &urdf_rs::Link,
+    robot: &urdf_rs::Robot,
+    base: Option<&Path>,
+    opts: &LoadOptions,
+    notes: &mut Vec<String>,
+) -> Result<Link, UrdfError> {
+    let mass = l.inertial.mass.value;
+    let mut visuals = Vec::new();
+    for v in &l.visual {
+        visuals.push(Placed {
+            pose: pose(&v.origin),
+            shape: shape(&v.geometry, &l.name, base, opts)?,
+            // A colour given in place, or the robot-level material of that name.
+            rgba: v.material.as_ref().and_then(|m| {
+                m.color
+                    .as_ref()
+                    .or_else(|| {
+                        robot
+                            .materials
+                            .iter()
+                            .find(|g| g.name == m.name)
+                            .and_then(|g| g.color.as_ref())
+                    })
+                    .map(|c| c.rgba.0)
+            }),
+        });
+    }
+    let mut collisions = Vec::new();
+    for c in &l.collision {
+        collisions.push(Placed {
+            pose: pose(&c.origin),
+            shape: shape(&c.geometry, &l.name, base, opts)?,
+            rgba: None,
+        });
+    }
+    let inertial_pose = pose(&l.inertial.origin);
+    let inertia = check_inertia(
+        &l.name,
+        mass,
+        &l.inertial.inertia,
+        opts.inertia,
+        opts.geometry_inertia.map(|g| {
+            let (collisions, inertial_pose) = (&collisions, &inertial_pose);
+            move || g.0(collisions, mass, inertial_pose)
+        }),
+        notes,
+    )?;
+    Ok(Link {
+        name: l.name.clone(),
+        mass,
+        inertia,
+        inertial_pose,
+        visuals,
+        collisions,
+    })
+}
+
+/// One `<joint>` (the `ji`-th) between the links `(parent, child)`: its kind, axis, limits
+/// (Bullet's rule for inverted ones, with a note) and mimic, checked.
+fn read_joint(
+    j: &urdf_rs::Joint,
+    ji: usize,
+    (parent, child): (usize, usize),
+    joint_index: &HashMap<&str, usize>,
+    notes: &mut Vec<String>,
+) -> Result<Joint, UrdfError> {
+    let kind = match j.joint_type {
+        urdf_rs::JointType::Revolute => JointKind::Revolute,
+        urdf_rs::JointType::Continuous => JointKind::Continuous,
+        urdf_rs::JointType::Prismatic => JointKind::Prismatic,
+        urdf_rs::JointType::Fixed => JointKind::Fixed,
+        ref other => {
+            return Err(UrdfError::UnsupportedJoint {
+                joint: j.name.clone(),
+                kind: format!("{other:?}").to_lowercase(),
+            })
+        }
+    };
+    let a = Vector3::from(j.axis.xyz.0);
+    // A fixed joint has no axis (the URDF spec ignores it; pybullet_data's Panda gives
+    // its flange joint a zero one).
+    let axis = match Unit::try_new(a, 1e-12) {
+        Some(axis) => axis,
+        None if kind == JointKind::Fixed => Vector3::x_axis(),
+        None => {
+            return Err(UrdfError::BadJoint {
+                joint: j.name.clone(),
+                message: format!("axis {:?} is zero", j.axis.xyz.0),
+            })
+        }
+    };
+    let mut limits = match kind {
+        JointKind::Revolute | JointKind::Prismatic => (j.limit.lower, j.limit.upper),
+        _ => (f64::NEG_INFINITY, f64::INFINITY),
+    };
+    if limits.0.is_nan() || limits.1.is_nan() {
+        return Err(UrdfError::BadJoint {
+            joint: j.name.clone(),
+            message: format!("limit {} to {} is not a number", limits.0, limits.1),
+        });
+    }
+    if limits.0 > limits.1 {
+        // Bullet's rule, which pybullet's URDFs rely on: a lower limit above the upper
+        // one means the joint is not limited.
+        notes.push(format!(
+            "joint `{}`: lower limit {} is above upper limit {}: taken as no limit (as Bullet does)",
+            j.name, limits.0, limits.1
+        ));
+        limits = (f64::NEG_INFINITY, f64::INFINITY);
+    }
+    let mimic =
+        match &j.mimic {
+            None => None,
+            Some(m) => {
+                let target = joint_index.get(m.joint.as_str()).copied().ok_or_else(|| {
+                    UrdfError::BadJoint {
+                        joint: j.name.clone(),
+                        message: format!("mimics joint `{}`, which does not exist", m.joint),
+                    }
+                })?;
+                if target == ji {
+                    return Err(UrdfError::BadJoint {
+                        joint: j.name.clone(),
+                        message: "mimics itself".into(),
+                    });
+                }
+                Some((target, m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0)))
+            }
+        };
+    Ok(Joint {
+        name: j.name.clone(),
+        kind,
+        parent,
+        child,
+        origin: pose(&j.origin),
+        axis,
+        limits,
+        effort: j.limit.effort,
+        velocity: j.limit.velocity,
+        mimic,
+    })
+}
+
+/// The tree's one root and the joints in breadth-first order from it; a model with no root,
+/// several, or joints never reached (on a cycle) is refused.
+fn tree(
+    links: &[Link],
+    joints: &[Joint],
+    parent_of: &[Option<usize>],
+) -> Result<(usize, Vec<usize>), UrdfError> {
+    let roots: Vec<usize> = (0..links.len())
+        .filter(|&l| parent_of[l].is_none())
+        .collect();
+    if roots.len() != 1 {
+        // With a cycle, every link on it has a parent: name a joint of the cycle.
+        if roots.is_empty() {
+            if let Some(j) = joints.first() {
+                return Err(UrdfError::Cycle {
+                    joint: j.name.clone(),
+                });
+            }
+        }
+        return Err(UrdfError::Roots(
+            roots.iter().map(|&l| links[l].name.clone()).collect(),
+        ));
+    }
+    let root = roots[0];
+    // Breadth-first from the root; joints never reached lie on a cycle.
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
+    for (ji, j) in joints.iter().enumerate() {
+        children[j.parent].push(ji);
+    }
+    let mut order = Vec::with_capacity(joints.len());
+    let mut queue = std::collections::VecDeque::from([root]);
+    while let Some(l) = queue.pop_front() {
+        for &ji in &children[l] {
+            order.push(ji);
+            queue.push_back(joints[ji].child);
+        }
+    }
+    if order.len() != joints.len() {
+        let missing = (0..joints.len()).find(|j| !order.contains(j)).unwrap_or(0);
+        return Err(UrdfError::Cycle {
+            joint: joints[missing].name.clone(),
+        });
+    }
+    Ok((root, order))
 }

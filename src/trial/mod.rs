@@ -30,7 +30,7 @@ use crate::haptics::vibration::VibrationConfig;
 use crate::human::operator::OperatorConfig;
 use crate::media::codec::CodecConfig;
 use crate::net::handshake::Keying;
-use crate::net::transport::{emulated_pair, NetemConfig, TransportError};
+use crate::net::transport::{emulated_pair, Emulated, NetemConfig, TransportError};
 use crate::session::clock::{Clock, VirtualClock};
 use crate::session::ghost::Display;
 use crate::session::operator::Recovery;
@@ -281,6 +281,74 @@ pub fn run_trial(
     model: &Model,
     cfg: &TrialConfig,
 ) -> Result<TrialResult, TrialError> {
+    let (mut clock, mut remote, mut station) = trial_loop(scene, model, cfg)?;
+    let telemetry = trial_telemetry(scene, model, cfg)?;
+    let mut probes = telemetry
+        .as_ref()
+        .map(|t| (RemoteProbe::new(t), OperatorProbe::new(t)));
+    let observed = |e| TrialError::Session(SessionError::Observer(e));
+    let mut log = TrialLog::new();
+    let mut done = None;
+    let mut push = cfg.push;
+    // With the ghost the operator finishes on its own twin, ahead of the remote one: the trial
+    // runs on until the remote has had the last control for SETTLE_S (success is the remote's).
+    let uplink_s = cfg.latency_ms.max(0.0) * cfg.uplink_share.clamp(0.0, 1.0) * 1e-3;
+    let mut end_at = f64::INFINITY;
+    let view = scene.view_mapping();
+    loop {
+        let t = clock.tick();
+        if t > cfg.timeout_s || t >= end_at {
+            break;
+        }
+        // The operator station: hand → guard → operator site → display → VR → force.
+        let tick = station.tick(t)?;
+        log.station(t, &station, &tick, &view);
+        if let Some((_, p)) = &mut probes {
+            p.station(t, &station, &tick).map_err(observed)?;
+        }
+        // The remote site: apply control, step the twin, send state, video and feedback.
+        remote.step(t)?;
+        if let Some(p) = push.filter(|p| remote.twin().time() >= p.at_s) {
+            remote.push_object(p.impulse_ns);
+            push = None;
+        }
+        if let Some((p, _)) = &mut probes {
+            p.remote(t, &remote).map_err(observed)?;
+        }
+        let done_at = log.remote(t, &remote, &station);
+        if done.is_none() && done_at.is_some() {
+            done = done_at;
+            end_at = match cfg.display {
+                Display::Video => t,
+                Display::Ghost => t + uplink_s + SETTLE_S,
+            };
+        }
+    }
+    station.finish()?;
+    let twin = remote.twin();
+    let o = twin.object_pose().translation.vector;
+    log.events.push((
+        clock.now(),
+        Event::Finished {
+            object_m: [o.x, o.y, o.z],
+            finger_forces_n: twin.finger_forces(),
+        },
+    ));
+    if let Some(tel) = &telemetry {
+        for (t, e) in &log.events {
+            tel.event(*t, &e.to_string())?;
+        }
+        tel.finish()?;
+    }
+    Ok(measure(scene, &station, &remote, log, done))
+}
+
+/// A trial's two sites over the emulated link of its latency, and its clock.
+fn trial_loop(
+    scene: &Scene,
+    model: &Model,
+    cfg: &TrialConfig,
+) -> Result<(VirtualClock, RemoteSite<Emulated>, Station<Emulated>), TrialError> {
     let latency = cfg.latency_ms.max(0.0);
     let share = cfg.uplink_share.clamp(0.0, 1.0);
     let seed = cfg.operator.seed;
@@ -303,7 +371,7 @@ pub fn run_trial(
         fps: cfg.fps.round().max(1.0) as u32,
         ..cfg.codec.clone()
     };
-    let mut clock = VirtualClock::new();
+    let clock = VirtualClock::new();
     // A virtual clock: stages are not charged their compute time, so a seed gives one run.
     let mut remote = RemoteSite::new(
         scene,
@@ -344,7 +412,16 @@ pub fn run_trial(
     let mut station = Station::new(site, device, parts);
     station.set_stopwatch(clock.stopwatch());
     remote.set_stopwatch(clock.stopwatch());
-    let telemetry = match &cfg.rrd {
+    Ok((clock, remote, station))
+}
+
+/// The trial's recording, when it asks for one.
+fn trial_telemetry(
+    scene: &Scene,
+    model: &Model,
+    cfg: &TrialConfig,
+) -> Result<Option<Telemetry>, TrialError> {
+    Ok(match &cfg.rrd {
         Some(p) => Some(Telemetry::open(
             &Sink::File(p.clone()),
             &format!(
@@ -356,86 +433,96 @@ pub fn run_trial(
             TelemetryConfig::default(),
         )?),
         None => None,
-    };
-    let mut probes = telemetry
-        .as_ref()
-        .map(|t| (RemoteProbe::new(t), OperatorProbe::new(t)));
-    let observed = |e| TrialError::Session(SessionError::Observer(e));
-    let mut frames = 0;
-    let mut sse = 0.0;
-    let mut done = None;
-    let mut events: Vec<(f64, Event)> = Vec::new();
-    let mut goal_seen = usize::MAX;
-    let mut grasp_seen = 0;
-    let mut contacts_seen = 0;
-    let mut trace = Vec::new();
-    let mut hand_trace = Vec::new();
-    let mut ticks: u64 = 0;
-    let mut push = cfg.push;
-    // With the ghost the operator finishes on its own twin, ahead of the remote one: the trial
-    // runs on until the remote has had the last control for SETTLE_S (success is the remote's).
-    let uplink_s = latency * share * 1e-3;
-    let mut end_at = f64::INFINITY;
-    let view = scene.view_mapping();
-    loop {
-        let t = clock.tick();
-        if t > cfg.timeout_s || t >= end_at {
-            break;
+    })
+}
+
+/// What a trial's loop gathers, tick by tick.
+struct TrialLog {
+    frames: usize,
+    sse: f64,
+    events: Vec<(f64, Event)>,
+    goal_seen: usize,
+    grasp_seen: usize,
+    contacts_seen: usize,
+    angles: Vec<AngleSample>,
+    hand: Vec<(f64, [f64; 3])>,
+    ticks: u64,
+}
+
+impl TrialLog {
+    fn new() -> Self {
+        TrialLog {
+            frames: 0,
+            sse: 0.0,
+            events: Vec::new(),
+            goal_seen: usize::MAX,
+            grasp_seen: 0,
+            contacts_seen: 0,
+            angles: Vec::new(),
+            hand: Vec::new(),
+            ticks: 0,
         }
-        // The operator station: hand → guard → operator site → display → VR → force.
-        let tick = station.tick(t)?;
-        events.extend_from_slice(station.events());
-        if let Some(h) = tick.hand.filter(|_| ticks % 10 == 0) {
-            hand_trace.push((t, h.joints));
+    }
+
+    /// After the station's tick: its events, the hand every 10 ms, and on a displayed frame the
+    /// angles it implies against the hand's (the SSE, thesis Table 3).
+    fn station(
+        &mut self,
+        t: f64,
+        station: &Station<Emulated>,
+        tick: &crate::session::Tick,
+        view: &crate::sim::scene::Mapping,
+    ) {
+        self.events.extend_from_slice(station.events());
+        if let Some(h) = tick.hand.filter(|_| self.ticks % 10 == 0) {
+            self.hand.push((t, h.joints));
         }
-        ticks += 1;
+        self.ticks += 1;
         if let (Some(d), true) = (station.site().latest(), tick.shown) {
             if let (Some(st), Some(h)) = (d.state, tick.hand) {
                 let implied = view.hand_for(&st.arm_q);
                 for i in 0..3 {
-                    sse += (implied[i] - h.joints[i]).to_degrees().powi(2);
+                    self.sse += (implied[i] - h.joints[i]).to_degrees().powi(2);
                 }
-                frames += 1;
-                trace.push(AngleSample {
+                self.frames += 1;
+                self.angles.push(AngleSample {
                     t: d.shown_at,
                     hand: h.joints,
                     shown: implied,
                 });
             }
         }
-        if let Some((_, p)) = &mut probes {
-            p.station(t, &station, &tick).map_err(observed)?;
-        }
-        // The remote site: apply control, step the twin, send state, video and feedback.
-        remote.step(t)?;
-        if let Some(p) = push.filter(|p| remote.twin().time() >= p.at_s) {
-            remote.push_object(p.impulse_ns);
-            push = None;
-        }
-        if let Some((p, _)) = &mut probes {
-            p.remote(t, &remote).map_err(observed)?;
-        }
+    }
+
+    /// After the remote's step: the operator's new goal, the twin's grasps and contacts as
+    /// events. Returns when the scripted operator saw the task done, if it has.
+    fn remote(
+        &mut self,
+        t: f64,
+        remote: &RemoteSite<Emulated>,
+        station: &Station<Emulated>,
+    ) -> Option<f64> {
         let twin = remote.twin();
         let (goal, done_at) = station
             .scripted()
             .map_or((0, None), |op| (op.goal_index(), op.done_at()));
-        if goal != goal_seen {
-            goal_seen = goal;
-            events.push((
+        if goal != self.goal_seen {
+            self.goal_seen = goal;
+            self.events.push((
                 t,
                 Event::Goal {
-                    index: goal_seen,
+                    index: goal,
                     arm_q: remote.view(),
                     gripper_m: twin.gripper_state().q,
                 },
             ));
         }
-        for (tg, g) in &twin.grasp_events()[grasp_seen..] {
-            events.push((*tg, Event::Grasp(*g)));
+        for (tg, g) in &twin.grasp_events()[self.grasp_seen..] {
+            self.events.push((*tg, Event::Grasp(*g)));
         }
-        grasp_seen = twin.grasp_events().len();
-        for c in &twin.events()[contacts_seen..] {
-            events.push((
+        self.grasp_seen = twin.grasp_events().len();
+        for c in &twin.events()[self.contacts_seen..] {
+            self.events.push((
                 c.t,
                 Event::Contact {
                     finger: c.finger,
@@ -444,31 +531,22 @@ pub fn run_trial(
                 },
             ));
         }
-        contacts_seen = twin.events().len();
-        if done.is_none() && done_at.is_some() {
-            done = done_at;
-            end_at = match cfg.display {
-                Display::Video => t,
-                Display::Ghost => t + uplink_s + SETTLE_S,
-            };
-        }
+        self.contacts_seen = twin.events().len();
+        done_at
     }
-    station.finish()?;
+}
+
+/// The trial's numbers from where the loop left the sites and what it gathered.
+fn measure(
+    scene: &Scene,
+    station: &Station<Emulated>,
+    remote: &RemoteSite<Emulated>,
+    log: TrialLog,
+    done: Option<f64>,
+) -> TrialResult {
     let twin = remote.twin();
     let o = twin.object_pose().translation.vector;
-    events.push((
-        clock.now(),
-        Event::Finished {
-            object_m: [o.x, o.y, o.z],
-            finger_forces_n: twin.finger_forces(),
-        },
-    ));
-    if let Some(tel) = &telemetry {
-        for (t, e) in &events {
-            tel.event(*t, &e.to_string())?;
-        }
-        tel.finish()?;
-    }
+    let events = log.events;
     let tg = &scene.target;
     let success = (o.x - tg.centre_xy_m[0]).abs() <= tg.size_xy_m[0] / 2.0
         && (o.y - tg.centre_xy_m[1]).abs() <= tg.size_xy_m[1] / 2.0;
@@ -514,19 +592,19 @@ pub fn run_trial(
             g.corrections(),
         )
     });
-    Ok(TrialResult {
+    TrialResult {
         metrics: TrialMetrics {
             completion_s: done,
             success,
             submovements,
-            frames,
+            frames: log.frames,
             frames_lost: s.skipped as usize,
             frames_repaired: (s.assembly.repaired + s.assembly.retransmitted) as usize,
             frames_concealed: s.concealed as usize,
             rtt_ms: mean_finite(s.rtt_ms.iter().copied()),
             rejected: site.rejected() + remote.rejected(),
             compute_ms: s.predictor_time.as_secs_f64() * 1e3,
-            sse_deg2: sse,
+            sse_deg2: log.sse,
             drops,
             knocked_over,
             glass_to_glass_ms: mean_finite(s.glass_to_glass_ms.iter().copied()),
@@ -537,7 +615,7 @@ pub fn run_trial(
             ghost_corrections: ghost.map(|g| g.3),
         },
         events,
-        angles: trace,
-        hand: hand_trace,
-    })
+        angles: log.angles,
+        hand: log.hand,
+    }
 }
