@@ -8,7 +8,7 @@
 //! into the loop — the two sites, the one operator-station tick, the clocks, the live loops.
 //! Above it: [`trial`] (the session on the virtual clock, sweeps and reports), [`telemetry`]
 //! (Rerun, watching a session) and [`mod@bench`]; [`evaluate`] and [`plot`] score and draw predictors
-//! on traces; [`stats`] and [`rng`] serve them all.
+//! on traces; [`stats`], [`rng`] and [`text`] (input quoted in errors, bounded) serve them all.
 
 #![warn(missing_docs)]
 // The filters' equations index the three joints and the matrix rows by number; written as
@@ -28,6 +28,7 @@ pub mod session;
 pub mod sim;
 pub mod stats;
 pub mod telemetry;
+pub mod text;
 pub mod trace;
 pub mod trial;
 pub mod vr;

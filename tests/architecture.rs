@@ -3,7 +3,7 @@
 //! Read from `src/` (the library; the binary's `main.rs` and `cli/` sit on top and may use
 //! anything): every path a file names through `crate::`, `super::`, `self::` or a module it
 //! declares, inside and outside `use`, resolved to the file that defines that module. Then:
-//! - the leaves (filters, trace, sim, haptics, human, media, net, vr, stats, rng) import nothing
+//! - the leaves (filters, trace, sim, haptics, human, media, net, vr, stats, rng, text) import nothing
 //!   of `session`, `trial`, `telemetry` or `bench`;
 //! - `haptics/` (the devices) imports nothing of `sim` or `human`;
 //! - `session/` imports nothing of `trial`, `telemetry` or `bench`;
@@ -22,8 +22,8 @@ use std::path::{Path, PathBuf};
 /// `["sim"]`, `lib.rs` is `[]`.
 type Module = Vec<String>;
 
-const LEAVES: [&str; 10] = [
-    "filters", "trace", "sim", "haptics", "human", "media", "net", "vr", "stats", "rng",
+const LEAVES: [&str; 11] = [
+    "filters", "trace", "sim", "haptics", "human", "media", "net", "vr", "stats", "rng", "text",
 ];
 const ABOVE_THE_SESSION: [&str; 3] = ["trial", "telemetry", "bench"];
 

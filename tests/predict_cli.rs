@@ -197,6 +197,20 @@ fn bad_traces_fail_with_file_line_and_column() {
         assert!(e.contains(&format!("{}{want}", p.display())), "{name}: {e}");
         assert!(!e.contains("panicked"), "{name}: {e}");
     }
+    // A 20 MB field is named by its first 80 characters and its length, not echoed whole.
+    let p = dir.path().join("long.csv");
+    std::fs::write(&p, format!("0,0,0,0\n0.1,0,{},0\n", "y".repeat(20 << 20))).unwrap();
+    let o = run(&["predict", "--trace", p.to_str().unwrap()]);
+    let e = stderr(&o);
+    assert!(!o.status.success());
+    assert!(e.len() < 2000, "{} bytes of error", e.len());
+    assert!(
+        e.contains(&format!(
+            ":2:3: `{}… (20971520 bytes)` is not a number",
+            "y".repeat(80)
+        )),
+        "{e}"
+    );
     let o = run(&["predict", "--trace", "/nonexistent/trace.csv"]);
     assert!(!o.status.success() && stderr(&o).contains("/nonexistent/trace.csv"));
     let o = run(&["predict", "--trace", "x.csv", "--filter", "kalman"]);

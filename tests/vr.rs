@@ -596,3 +596,83 @@ fn a_real_browser_shows_the_ghost_in_both_eyes() {
         "video {vl:.4} / {vr:.4}, ghost {gl:.4} / {gr:.4}"
     );
 }
+
+/// `teletwin vr` serves with the same access rule as `run --vr`: bound off loopback it makes a
+/// token (or takes `--token`) and prints the URL with it, and the page answers only with it;
+/// `--no-token` opens it (with a warning).
+#[test]
+fn teletwin_vr_honours_its_token_off_loopback() {
+    use std::io::BufRead;
+    let serve = |extra: &[&str]| -> (std::process::Child, String, String) {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_teletwin"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args([
+                "vr",
+                "--input",
+                "backgrounds/lab.png",
+                "--serve",
+                "0.0.0.0:0",
+            ])
+            .args(["--duration", "300"])
+            .args(extra)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut out = std::io::BufReader::new(child.stdout.take().unwrap());
+        let mut line = String::new();
+        while !line.contains(" on http://") {
+            line.clear();
+            assert!(out.read_line(&mut line).unwrap() > 0, "no address printed");
+        }
+        let url = line.trim().rsplit(" on ").next().unwrap().to_string();
+        let mut err = String::new();
+        let stderr = child.stderr.take().unwrap();
+        // The warning, if any, comes before the address.
+        let mut e = std::io::BufReader::new(stderr);
+        if extra.contains(&"--no-token") {
+            e.read_line(&mut err).unwrap();
+        }
+        (child, url, err)
+    };
+    let port = |url: &str| -> std::net::SocketAddr {
+        let hostport = url.trim_start_matches("http://").split('/').next().unwrap();
+        let p: u16 = hostport.rsplit(':').next().unwrap().parse().unwrap();
+        std::net::SocketAddr::from(([127, 0, 0, 1], p))
+    };
+    let stop = |mut c: std::process::Child| {
+        std::process::Command::new("kill")
+            .args(["-INT", &c.id().to_string()])
+            .status()
+            .unwrap();
+        common::wait_until("teletwin vr to stop", || c.try_wait().unwrap().is_some());
+    };
+    // A token of its own, printed with the address.
+    let (child, url, _) = serve(&[]);
+    let token = url.split("?token=").nth(1).unwrap_or_default().to_string();
+    assert!(token.len() >= 16, "{url}");
+    let addr = port(&url);
+    assert!(get(addr, "/stats").0.starts_with("HTTP/1.1 403"));
+    assert!(get(addr, &format!("/stats?token={token}x"))
+        .0
+        .starts_with("HTTP/1.1 403"));
+    assert!(get(addr, &format!("/stats?token={token}"))
+        .0
+        .starts_with("HTTP/1.1 200"));
+    stop(child);
+    // The one given.
+    let (child, url, _) = serve(&["--token", "s3cret-s3cret-s3cret"]);
+    assert!(url.ends_with("/?token=s3cret-s3cret-s3cret"), "{url}");
+    let addr = port(&url);
+    assert!(get(addr, "/stats?token=s3cret-s3cret-s3cret")
+        .0
+        .starts_with("HTTP/1.1 200"));
+    assert!(get(addr, "/stats").0.starts_with("HTTP/1.1 403"));
+    stop(child);
+    // None, said so.
+    let (child, url, err) = serve(&["--no-token"]);
+    assert!(!url.contains("token"), "{url}");
+    assert!(err.contains("open to anyone"), "{err}");
+    assert!(get(port(&url), "/stats").0.starts_with("HTTP/1.1 200"));
+    stop(child);
+}

@@ -861,11 +861,12 @@ pub(crate) fn vr(a: VrArgs) -> Result<()> {
     };
     let mut source = teletwin::media::source::VideoSource::open(&a.input)?;
     let mut view = teletwin::vr::VrView::new(&config, a.quality)?;
-    let server = teletwin::vr::server::MjpegServer::start(&a.serve)?;
+    let server = start_server(&a.serve, &a.access)?;
     let local = server.addr();
     println!(
-        "serving the Cardboard view of {} on http://{local}/",
-        a.input
+        "serving the Cardboard view of {} on {}",
+        a.input,
+        server.url()
     );
     if local.ip().is_loopback() {
         println!("(this machine only; pass --serve 0.0.0.0:8080 to reach it from a phone)");

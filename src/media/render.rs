@@ -394,10 +394,7 @@ fn gpu() -> Result<(wgpu::Device, wgpu::Queue, String), RenderError> {
 
 /// The vertices and indices of the unit shapes and each mesh's hull, and what is drawn: every
 /// link's visuals, the table, the target and the object.
-fn scene_geometry(
-    scene: &Scene,
-    model: &Model,
-) -> Result<Geometry, RenderError> {
+fn scene_geometry(scene: &Scene, model: &Model) -> Result<Geometry, RenderError> {
     // Geometry: the unit shapes, then each mesh's hull.
     let (mut verts, mut idx) = (Vec::new(), Vec::new());
     let range = |(first, count): (u32, u32)| MeshRange {

@@ -33,6 +33,15 @@ pub enum SceneError {
     },
 }
 
+/// The magnitudes a scene's non-zero numbers may have (metres, kilograms, radians, gains: well
+/// inside what the twin's f32 represents).
+pub const NUMBER_RANGE: (f64, f64) = (1e-9, 1e6);
+
+/// The narrowest vertical field of view a scene's camera may have, degrees.
+pub const MIN_FOV_DEG: f64 = 1.0;
+/// The widest, degrees.
+pub const MAX_FOV_DEG: f64 = 179.0;
+
 /// The table: a fixed box whose top face is at z = `top_z_m`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -411,11 +420,45 @@ impl Scene {
                 } else {
                     key
                 },
-                message: inner.message().to_string(),
+                message: crate::text::bounded(inner.message()),
             }
         })?;
         scene.validate(origin)?;
         Ok(scene)
+    }
+
+    /// Every number of the scene, by its key (`object.start_m[1]`): the first that is not
+    /// finite or whose magnitude is outside [`NUMBER_RANGE`] (zero aside), if one is. The twin
+    /// runs in f32: a number outside the range would turn into zero or infinity there.
+    fn first_out_of_range(&self) -> Option<(String, f64)> {
+        fn walk(v: &toml::Value, key: &str) -> Option<(String, f64)> {
+            let (lo, hi) = NUMBER_RANGE;
+            match v {
+                toml::Value::Float(x)
+                    if !(x.is_finite() && (*x == 0.0 || (lo..=hi).contains(&x.abs()))) =>
+                {
+                    Some((key.to_string(), *x))
+                }
+                toml::Value::Integer(i) if (*i as f64).abs() > hi => {
+                    Some((key.to_string(), *i as f64))
+                }
+                toml::Value::Array(a) => a
+                    .iter()
+                    .enumerate()
+                    .find_map(|(i, x)| walk(x, &format!("{key}[{i}]"))),
+                toml::Value::Table(t) => t.iter().find_map(|(k, x)| {
+                    let key = if key.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{key}.{k}")
+                    };
+                    walk(x, &key)
+                }),
+                _ => None,
+            }
+        }
+        // A scene is read from TOML and written back as it (tests/scene_values.rs relies on it).
+        walk(&toml::Value::try_from(self).ok()?, "")
     }
 
     /// The map between the hand's angles and the three coordinates the operator plans and
@@ -476,7 +519,27 @@ impl Scene {
                 Err(bad(key, format!("every size must be > 0 (got {v:?})")))
             }
         };
+        if let Some((key, x)) = self.first_out_of_range() {
+            let (lo, hi) = NUMBER_RANGE;
+            return Err(bad(
+                &key,
+                format!(
+                    "must be a finite number, 0 or of magnitude in [{lo:e}, {hi:e}] (got {x:?})"
+                ),
+            ));
+        }
         positive3("table.size_m", &self.table.size_m)?;
+        for (key, v) in [
+            ("table.size_m", &self.table.size_m),
+            ("object.size_m", &self.object.size_m),
+        ] {
+            if v.iter().any(|x| !(1e-3..=100.0).contains(x)) {
+                return Err(bad(
+                    key,
+                    format!("every size must be in [1 mm, 100 m] (got {v:?})"),
+                ));
+            }
+        }
         positive3("object.size_m", &self.object.size_m)?;
         for (key, v) in [
             ("object.mass_kg", self.object.mass_kg),
@@ -508,14 +571,49 @@ impl Scene {
                 return Err(bad(key, format!("must be in 1..=64 (got {v})")));
             }
         }
-        if self.camera.width == 0
-            || self.camera.height == 0
-            || !(self.camera.fov_y_deg > 0.0 && self.camera.fov_y_deg < 180.0)
-        {
+        let cam = &self.camera;
+        if cam.width == 0 || cam.height == 0 {
+            return Err(bad("camera", "width and height must be > 0".into()));
+        }
+        if !(MIN_FOV_DEG..=MAX_FOV_DEG).contains(&cam.fov_y_deg) {
             return Err(bad(
-                "camera",
-                "width and height must be > 0 and fov_y_deg in (0, 180)".into(),
+                "camera.fov_y_deg",
+                format!(
+                    "must be in [{MIN_FOV_DEG}, {MAX_FOV_DEG}] degrees (got {})",
+                    cam.fov_y_deg
+                ),
             ));
+        }
+        let look = nalgebra::Vector3::from(cam.look_at_m) - nalgebra::Vector3::from(cam.eye_m);
+        if look.norm() < 1e-3 {
+            return Err(bad(
+                "camera.look_at_m",
+                format!(
+                    "must be at least 1 mm from camera.eye_m (both {:?})",
+                    cam.eye_m
+                ),
+            ));
+        }
+        // The view's up is +z: a camera looking straight up or down has no image orientation.
+        if look.normalize().cross(&nalgebra::Vector3::z()).norm() < 1e-6 {
+            return Err(bad(
+                "camera.look_at_m",
+                "the camera looks straight up or down (its image's up is +z)".into(),
+            ));
+        }
+        for (i, l) in self.lights.iter().enumerate() {
+            if nalgebra::Vector3::from(l.direction).norm() < 1e-9 {
+                return Err(bad(
+                    &format!("lights[{i}].direction"),
+                    "must not be zero".into(),
+                ));
+            }
+            if !(0.0..=1.0).contains(&l.intensity) {
+                return Err(bad(
+                    &format!("lights[{i}].intensity"),
+                    format!("must be in [0, 1] (got {})", l.intensity),
+                ));
+            }
         }
         let n = self.arm.joints.len();
         if n == 0 {

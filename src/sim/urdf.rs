@@ -583,7 +583,7 @@ impl Model {
                 None => UrdfError::Parse {
                     origin: origin.to_string(),
                     element: super::urdf_check::locate(text),
-                    message: e.to_string(),
+                    message: crate::text::bounded(&e.to_string()),
                 },
             }
         })?;

@@ -185,7 +185,7 @@ pub fn number(path: &Path, line: usize, column: usize, field: &str) -> Result<f6
             path,
             line,
             column,
-            format!("`{}` is not a number", field.trim()),
+            format!("`{}` is not a number", crate::text::excerpt(field.trim())),
         )
     })?;
     if !v.is_finite() {
@@ -193,7 +193,10 @@ pub fn number(path: &Path, line: usize, column: usize, field: &str) -> Result<f6
             path,
             line,
             column,
-            format!("`{}` is not a finite number", field.trim()),
+            format!(
+                "`{}` is not a finite number",
+                crate::text::excerpt(field.trim())
+            ),
         ));
     }
     Ok(v)
