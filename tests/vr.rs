@@ -417,26 +417,31 @@ fn the_page_off_loopback_needs_its_token() {
     assert!(head.starts_with("HTTP/1.1 200"), "{head}");
 }
 
-#[test]
-fn stalled_half_open_connections_lock_no_one_out() {
-    let server = MjpegServer::start("127.0.0.1:0").unwrap();
-    let addr = server.addr();
-    // More connections than there are streaming slots, each sending a request line and then
-    // nothing (a slowloris client).
-    let stalled: Vec<TcpStream> = (0..teletwin::vr::server::MAX_CLIENTS + 8)
-        .map(|_| {
-            let mut s = TcpStream::connect(addr).unwrap();
-            write!(s, "GET /stream.mjpg HTTP/1.1\r\n").unwrap();
-            s
-        })
-        .collect();
-    let (head, body) = get(addr, "/");
-    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
-    assert!(String::from_utf8_lossy(&body).contains("/stream.mjpg"));
-    // Served at once, not after the stalled ones time out: when the page came, the server still
-    // held every stalled connection open (it closes them when their time to send a head is up).
-    // Observed, not timed: a read that would block means the server has not closed it yet.
-    let still_open = stalled
+/// A TCP connection to `to` from the loopback address `from` (any of 127/8).
+fn connect_from(from: [u8; 4], to: std::net::SocketAddr) -> std::io::Result<TcpStream> {
+    let s = socket2::Socket::new(socket2::Domain::IPV4, socket2::Type::STREAM, None)?;
+    s.bind(&std::net::SocketAddr::from((from, 0)).into())?;
+    s.connect(&to.into())?;
+    Ok(s.into())
+}
+
+/// A GET of `path` from the loopback address `from`.
+fn get_from(from: [u8; 4], addr: std::net::SocketAddr, path: &str) -> (String, Vec<u8>) {
+    let mut s = connect_from(from, addr).unwrap();
+    s.set_read_timeout(Some(HANG)).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    let mut all = Vec::new();
+    s.read_to_end(&mut all).unwrap();
+    let split = all.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
+    (
+        String::from_utf8_lossy(&all[..split]).to_string(),
+        all[split + 4..].to_vec(),
+    )
+}
+
+/// How many of `conns` the server still holds open (a non-blocking read would block).
+fn held_open(conns: &[TcpStream]) -> usize {
+    conns
         .iter()
         .filter(|s| {
             let mut s: &TcpStream = s;
@@ -445,9 +450,34 @@ fn stalled_half_open_connections_lock_no_one_out() {
             s.set_nonblocking(false).unwrap();
             open
         })
-        .count();
+        .count()
+}
+
+#[test]
+fn stalled_half_open_connections_lock_no_one_out() {
+    use teletwin::vr::server::{MAX_CLIENTS, MAX_PENDING_PER_SOURCE};
+    let server = MjpegServer::start("127.0.0.1:0").unwrap();
+    let addr = server.addr();
+    // More connections than there are streaming slots, each sending a request line and then
+    // nothing (slowloris clients), from three addresses, each as many as one may hold.
+    let sources = MAX_CLIENTS / MAX_PENDING_PER_SOURCE + 1;
+    let stalled: Vec<TcpStream> = (0..sources * MAX_PENDING_PER_SOURCE)
+        .map(|k| {
+            let mut s =
+                connect_from([127, 0, 0, 1 + (k / MAX_PENDING_PER_SOURCE) as u8], addr).unwrap();
+            write!(s, "GET /stream.mjpg HTTP/1.1\r\n").unwrap();
+            s
+        })
+        .collect();
+    assert!(stalled.len() > MAX_CLIENTS);
+    let (head, body) = get_from([127, 0, 0, 9], addr, "/");
+    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+    assert!(String::from_utf8_lossy(&body).contains("/stream.mjpg"));
+    // Served at once, not after the stalled ones time out: when the page came, the server still
+    // held every stalled connection open (it closes them when their time to send a head is up).
+    // Observed, not timed.
     assert_eq!(
-        still_open,
+        held_open(&stalled),
         stalled.len(),
         "the page waited for the stalled clients"
     );
@@ -463,6 +493,73 @@ fn stalled_half_open_connections_lock_no_one_out() {
         );
     }
     assert_eq!(server.stats().clients, 0);
+}
+
+/// 500 half-open connections from one address and another address reconnecting as fast as it
+/// can leave a client from a third served while the flood goes on: one address holds at most
+/// its share of the slots, the rest of its connections are closed at once.
+#[test]
+fn a_connection_flood_from_one_address_leaves_others_served() {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use teletwin::vr::server::{MAX_CLIENTS_PER_SOURCE, MAX_PENDING_PER_SOURCE};
+    let server = MjpegServer::start("127.0.0.1:0").unwrap();
+    let addr = server.addr();
+    let flood: Vec<TcpStream> = (0..500)
+        .filter_map(|_| {
+            let mut s = connect_from([127, 0, 0, 1], addr).ok()?;
+            let _ = write!(s, "GET /stream.mjpg HTTP/1.1\r\n");
+            Some(s)
+        })
+        .collect();
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|sc| {
+        sc.spawn(|| {
+            while !stop.load(Ordering::Acquire) {
+                if let Ok(mut s) = connect_from([127, 0, 0, 2], addr) {
+                    let _ = write!(s, "GET / HTTP/1.1\r\n");
+                }
+            }
+        });
+        // A legitimate client, its page and a stream, while both go on.
+        for _ in 0..10 {
+            let (head, _) = get_from([127, 0, 0, 3], addr, "/");
+            assert!(head.starts_with("HTTP/1.1 200"), "{head}");
+        }
+        stop.store(true, Ordering::Release);
+    });
+    // The flood still held: its share, the rest closed on arrival.
+    let held = held_open(&flood);
+    assert!(held <= MAX_PENDING_PER_SOURCE, "{held} held open");
+    assert!(server.stats().refused >= (500 - MAX_PENDING_PER_SOURCE) as u64);
+    drop(flood);
+    // Streams: one address gets its share, then 503; another still streams.
+    server.publish(
+        teletwin::vr::VrFrame {
+            jpeg: vec![0xFF, 0xD8, 0xFF, 0xD9],
+            width: 1,
+            height: 1,
+        },
+        None,
+    );
+    let streams: Vec<TcpStream> = (0..MAX_CLIENTS_PER_SOURCE)
+        .map(|_| {
+            let mut s = connect_from([127, 0, 0, 4], addr).unwrap();
+            write!(s, "GET /stream.mjpg HTTP/1.1\r\n\r\n").unwrap();
+            s
+        })
+        .collect();
+    common::wait_until("the streams to start", || {
+        server.stats().clients == MAX_CLIENTS_PER_SOURCE
+    });
+    let (head, _) = get_from([127, 0, 0, 4], addr, "/stream.mjpg");
+    assert!(head.starts_with("HTTP/1.1 503"), "{head}");
+    let mut other = connect_from([127, 0, 0, 5], addr).unwrap();
+    write!(other, "GET /stream.mjpg HTTP/1.1\r\n\r\n").unwrap();
+    other.set_read_timeout(Some(HANG)).unwrap();
+    let mut first = [0u8; 15];
+    other.read_exact(&mut first).unwrap();
+    assert_eq!(&first, b"HTTP/1.1 200 OK");
+    drop(streams);
 }
 
 /// A headless Chromium's screenshot of `url` into `shot`, `timeout_ms` after it starts loading.

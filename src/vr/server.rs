@@ -10,7 +10,10 @@
 //! Each connection has its own thread. Its request head is parsed with `httparse` (the parser
 //! hyper uses) and must arrive whole within [`HEAD_TIMEOUT`]; at most [`MAX_PENDING`] connections
 //! may be sending their heads at once, apart from the [`MAX_CLIENTS`] streaming ones, so clients
-//! that open a connection and stall cost a slot for two seconds and lock no one out. A streaming
+//! that open a connection and stall cost a slot for two seconds and lock no one out; one source
+//! address may hold at most [`MAX_PENDING_PER_SOURCE`] of those slots and
+//! [`MAX_CLIENTS_PER_SOURCE`] streams, so a flood of connections from one address (half-open or
+//! reconnecting) is closed at once and leaves everyone else served. A streaming
 //! client always gets the *newest* frame: a slow client skips frames instead of queueing them, so
 //! no client slows another and memory does not grow; a client that stops reading is dropped
 //! after a write timeout, one that disconnects costs nothing. The server binds what it is given;
@@ -27,9 +30,9 @@
 //! would bring an async runtime for four routes. The part that is easy to get wrong, parsing
 //! the request, is `httparse`'s.
 
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
 use std::io::{Read, Write};
-use std::net::{SocketAddr, TcpListener, TcpStream, ToSocketAddrs};
+use std::net::{IpAddr, SocketAddr, TcpListener, TcpStream, ToSocketAddrs};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
@@ -41,6 +44,11 @@ use super::VrFrame;
 pub const MAX_CLIENTS: usize = 32;
 /// Most connections still sending their request head at once; more are closed at once.
 pub const MAX_PENDING: usize = 128;
+/// Most connections one source address may have sending their heads at once; more from it are
+/// closed at once.
+pub const MAX_PENDING_PER_SOURCE: usize = 16;
+/// Most streams one source address may hold; more from it are answered 503.
+pub const MAX_CLIENTS_PER_SOURCE: usize = 8;
 /// How long a connection has to send its whole request head.
 pub const HEAD_TIMEOUT: Duration = Duration::from_secs(2);
 /// Longest request head read.
@@ -174,6 +182,60 @@ struct Shared {
     published: AtomicU64,
     refused: AtomicU64,
     recent: Mutex<VecDeque<Instant>>,
+    /// Per source address: connections sending their heads, and streams.
+    sources: Mutex<HashMap<IpAddr, [usize; 2]>>,
+}
+
+/// What a source address holds a slot of.
+#[derive(Clone, Copy)]
+enum Slot {
+    Pending = 0,
+    Stream = 1,
+}
+
+impl Shared {
+    /// Take a `slot` for `ip` if it holds fewer than `most`; false if it holds that many.
+    fn take(&self, ip: IpAddr, slot: Slot, most: usize) -> bool {
+        let mut m = self.sources.lock().unwrap_or_else(|e| e.into_inner());
+        let held = m.entry(ip).or_default();
+        if held[slot as usize] >= most {
+            return false;
+        }
+        held[slot as usize] += 1;
+        true
+    }
+
+    /// Give back a `slot` of `ip`.
+    fn give_back(&self, ip: IpAddr, slot: Slot) {
+        let mut m = self.sources.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(held) = m.get_mut(&ip) {
+            held[slot as usize] = held[slot as usize].saturating_sub(1);
+            if *held == [0, 0] {
+                m.remove(&ip);
+            }
+        }
+    }
+}
+
+/// A slot held by a source address until dropped.
+struct Held<'a> {
+    sh: &'a Shared,
+    ip: IpAddr,
+    slot: Option<Slot>,
+}
+
+impl Held<'_> {
+    fn release(&mut self) {
+        if let Some(s) = self.slot.take() {
+            self.sh.give_back(self.ip, s);
+        }
+    }
+}
+
+impl Drop for Held<'_> {
+    fn drop(&mut self) {
+        self.release();
+    }
 }
 
 /// What `/stats` reports.
@@ -251,6 +313,7 @@ impl MjpegServer {
             published: AtomicU64::new(0),
             refused: AtomicU64::new(0),
             recent: Mutex::new(VecDeque::new()),
+            sources: Mutex::new(HashMap::new()),
         });
         let sh = Arc::clone(&shared);
         let accept = std::thread::Builder::new()
@@ -362,11 +425,14 @@ fn accept_loop(listener: TcpListener, sh: Arc<Shared>) {
     let mut workers: Vec<JoinHandle<()>> = Vec::new();
     while !sh.stop.load(Ordering::Acquire) {
         match listener.accept() {
-            Ok((stream, _)) => {
+            Ok((stream, peer)) => {
                 workers.retain(|w| !w.is_finished());
-                if sh.pending.load(Ordering::Acquire) >= MAX_PENDING {
-                    // Too many connections that have not said what they want: this one is
-                    // dropped unread (bounded work per connection).
+                let ip = peer.ip();
+                if sh.pending.load(Ordering::Acquire) >= MAX_PENDING
+                    || !sh.take(ip, Slot::Pending, MAX_PENDING_PER_SOURCE)
+                {
+                    // Too many connections that have not said what they want, in all or from
+                    // this address: this one is dropped unread (bounded work per connection).
                     sh.refused.fetch_add(1, Ordering::AcqRel);
                     continue;
                 }
@@ -375,11 +441,12 @@ fn accept_loop(listener: TcpListener, sh: Arc<Shared>) {
                 match std::thread::Builder::new()
                     .name("mjpeg-client".into())
                     .spawn(move || {
-                        let _ = serve(stream, &sh2);
+                        let _ = serve(stream, ip, &sh2);
                     }) {
                     Ok(h) => workers.push(h),
                     Err(_) => {
                         sh.pending.fetch_sub(1, Ordering::AcqRel);
+                        sh.give_back(ip, Slot::Pending);
                     }
                 }
             }
@@ -456,12 +523,18 @@ impl Drop for Pending<'_> {
     }
 }
 
-fn serve(mut stream: TcpStream, sh: &Shared) -> std::io::Result<()> {
+fn serve(mut stream: TcpStream, ip: IpAddr, sh: &Shared) -> std::io::Result<()> {
     let mut pending = Pending(Some(&sh.pending));
+    let mut head_slot = Held {
+        sh,
+        ip,
+        slot: Some(Slot::Pending),
+    };
     stream.set_write_timeout(Some(Duration::from_secs(2)))?;
     let _ = stream.set_nodelay(true);
     let request = request_path(&mut stream);
     pending.done();
+    head_slot.release();
     let Some((method, path, query)) = request? else {
         return respond(
             &mut stream,
@@ -524,7 +597,23 @@ fn serve(mut stream: TcpStream, sh: &Shared) -> std::io::Result<()> {
                 b"too many clients\n",
             )
         }
-        "/stream.mjpg" => stream_frames(stream, sh),
+        "/stream.mjpg" => {
+            if !sh.take(ip, Slot::Stream, MAX_CLIENTS_PER_SOURCE) {
+                sh.refused.fetch_add(1, Ordering::AcqRel);
+                return respond(
+                    &mut stream,
+                    "503 Service Unavailable",
+                    "text/plain",
+                    b"too many streams from this address\n",
+                );
+            }
+            let _slot = Held {
+                sh,
+                ip,
+                slot: Some(Slot::Stream),
+            };
+            stream_frames(stream, sh)
+        }
         _ => respond(&mut stream, "404 Not Found", "text/plain", b"not found\n"),
     }
 }
