@@ -256,3 +256,111 @@ fn a_live_session_stops_cleanly_on_ctrl_c_with_its_recording_flushed() {
     let trace = teletwin::trace::load(&rec, teletwin::trace::TraceFormat::Csv, &Default::default());
     assert!(trace.is_ok(), "{:?}", trace.err());
 }
+
+/// Read `out` into `text` line by line until `needle` has appeared `times` times in all (or the
+/// process ends: then it panics with what it said).
+fn read_until(out: &mut impl std::io::BufRead, text: &mut String, needle: &str, times: usize) {
+    while text.matches(needle).count() < times {
+        let n = out.read_line(text).unwrap();
+        assert!(n > 0, "it ended before `{needle}` ×{times}: {text}");
+    }
+}
+
+/// An operator in state mode on `addr` for `secs`, its stdout piped to read as it goes.
+fn live_operator(addr: &str, key: &std::path::Path, secs: &str) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "operator",
+            "--connect",
+            addr,
+            "--duration",
+            secs,
+            "--state-only",
+        ])
+        .arg("--key-file")
+        .arg(key)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn an_operator_notices_a_dead_remote_and_takes_up_with_a_restarted_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = dir.path().join("session.key");
+    let addr = format!("127.0.0.1:{}", common::free_udp_port());
+    let remote_args = ["--duration", "300", "--state-only"];
+    let mut first = spawn_remote(&addr, &key, &remote_args, None);
+    let mut op = live_operator(&addr, &key, "300");
+    let mut out = std::io::BufReader::new(op.stdout.take().unwrap());
+    let mut text = String::new();
+    read_until(
+        &mut out,
+        &mut text,
+        "operator: connected to the remote at",
+        1,
+    );
+    // The remote dies (SIGKILL: no goodbye): the operator says so within the liveness time.
+    first.kill().unwrap();
+    first.wait().unwrap();
+    read_until(&mut out, &mut text, "nothing from the remote since", 1);
+    // A remote started again on the same address with the same key takes the operator back:
+    // a new session, whose datagrams the remote takes.
+    let mut second = spawn_remote(&addr, &key, &remote_args, None);
+    let mut second_out = std::io::BufReader::new(second.stdout.take().unwrap());
+    let mut second_text = String::new();
+    read_until(
+        &mut out,
+        &mut text,
+        "operator: connected to the remote at",
+        2,
+    );
+    read_until(&mut out, &mut text, "operator: the remote answers again", 1);
+    read_until(
+        &mut second_out,
+        &mut second_text,
+        "remote: an operator's session began (session 1)",
+        1,
+    );
+    let ok = Command::new("kill")
+        .args(["-INT", &op.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    std::io::Read::read_to_string(&mut out, &mut text).unwrap();
+    let status = op.wait().unwrap();
+    assert!(status.success(), "{text}");
+    assert!(text.contains("the remote fell silent 1 times"), "{text}");
+    let r = interrupt(second);
+    std::io::Read::read_to_string(&mut second_out, &mut second_text).unwrap();
+    assert!(r.status.success(), "{second_text}");
+    assert!(
+        second_text.contains("sessions established 1"),
+        "{second_text}"
+    );
+    // A remote that does not come back: the session fails, and the exit code says so.
+    let third = spawn_remote(&addr, &key, &remote_args, None);
+    let mut op = live_operator(&addr, &key, "10");
+    let mut out = std::io::BufReader::new(op.stdout.take().unwrap());
+    let mut text = String::new();
+    read_until(
+        &mut out,
+        &mut text,
+        "operator: connected to the remote at",
+        1,
+    );
+    let mut third = third;
+    third.kill().unwrap();
+    third.wait().unwrap();
+    let o = op.wait_with_output().unwrap();
+    std::io::Read::read_to_string(&mut out, &mut text).unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{text}");
+    assert!(err.contains("did not come back"), "{err}");
+    assert!(
+        text.contains("the session failed: nothing from the remote since"),
+        "{text}"
+    );
+}

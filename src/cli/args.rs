@@ -324,6 +324,10 @@ pub(crate) struct OperatorSide {
     /// Predictor (`hold` = none).
     #[arg(long, default_value = "hold")]
     pub(crate) filter: String,
+    /// Seconds without a datagram from the remote before the operator says it is silent and
+    /// starts a new session (a session that ends with the remote silent fails).
+    #[arg(long, default_value_t = teletwin::session::operator::LIVENESS_S)]
+    pub(crate) liveness_s: f64,
     /// The latency the predictor hides, milliseconds (its horizon in frames, as in the thesis).
     #[arg(long, default_value_t = 0.0)]
     pub(crate) latency_ms: f64,

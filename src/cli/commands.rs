@@ -578,6 +578,7 @@ fn operator_setup(
         video: !video.state_only,
         nack: !video.repair.no_nack,
         recovery: video.repair.recovery(),
+        liveness_s: side.liveness_s,
         ..Default::default()
     };
     Ok((config, device))
@@ -676,7 +677,15 @@ pub(crate) fn operator(a: OperatorArgs) -> Result<()> {
     if let Some(p) = &a.save_frame {
         println!("wrote {}", p.display());
     }
-    Ok(())
+    failed_if_silent(&report)
+}
+
+/// A session that ended with the remote silent failed: said, and the exit code says so.
+fn failed_if_silent(report: &live::OperatorReport) -> Result<()> {
+    match report.silent_since {
+        Some(since) => bail!("the remote went silent at {since:.1} s and did not come back"),
+        None => Ok(()),
+    }
 }
 
 pub(crate) fn session(a: RunArgs) -> Result<()> {
@@ -767,7 +776,7 @@ pub(crate) fn session(a: RunArgs) -> Result<()> {
     if let Some(p) = &a.record {
         println!("recorded the device to {}", p.display());
     }
-    Ok(())
+    failed_if_silent(&o)
 }
 
 pub(crate) fn bench(a: BenchArgs) -> Result<()> {

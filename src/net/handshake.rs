@@ -218,6 +218,25 @@ impl Link {
         })
     }
 
+    /// The operator: give up the session and start a new one — a fresh random value, hellos
+    /// again from `t` on. For a remote that went silent (gone, restarted, or no longer taking
+    /// this session's datagrams). False, and nothing changes, without a handshake (a session
+    /// key given) or for the remote.
+    pub fn restart(&mut self, t: f64) -> std::io::Result<bool> {
+        let Some(hs) = self
+            .handshake
+            .as_mut()
+            .filter(|_| self.role == Role::Operator)
+        else {
+            return Ok(false);
+        };
+        hs.random = random()?;
+        hs.next_hello = t;
+        hs.retry_s = HELLO_RETRY_S;
+        self.session = None;
+        Ok(true)
+    }
+
     /// Whether a session key is in use (datagrams other than the handshake's can be sealed).
     pub fn established(&self) -> bool {
         self.session.is_some()
@@ -478,6 +497,36 @@ mod tests {
             remote.open(0.3, &c),
             Opened::Rejected(WireError::Replay(_))
         ));
+    }
+
+    #[test]
+    fn an_operator_that_restarts_shakes_hands_with_a_new_remote() {
+        let (mut op, _old, ok) = shake(&PSK, &PSK);
+        assert!(ok && op.established());
+        // The remote is gone; a new one (a restarted process) knows nothing of the session.
+        let mut remote = Link::new(&Keying::PreShared(PSK), Role::Remote).unwrap();
+        let c = control(&mut op);
+        assert!(matches!(remote.open(5.0, &c), Opened::Rejected(_)));
+        assert!(op.restart(5.0).unwrap());
+        assert!(!op.established());
+        let mut hello = Vec::new();
+        assert!(op.hello(5.0, &mut hello).unwrap(), "a hello at once");
+        assert!(matches!(remote.open(5.0, &hello), Opened::Reply));
+        let welcome = remote.reply().to_vec();
+        assert!(matches!(op.open(5.1, &welcome), Opened::Established));
+        let c = control(&mut op);
+        assert!(matches!(
+            remote.open(5.2, &c),
+            Opened::Data {
+                new_session: true,
+                ..
+            }
+        ));
+        assert_eq!(op.sessions(), 2);
+        // A remote, or a link keyed for one session, does not restart.
+        assert!(!remote.restart(6.0).unwrap());
+        let mut keyed = Link::new(&Keying::Session([1; 32]), Role::Operator).unwrap();
+        assert!(!keyed.restart(6.0).unwrap() && keyed.established());
     }
 
     #[test]

@@ -324,6 +324,9 @@ pub struct FrameReceiver {
     need_keyframe: bool,
     last_request: f64,
     stats: ReceiverStats,
+    /// What earlier streams' assemblers and meters counted ([`FrameReceiver::restart`]).
+    assembly_before: AssemblyStats,
+    datagrams_before: LossReport,
 }
 
 impl FrameReceiver {
@@ -339,7 +342,32 @@ impl FrameReceiver {
             need_keyframe: false,
             last_request: f64::NEG_INFINITY,
             stats: ReceiverStats::default(),
+            assembly_before: AssemblyStats::default(),
+            datagrams_before: LossReport::default(),
         }
+    }
+
+    /// A new stream begins (a new session: its frames are numbered from 0 again, its datagrams
+    /// under new sequence numbers): what was being assembled, asked for and metered is dropped;
+    /// the counts go on.
+    pub fn restart(&mut self) {
+        let a = self.assembler.stats();
+        let b = &mut self.assembly_before;
+        b.complete += a.complete;
+        b.repaired += a.repaired;
+        b.retransmitted += a.retransmitted;
+        b.lost += a.lost;
+        b.late += a.late;
+        b.bad_repairs += a.bad_repairs;
+        let m = self.meter.total();
+        self.datagrams_before.expected += m.expected;
+        self.datagrams_before.lost += m.lost;
+        self.assembler = Assembler::new();
+        self.meter = LossMeter::new();
+        self.nacked.clear();
+        self.concealing_until = None;
+        self.need_keyframe = false;
+        self.last_request = f64::NEG_INFINITY;
     }
 
     /// What it has done.
@@ -467,7 +495,15 @@ impl FrameReceiver {
         t: f64,
         mut emit: impl FnMut(Header, &[u8]) -> Result<bool, E>,
     ) -> Result<(), E> {
-        self.stats.assembly = self.assembler.stats().clone();
+        let (a, b) = (self.assembler.stats(), &self.assembly_before);
+        self.stats.assembly = AssemblyStats {
+            complete: b.complete + a.complete,
+            repaired: b.repaired + a.repaired,
+            retransmitted: b.retransmitted + a.retransmitted,
+            lost: b.lost + a.lost,
+            late: b.late + a.late,
+            bad_repairs: b.bad_repairs + a.bad_repairs,
+        };
         if t + 1e-9 >= self.next_report {
             self.next_report += REPORT_INTERVAL_S;
             let b = self.assembler.take_bursts();
@@ -479,11 +515,13 @@ impl FrameReceiver {
             if r.expected > 0 {
                 self.stats.reports += emit(Header::new(Kind::Report), &r.encode())? as u64;
             }
+            let (m, before) = (self.meter.total(), self.datagrams_before);
             let total = &mut self.stats.video_datagrams;
             *total = LossReport {
                 followed: total.followed + b.followed,
                 again: total.again + b.again,
-                ..self.meter.total()
+                expected: before.expected + m.expected,
+                lost: before.lost + m.lost,
             };
         }
         if self.need_keyframe {

@@ -15,7 +15,7 @@ use super::clock::{Clock, WallClock};
 use super::operator::{OperatorSite, OperatorSiteConfig};
 use super::remote::{RemoteSite, RemoteSiteConfig};
 use super::station::{OperatorDevice, Recording, Station, StationParts};
-use super::{RemoteObserver, SessionError, StationObserver};
+use super::{Event, RemoteObserver, SessionError, StationObserver};
 use crate::haptics::servo::Served;
 use crate::media::source::save_png;
 use crate::net::handshake::Keying;
@@ -79,6 +79,8 @@ pub const SERVO_HZ: f64 = 1000.0;
 pub struct RemoteReport {
     /// Seconds run.
     pub seconds: f64,
+    /// Times the operator fell silent for longer than the liveness time (live loops).
+    pub operator_silences: u64,
     /// Frames sent.
     pub frames: u64,
     /// Keyframes among them.
@@ -141,6 +143,7 @@ fn remote_report<T: Transport>(site: &RemoteSite<T>, seconds: f64, skipped: u64)
     let s = site.stats();
     RemoteReport {
         seconds,
+        operator_silences: 0,
         frames: s.frames,
         keyframes: s.keyframes,
         keyframe_requests: s.keyframe_requests,
@@ -201,6 +204,10 @@ pub struct OperatorReport {
     pub vr_ms: Percentiles,
     /// JPEG parts the VR page's clients were sent.
     pub vr_served: u64,
+    /// Times the remote fell silent for longer than the liveness time.
+    pub silences: u64,
+    /// Since when the remote was silent at the end, if it was: the session failed.
+    pub silent_since: Option<f64>,
     /// With the ghost: its arm's divergence from the remote twin, degrees.
     pub ghost_arm_deg: Percentiles,
     /// With the ghost: its object's divergence, millimetres.
@@ -258,6 +265,19 @@ impl std::fmt::Display for OperatorReport {
                 self.ghost_arm_deg.n
             )?;
         }
+        if self.silences > 0 {
+            write!(
+                f,
+                "\noperator: the remote fell silent {} times",
+                self.silences
+            )?;
+        }
+        if let Some(since) = self.silent_since {
+            write!(
+                f,
+                "\noperator: the session failed: nothing from the remote since {since:.1} s"
+            )?;
+        }
         if let Some(t) = self.task_done_s {
             write!(
                 f,
@@ -294,18 +314,38 @@ pub fn run_remote<T: Transport>(
     let mut clock = WallClock::from(start());
     let mut site = site?;
     site.set_stopwatch(clock.stopwatch());
+    let mut silent = None;
+    let mut silences = 0;
+    let mut sessions_seen = 0;
     loop {
         let t = clock.tick();
         if t > seconds || stopped() {
             break;
         }
         site.step(t)?;
+        let now_silent = site.operator_silent_since(t, super::operator::LIVENESS_S);
+        if now_silent.is_some() != silent.is_some() {
+            match now_silent {
+                Some(since) => {
+                    silences += 1;
+                    println!("remote: nothing from the operator since {since:.1} s; the arm holds its last target");
+                }
+                None => println!("remote: the operator is heard again"),
+            }
+        }
+        silent = now_silent;
+        if site.sessions() != sessions_seen {
+            sessions_seen = site.sessions();
+            println!("remote: an operator's session began (session {sessions_seen})");
+        }
         if let Some(o) = &mut observer {
             o.remote(t, &site).map_err(SessionError::Observer)?;
         }
     }
     site.finish()?;
-    Ok(remote_report(&site, clock.now(), clock.skipped()))
+    let mut report = remote_report(&site, clock.now(), clock.skipped());
+    report.operator_silences = silences;
+    Ok(report)
 }
 
 /// What the operator loop's station is built with, and where its displayed frames and samples
@@ -361,13 +401,27 @@ pub fn run_operator<T: Transport>(
         station.record(r);
     }
     let mut observer = outputs.observer;
+    let mut sessions_seen = None;
     loop {
         let t = clock.tick();
         if t > seconds || stopped() {
             break;
         }
         let tick = station.tick(t)?;
-        if t > ANSWER_TIMEOUT_S && !station.site().established() {
+        // Said as it happens: a session (again), a remote gone silent, one heard again.
+        let established = station.site().stats().established_at;
+        if established != sessions_seen {
+            sessions_seen = established;
+            if let Some(at) = established {
+                println!("operator: connected to the remote at {at:.2} s");
+            }
+        }
+        for (_, ev) in station.events() {
+            if matches!(ev, Event::RemoteSilent { .. } | Event::RemoteBack) {
+                println!("{ev}");
+            }
+        }
+        if t > ANSWER_TIMEOUT_S && station.site().stats().established_at.is_none() {
             station.finish()?;
             return Err(if station.site_mut().unreachable() {
                 SessionError::Unreachable
@@ -422,6 +476,8 @@ pub fn run_operator<T: Transport>(
         refused_samples: station.refused(),
         vr_ms: Percentiles::of(station.vr_ms()),
         vr_served: server.map(|srv| srv.stats().frames_served).unwrap_or(0),
+        silences: s.silences,
+        silent_since: site.silent_since(),
         ghost_arm_deg: Percentiles::of(&divergence(site, |d| d.arm_deg)),
         ghost_object_mm: Percentiles::of(&divergence(site, |d| d.object_mm)),
     })

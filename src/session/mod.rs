@@ -166,6 +166,14 @@ pub enum Event {
     /// With the ghost: the operator trusts it (true), or the video contradicts it and the
     /// operator watches the video instead (false).
     GhostTrusted(bool),
+    /// Nothing of the session has come from the remote since `since` (loop time, seconds) for
+    /// longer than the liveness time: the operator site starts a new session.
+    RemoteSilent {
+        /// When the remote was last heard.
+        since: f64,
+    },
+    /// The remote is heard again (a new session, after a silence).
+    RemoteBack,
     /// Where the object ended, and the fingers' forces then.
     Finished {
         /// Object position, metres.
@@ -200,6 +208,11 @@ impl std::fmt::Display for Event {
             ),
             Event::Grasp(on) => write!(f, "twin: grasp {}", if *on { "on" } else { "off" }),
             Event::GhostTrusted(true) => write!(f, "operator: ghost and video agree again"),
+            Event::RemoteSilent { since } => write!(
+                f,
+                "operator: nothing from the remote since {since:.1} s; starting a new session"
+            ),
+            Event::RemoteBack => write!(f, "operator: the remote answers again"),
             Event::GhostTrusted(false) => write!(
                 f,
                 "operator: the video contradicts the ghost; watching the video"

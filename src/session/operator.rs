@@ -58,6 +58,9 @@ pub struct OperatorSiteConfig {
     pub nack_budget_s: Option<f64>,
     /// What follows a frame that never completed (default: ask for a keyframe).
     pub recovery: Recovery,
+    /// How long the remote may be silent before the site says so and starts a new session,
+    /// seconds (default [`LIVENESS_S`]).
+    pub liveness_s: f64,
 }
 
 impl Default for OperatorSiteConfig {
@@ -74,6 +77,7 @@ impl Default for OperatorSiteConfig {
             nack: true,
             nack_budget_s: None,
             recovery: Recovery::default(),
+            liveness_s: LIVENESS_S,
         }
     }
 }
@@ -150,6 +154,11 @@ pub struct OperatorStats {
     /// tick): decoded and counted in `shown`, but the picture the VR stage, the telemetry and the
     /// scripted operator see is the newest.
     pub superseded: u64,
+    /// Times the remote fell silent for longer than the liveness time
+    /// ([`OperatorSiteConfig::liveness_s`]).
+    pub silences: u64,
+    /// Sessions started again after a silence (a fresh handshake).
+    pub restarts: u64,
     /// Frames skipped: lost, undecodable, or waiting for a keyframe.
     pub skipped: u64,
     /// Frames shown while the picture may still show a lost frame's damage
@@ -218,7 +227,16 @@ pub struct OperatorSite<T: Transport> {
     rx_buf: Vec<u8>,
     stats: OperatorStats,
     stopwatch: Stopwatch,
+    /// Loop time of the last datagram of the session heard from the remote.
+    last_heard: Option<f64>,
+    /// Since when the remote has been silent, while it is.
+    silent_since: Option<f64>,
+    liveness_s: f64,
 }
+
+/// How long the remote may be silent before the operator site says so and starts a new session,
+/// seconds, by default (the remote sends a frame every 42 ms and feedback every 10 ms).
+pub const LIVENESS_S: f64 = 2.0;
 
 impl<T: Transport> OperatorSite<T> {
     /// An operator site talking through `transport`, keyed by `keying`.
@@ -227,6 +245,12 @@ impl<T: Transport> OperatorSite<T> {
         transport: T,
         keying: &Keying,
     ) -> Result<Self, SessionError> {
+        if !(config.liveness_s.is_finite() && config.liveness_s > 0.0) {
+            return Err(SessionError::Config(format!(
+                "the liveness time {} s must be positive",
+                config.liveness_s
+            )));
+        }
         if !(config.fps > 0.0 && config.horizon_s.is_finite() && config.horizon_s >= 0.0) {
             return Err(SessionError::Config(format!(
                 "fps {} must be positive and the horizon {} s ≥ 0",
@@ -263,7 +287,16 @@ impl<T: Transport> OperatorSite<T> {
             stats: OperatorStats::default(),
             config: config.clone(),
             stopwatch: Stopwatch::Real,
+            last_heard: None,
+            silent_since: None,
+            liveness_s: config.liveness_s,
         })
+    }
+
+    /// Since when the remote has been silent (the loop time of the last datagram heard), while it
+    /// is silent for longer than the liveness time.
+    pub fn silent_since(&self) -> Option<f64> {
+        self.silent_since
     }
 
     /// Measure prediction and decoding with `stopwatch` (the loop's clock's,
@@ -429,7 +462,13 @@ impl<T: Transport> OperatorSite<T> {
                     header, payload, ..
                 } => (header, payload),
                 Opened::Established => {
+                    if self.stats.established_at.is_some() {
+                        // A session after a silence: the remote's frames start again from 0.
+                        self.new_session()?;
+                    }
                     self.stats.established_at = Some(t);
+                    self.last_heard = Some(t);
+                    self.silent_since = None;
                     continue;
                 }
                 Opened::Reply | Opened::Ignored => continue,
@@ -439,6 +478,8 @@ impl<T: Transport> OperatorSite<T> {
                 }
             };
             self.transport.authenticated();
+            self.last_heard = Some(t);
+            self.silent_since = None;
             self.stats.authenticated += 1;
             match h.kind {
                 Kind::State => {
@@ -488,7 +529,40 @@ impl<T: Transport> OperatorSite<T> {
             shown |= self.receive_video(t)?;
         }
         self.stats.superseded += (self.stats.shown - shown_before).saturating_sub(1);
+        self.check_liveness(t)?;
         Ok(shown)
+    }
+
+    /// After `liveness_s` without a datagram of the session: the remote is silent (counted, and
+    /// said by [`OperatorSite::silent_since`]), and with a handshake the session starts again, so
+    /// that a remote that restarted, or lost this session, takes the operator back.
+    fn check_liveness(&mut self, t: f64) -> Result<(), SessionError> {
+        let Some(heard) = self.last_heard.filter(|_| self.silent_since.is_none()) else {
+            return Ok(());
+        };
+        if t - heard <= self.liveness_s {
+            return Ok(());
+        }
+        self.silent_since = Some(heard);
+        self.stats.silences += 1;
+        if self.link.restart(t).map_err(SessionError::Random)? {
+            self.stats.restarts += 1;
+        }
+        Ok(())
+    }
+
+    /// What a new session with a remote starts from: its frames are numbered from 0 again and
+    /// begin with a keyframe.
+    fn new_session(&mut self) -> Result<(), SessionError> {
+        if self.decoder.is_some() {
+            self.decoder = Some(Decoder::new()?);
+        }
+        if let Some(rx) = &mut self.receiver {
+            rx.restart();
+        }
+        self.states.clear();
+        self.latest = None;
+        Ok(())
     }
 
     /// The round trip, seconds: the smallest of the last second's echoes (an echo is late by

@@ -130,6 +130,8 @@ pub struct RemoteSite<T: Transport> {
     rx_buf: Vec<u8>,
     stats: RemoteStats,
     stopwatch: Stopwatch,
+    /// Loop time of the operator's last datagram of the session.
+    last_heard: Option<f64>,
 }
 
 /// Seal `payload` under `header` and send it at `t`, counted (before a session, nothing is
@@ -216,7 +218,14 @@ impl<T: Transport> RemoteSite<T> {
             rx_buf: Vec::with_capacity(MAX_DATAGRAM),
             stats: RemoteStats::default(),
             stopwatch: Stopwatch::Real,
+            last_heard: None,
         })
+    }
+
+    /// Since when the operator has been silent (the loop time of its last datagram of the
+    /// session), if it has for longer than `liveness_s`: the arm holds its last target meanwhile.
+    pub fn operator_silent_since(&self, t: f64, liveness_s: f64) -> Option<f64> {
+        self.last_heard.filter(|h| t - h > liveness_s)
     }
 
     /// Measure rendering and encoding with `stopwatch` (the loop's clock's,
@@ -379,6 +388,7 @@ impl<T: Transport> RemoteSite<T> {
                 }
             };
             self.transport.authenticated();
+            self.last_heard = Some(t);
             match h.kind {
                 Kind::Control => {
                     // Only a newer control than the newest applied: one overtaken on the way

@@ -157,6 +157,7 @@ pub struct Station<T: Transport> {
     overlay: Option<super::ghost::Overlay>,
     ghosted: Option<crate::media::Image>,
     stopwatch: Stopwatch,
+    silent: Option<f64>,
 }
 
 impl<T: Transport> Station<T> {
@@ -186,6 +187,7 @@ impl<T: Transport> Station<T> {
             overlay: parts.overlay,
             ghosted: None,
             stopwatch: Stopwatch::Real,
+            silent: None,
         }
     }
 
@@ -270,6 +272,17 @@ impl<T: Transport> Station<T> {
                 vr = Some(view.process(img)?);
                 self.vr_ms.push(lap.secs() * 1e3);
             }
+        }
+        let silent = self.site.silent_since();
+        if silent != self.silent {
+            self.events.push((
+                t,
+                match silent {
+                    Some(since) => Event::RemoteSilent { since },
+                    None => Event::RemoteBack,
+                },
+            ));
+            self.silent = silent;
         }
         if self.site.vibrating() != self.vibrating {
             self.vibrating = self.site.vibrating();

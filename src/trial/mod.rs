@@ -399,6 +399,7 @@ fn trial_loop(
             nack: cfg.nack,
             nack_budget_s: None,
             recovery: cfg.recovery,
+            liveness_s: crate::session::operator::LIVENESS_S,
         },
         op_end,
         &Keying::Session(key),
