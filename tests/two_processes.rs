@@ -131,20 +131,7 @@ fn remote_and_operator_stream_to_each_other_over_loopback() {
 
 /// `teletwin operator` in state mode for 7 s against `addr` with the key file `key`.
 fn state_only_operator(addr: &str, key: &std::path::Path) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_teletwin"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args([
-            "operator",
-            "--connect",
-            addr,
-            "--duration",
-            "7",
-            "--state-only",
-        ])
-        .arg("--key-file")
-        .arg(key)
-        .output()
-        .unwrap()
+    live_operator(addr, key, "7").wait_with_output().unwrap()
 }
 
 #[test]

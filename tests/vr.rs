@@ -221,7 +221,12 @@ impl Publisher {
 }
 
 fn get(addr: std::net::SocketAddr, path: &str) -> (String, Vec<u8>) {
-    let mut s = TcpStream::connect(addr).unwrap();
+    request(TcpStream::connect(addr).unwrap(), path)
+}
+
+/// GET `path` on `s`: the response's head and body.
+fn request(mut s: TcpStream, path: &str) -> (String, Vec<u8>) {
+    s.set_read_timeout(Some(HANG)).unwrap();
     write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
     let mut all = Vec::new();
     s.read_to_end(&mut all).unwrap();
@@ -427,16 +432,7 @@ fn connect_from(from: [u8; 4], to: std::net::SocketAddr) -> std::io::Result<TcpS
 
 /// A GET of `path` from the loopback address `from`.
 fn get_from(from: [u8; 4], addr: std::net::SocketAddr, path: &str) -> (String, Vec<u8>) {
-    let mut s = connect_from(from, addr).unwrap();
-    s.set_read_timeout(Some(HANG)).unwrap();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
-    let mut all = Vec::new();
-    s.read_to_end(&mut all).unwrap();
-    let split = all.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
-    (
-        String::from_utf8_lossy(&all[..split]).to_string(),
-        all[split + 4..].to_vec(),
-    )
+    request(connect_from(from, addr).unwrap(), path)
 }
 
 /// How many of `conns` the server still holds open (a non-blocking read would block).
