@@ -273,14 +273,18 @@ fn live_operator(addr: &str, key: &std::path::Path, secs: &str) -> std::process:
         .unwrap()
 }
 
-#[test]
-fn an_operator_notices_a_dead_remote_and_takes_up_with_a_restarted_one() {
-    let dir = tempfile::tempdir().unwrap();
-    let key = dir.path().join("session.key");
-    let addr = format!("127.0.0.1:{}", common::free_udp_port());
-    let remote_args = ["--duration", "300", "--state-only"];
-    let mut first = spawn_remote(&addr, &key, &remote_args, None);
-    let mut op = live_operator(&addr, &key, "300");
+/// A [`live_operator`] once it has said it is connected: the process, its stdout and what it
+/// said so far.
+fn connected_operator(
+    addr: &str,
+    key: &std::path::Path,
+    secs: &str,
+) -> (
+    std::process::Child,
+    std::io::BufReader<std::process::ChildStdout>,
+    String,
+) {
+    let mut op = live_operator(addr, key, secs);
     let mut out = std::io::BufReader::new(op.stdout.take().unwrap());
     let mut text = String::new();
     read_until(
@@ -289,6 +293,17 @@ fn an_operator_notices_a_dead_remote_and_takes_up_with_a_restarted_one() {
         "operator: connected to the remote at",
         1,
     );
+    (op, out, text)
+}
+
+#[test]
+fn an_operator_notices_a_dead_remote_and_takes_up_with_a_restarted_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = dir.path().join("session.key");
+    let addr = format!("127.0.0.1:{}", common::free_udp_port());
+    let remote_args = ["--duration", "300", "--state-only"];
+    let mut first = spawn_remote(&addr, &key, &remote_args, None);
+    let (mut op, mut out, mut text) = connected_operator(&addr, &key, "300");
     // The remote dies (SIGKILL: no goodbye): the operator says so within the liveness time.
     first.kill().unwrap();
     first.wait().unwrap();
@@ -329,15 +344,7 @@ fn an_operator_notices_a_dead_remote_and_takes_up_with_a_restarted_one() {
     );
     // A remote that does not come back: the session fails, and the exit code says so.
     let third = spawn_remote(&addr, &key, &remote_args, None);
-    let mut op = live_operator(&addr, &key, "10");
-    let mut out = std::io::BufReader::new(op.stdout.take().unwrap());
-    let mut text = String::new();
-    read_until(
-        &mut out,
-        &mut text,
-        "operator: connected to the remote at",
-        1,
-    );
+    let (op, mut out, mut text) = connected_operator(&addr, &key, "10");
     let mut third = third;
     third.kill().unwrap();
     third.wait().unwrap();
