@@ -106,6 +106,13 @@ fn remote_and_operator_stream_to_each_other_over_loopback() {
     );
     let applied = number_after(&remote_out, "kbit/s, ");
     assert!(applied >= 10.0, "{remote_out}");
+    // Both sockets' receive buffers and the kernel's drops at them are reported (the buffer
+    // asked for is 4 MiB; the kernel grants at most net.core.rmem_max, doubled).
+    for (site, out) in [("remote", &remote_out), ("operator", &op_out)] {
+        let buffer = number_after(out, &format!("{site}: receive buffer "));
+        assert!(buffer >= 200.0, "{out}");
+        assert!(out.contains("datagrams dropped by the kernel"), "{out}");
+    }
     // Measured and plausible: how long it is depends on the machine's load (the README reports
     // it measured on a quiet machine).
     let g2g = number_after(&op_out, "glass-to-glass median ");

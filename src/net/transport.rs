@@ -77,6 +77,53 @@ pub trait Transport: Send {
     fn rejected_total(&self) -> u64 {
         0
     }
+    /// Datagrams the kernel dropped because the socket's receive buffer was full, where it can
+    /// be told (a real socket on Linux); None elsewhere.
+    fn kernel_drops(&self) -> Option<u64> {
+        None
+    }
+    /// The socket's receive buffer, bytes, where there is one.
+    fn receive_buffer(&self) -> Option<usize> {
+        None
+    }
+}
+
+/// The receive buffer a UDP transport asks for, bytes: a second of the stream at 30 Mbit/s, so a
+/// burst (a keyframe's fragments and repairs, a late tick) waits in it rather than being dropped.
+/// The kernel grants at most `net.core.rmem_max` (Linux doubles what it grants for its own
+/// bookkeeping); what was granted is reported.
+pub const RECEIVE_BUFFER: usize = 4 << 20;
+
+/// Non-blocking, with [`RECEIVE_BUFFER`] asked for; the buffer granted.
+fn configure(socket: &UdpSocket) -> std::io::Result<usize> {
+    socket.set_nonblocking(true)?;
+    let s = socket2::SockRef::from(socket);
+    s.set_recv_buffer_size(RECEIVE_BUFFER)?;
+    s.recv_buffer_size()
+}
+
+/// The kernel's count of datagrams dropped at `socket` for want of buffer space: the `drops`
+/// column of its line in `/proc/net/udp` or `udp6`, found by the socket's inode.
+fn kernel_drops_of(socket: &UdpSocket) -> Option<u64> {
+    use std::os::fd::AsRawFd;
+    let link = std::fs::read_link(format!("/proc/self/fd/{}", socket.as_raw_fd())).ok()?;
+    let inode = link
+        .to_str()?
+        .strip_prefix("socket:[")?
+        .strip_suffix(']')?
+        .to_string();
+    ["/proc/net/udp", "/proc/net/udp6"]
+        .iter()
+        .find_map(|table| {
+            let text = std::fs::read_to_string(table).ok()?;
+            text.lines().skip(1).find_map(|line| {
+                let f: Vec<&str> = line.split_whitespace().collect();
+                // sl local rem st tx:rx tr:when retrnsmt uid timeout inode ref pointer drops
+                (f.get(9) == Some(&inode.as_str()))
+                    .then(|| f.last()?.parse().ok())
+                    .flatten()
+            })
+        })
 }
 
 /// Source addresses a transport counts rejected datagrams of one by one.
@@ -439,6 +486,7 @@ impl Transport for Emulated {
 #[derive(Debug)]
 pub struct UdpTransport {
     socket: UdpSocket,
+    receive_buffer: usize,
     peer: Option<SocketAddr>,
     /// Whether the peer is learned (the remote) rather than fixed (the operator).
     learns: bool,
@@ -459,11 +507,10 @@ impl UdpTransport {
             source,
         };
         let socket = UdpSocket::bind(addr).map_err(|e| io("binding", e))?;
-        socket
-            .set_nonblocking(true)
-            .map_err(|e| io("configuring", e))?;
+        let receive_buffer = configure(&socket).map_err(|e| io("configuring", e))?;
         Ok(UdpTransport {
             socket,
+            receive_buffer,
             peer: None,
             learns: true,
             last_from: None,
@@ -498,11 +545,10 @@ impl UdpTransport {
             "[::]:0"
         };
         let socket = UdpSocket::bind(local).map_err(|e| io("binding", e))?;
-        socket
-            .set_nonblocking(true)
-            .map_err(|e| io("configuring", e))?;
+        let receive_buffer = configure(&socket).map_err(|e| io("configuring", e))?;
         Ok(UdpTransport {
             socket,
+            receive_buffer,
             peer: Some(peer),
             learns: false,
             last_from: None,
@@ -663,6 +709,14 @@ impl Transport for UdpTransport {
         self.rejected_total
     }
 
+    fn kernel_drops(&self) -> Option<u64> {
+        kernel_drops_of(&self.socket)
+    }
+
+    fn receive_buffer(&self) -> Option<usize> {
+        Some(self.receive_buffer)
+    }
+
     fn rejected_sources(&self) -> Vec<(String, u64)> {
         let mut v: Vec<(String, u64)> = self
             .by_source
@@ -680,6 +734,30 @@ impl Transport for UdpTransport {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_kernels_drops_at_a_full_receive_buffer_are_counted() {
+        let mut rx = UdpTransport::listen("127.0.0.1:0").unwrap();
+        assert!(rx.receive_buffer().unwrap() >= 200_000);
+        assert_eq!(rx.kernel_drops(), Some(0));
+        let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let to = rx.local_addr().unwrap();
+        // Far more than the buffer holds, none read meanwhile.
+        let d = [7u8; 1200];
+        let n = 4 * rx.receive_buffer().unwrap() / d.len() + 2000;
+        let mut sent = 0u64;
+        for _ in 0..n {
+            sent += tx.send_to(&d, to).is_ok() as u64;
+        }
+        let mut got = 0u64;
+        let mut buf = Vec::new();
+        while rx.recv(0.0, &mut buf).unwrap() {
+            got += 1;
+        }
+        let drops = rx.kernel_drops().unwrap();
+        assert!(drops > 0, "{sent} sent, {got} read");
+        assert_eq!(got + drops, sent, "every datagram read or counted dropped");
+    }
 
     fn drain(n: &mut Netem, until: f64) -> Vec<(f64, Vec<u8>)> {
         let mut out = Vec::new();

@@ -81,6 +81,8 @@ pub struct RemoteReport {
     pub seconds: f64,
     /// Times the operator fell silent for longer than the liveness time (live loops).
     pub operator_silences: u64,
+    /// The socket's receive buffer and the datagrams the kernel dropped at it (real sockets).
+    pub kernel: Option<(usize, u64)>,
     /// Frames sent.
     pub frames: u64,
     /// Keyframes among them.
@@ -135,7 +137,15 @@ impl std::fmt::Display for RemoteReport {
             self.encode_ms.median,
             self.encode_ms.p95,
             self.adapter
-        )
+        )?;
+        if self.operator_silences > 0 {
+            write!(
+                f,
+                "\nremote: the operator fell silent {} times",
+                self.operator_silences
+            )?;
+        }
+        kernel_line(f, "remote", self.kernel)
     }
 }
 
@@ -144,6 +154,7 @@ fn remote_report<T: Transport>(site: &RemoteSite<T>, seconds: f64, skipped: u64)
     RemoteReport {
         seconds,
         operator_silences: 0,
+        kernel: kernel_counts(site.transport()),
         frames: s.frames,
         keyframes: s.keyframes,
         keyframe_requests: s.keyframe_requests,
@@ -162,6 +173,27 @@ fn remote_report<T: Transport>(site: &RemoteSite<T>, seconds: f64, skipped: u64)
         reported_loss: s.reported_loss,
         skipped_ticks: skipped,
         adapter: site.adapter().unwrap_or("none (state mode)").to_string(),
+    }
+}
+
+/// A real socket's receive buffer and the datagrams the kernel dropped at it.
+fn kernel_counts<T: Transport>(t: &T) -> Option<(usize, u64)> {
+    Some((t.receive_buffer()?, t.kernel_drops()?))
+}
+
+/// The report's line for [`kernel_counts`].
+fn kernel_line(
+    f: &mut std::fmt::Formatter<'_>,
+    site: &str,
+    k: Option<(usize, u64)>,
+) -> std::fmt::Result {
+    match k {
+        Some((buffer, drops)) => write!(
+            f,
+            "\n{site}: receive buffer {} KiB, {drops} datagrams dropped by the kernel",
+            buffer / 1024
+        ),
+        None => Ok(()),
     }
 }
 
@@ -208,6 +240,8 @@ pub struct OperatorReport {
     pub silences: u64,
     /// Since when the remote was silent at the end, if it was: the session failed.
     pub silent_since: Option<f64>,
+    /// The socket's receive buffer and the datagrams the kernel dropped at it (real sockets).
+    pub kernel: Option<(usize, u64)>,
     /// With the ghost: its arm's divergence from the remote twin, degrees.
     pub ghost_arm_deg: Percentiles,
     /// With the ghost: its object's divergence, millimetres.
@@ -265,6 +299,7 @@ impl std::fmt::Display for OperatorReport {
                 self.ghost_arm_deg.n
             )?;
         }
+        kernel_line(f, "operator", self.kernel)?;
         if self.silences > 0 {
             write!(
                 f,
@@ -478,6 +513,7 @@ pub fn run_operator<T: Transport>(
         vr_served: server.map(|srv| srv.stats().frames_served).unwrap_or(0),
         silences: s.silences,
         silent_since: site.silent_since(),
+        kernel: kernel_counts(site.transport()),
         ghost_arm_deg: Percentiles::of(&divergence(site, |d| d.arm_deg)),
         ghost_object_mm: Percentiles::of(&divergence(site, |d| d.object_mm)),
     })
