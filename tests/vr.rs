@@ -410,11 +410,19 @@ fn the_page_off_loopback_needs_its_token() {
     let (head, body) = get(addr, "/?token=s3cret");
     assert!(head.starts_with("HTTP/1.1 200"), "{head}");
     assert!(String::from_utf8_lossy(&body).contains("/stream.mjpg?token=s3cret"));
+    let (_, body) = get(addr, "/stats?token=s3cret");
+    let stats: serde_json::Value = serde_json::from_slice(&body).unwrap();
+    assert!(
+        stats["datagrams_dropped_by_kernel"].is_null(),
+        "not reported yet"
+    );
     server.note_rejected(12);
+    server.note_kernel_drops(Some(7));
     let (head, body) = get(addr, "/stats?x=1&token=s3cret");
     assert!(head.starts_with("HTTP/1.1 200"), "{head}");
     let stats: serde_json::Value = serde_json::from_slice(&body).unwrap();
     assert_eq!(stats["datagrams_rejected"], 12);
+    assert_eq!(stats["datagrams_dropped_by_kernel"], 7);
     assert_eq!(stats["forbidden"], 6);
     assert_eq!(server.stats().forbidden, 6);
     let open = MjpegServer::start_with("127.0.0.1:0", Access::Open).unwrap();

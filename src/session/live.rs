@@ -161,7 +161,9 @@ fn remote_report<T: Transport>(site: &RemoteSite<T>, seconds: f64, skipped: u64)
         controls: s.controls,
         sessions: site.sessions(),
         welcomes: s.welcomes,
-        rejected: site.rejected(),
+        // The transport's count (by source) includes what the wire format rejected and what it
+        // dropped unread; over the emulated link only the wire format counts.
+        rejected: site.rejected().max(site.transport().rejected_total()),
         rejected_by_reason: site.rejected_by_reason().clone(),
         rejected_sources: site.transport().rejected_sources(),
         render_ms: Percentiles::of(&s.render_ms),
@@ -437,6 +439,7 @@ pub fn run_operator<T: Transport>(
     }
     let mut observer = outputs.observer;
     let mut sessions_seen = None;
+    let mut next_kernel_read = 0.0;
     loop {
         let t = clock.tick();
         if t > seconds || stopped() {
@@ -477,6 +480,11 @@ pub fn run_operator<T: Transport>(
             // emulated link only the wire format counts.
             srv.note_rejected(site.transport().rejected_total().max(site.rejected()));
             srv.note_video(&site.video_counts());
+            // Read from the kernel's table: four times a second, not every tick.
+            if t >= next_kernel_read {
+                next_kernel_read = t + 0.25;
+                srv.note_kernel_drops(site.transport().kernel_drops());
+            }
         }
         if let (Some(srv), Some(f)) = (&server, tick.vr) {
             let g2g = station.site().latest().and_then(|d| d.glass_to_glass_s);
@@ -501,7 +509,9 @@ pub fn run_operator<T: Transport>(
         skipped: s.skipped,
         keyframe_requests: s.keyframe_requests,
         video: site.video_counts(),
-        rejected: site.rejected(),
+        // The transport's count (by source) includes what the wire format rejected and what it
+        // dropped unread; over the emulated link only the wire format counts.
+        rejected: site.rejected().max(site.transport().rejected_total()),
         rejected_by_reason: site.rejected_by_reason().clone(),
         rejected_sources: site.transport().rejected_sources(),
         decode_ms: Percentiles::of(&s.decode_ms),

@@ -177,6 +177,7 @@ struct Shared {
     pending: AtomicUsize,
     forbidden: AtomicU64,
     datagrams_rejected: AtomicU64,
+    kernel_drops: Mutex<Option<u64>>,
     video: Mutex<serde_json::Value>,
     served: AtomicU64,
     published: AtomicU64,
@@ -258,6 +259,9 @@ pub struct ServerStats {
     /// Datagrams the session's operator site has rejected or dropped unread (its wire format's
     /// checks, strangers' datagrams), as the session reports them ([`MjpegServer::note_rejected`]).
     pub datagrams_rejected: u64,
+    /// Datagrams the kernel dropped at the session's socket for want of buffer space, as the
+    /// session reports them ([`MjpegServer::note_kernel_drops`]; absent over an emulated link).
+    pub datagrams_dropped_by_kernel: Option<u64>,
     /// The video through the link, as the session reports it ([`MjpegServer::note_video`]):
     /// whatever counts the session keeps (an empty object until it reports).
     pub video: serde_json::Value,
@@ -308,6 +312,7 @@ impl MjpegServer {
             pending: AtomicUsize::new(0),
             forbidden: AtomicU64::new(0),
             datagrams_rejected: AtomicU64::new(0),
+            kernel_drops: Mutex::new(None),
             video: Mutex::new(serde_json::Value::Object(Default::default())),
             served: AtomicU64::new(0),
             published: AtomicU64::new(0),
@@ -361,6 +366,15 @@ impl MjpegServer {
             }
         }
         self.shared.changed.notify_all();
+    }
+
+    /// Tell `/stats` how many datagrams the kernel has dropped at the session's socket so far.
+    pub fn note_kernel_drops(&self, n: Option<u64>) {
+        *self
+            .shared
+            .kernel_drops
+            .lock()
+            .unwrap_or_else(|e| e.into_inner()) = n;
     }
 
     /// Tell `/stats` how many datagrams the session has rejected so far.
@@ -417,6 +431,7 @@ fn stats(sh: &Shared) -> ServerStats {
         refused: sh.refused.load(Ordering::Acquire),
         forbidden: sh.forbidden.load(Ordering::Acquire),
         datagrams_rejected: sh.datagrams_rejected.load(Ordering::Acquire),
+        datagrams_dropped_by_kernel: *sh.kernel_drops.lock().unwrap_or_else(|e| e.into_inner()),
         video: sh.video.lock().unwrap_or_else(|e| e.into_inner()).clone(),
     }
 }
