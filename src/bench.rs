@@ -1,8 +1,10 @@
 //! The `teletwin bench …` measurements, in one place: each stage of the video path per frame
-//! (`video`), the VR stage and its MJPEG server (`vr`), trials against real time (`trials`), and
-//! the video through a lossy link (`loss`), and the physics twin's step, split by what it
+//! (`video`), the VR stage and its MJPEG server (`vr`), and the video through a lossy link
+//! (`loss`), and the physics twin's step, split by what it
 //! simulates and by solver settings (`physics`).
-//! The criterion benchmarks of the predictors and the physics are under `benches/`.
+//! Trials against real time (`teletwin bench trials`) are measured by `trial::bench`; the
+//! criterion benchmarks of the predictors, the physics, the IK and the video's sender and
+//! receiver are under `benches/`.
 
 use std::time::Instant;
 
@@ -25,7 +27,6 @@ use crate::sim::scene::Physics;
 use crate::sim::script::{carry_swing, Script, Swing};
 use crate::sim::{Model, Scene, Twin};
 use crate::stats::Percentiles;
-use crate::trial::{run_trial, TrialConfig, TrialError, VideoMode};
 use crate::vr::lens::LensConfig;
 use crate::vr::server::MjpegServer;
 use crate::vr::VrView;
@@ -52,9 +53,6 @@ pub enum BenchError {
     /// The VR stage failed.
     #[error("the VR stage")]
     Vr(#[from] crate::vr::VrError),
-    /// A trial failed.
-    #[error(transparent)]
-    Trial(#[from] TrialError),
     /// The emulated link's settings.
     #[error(transparent)]
     Link(#[from] TransportError),
@@ -384,47 +382,6 @@ fn vr_stage(
         client_fps: (lo, hi),
         published_fps: published as f64 / secs,
     })
-}
-
-/// One row of `teletwin bench trials`.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct TrialBench {
-    /// What the frames carried.
-    pub video: VideoMode,
-    /// Latency, ms.
-    pub latency_ms: f64,
-    /// Predictor.
-    pub filter: String,
-    /// Simulated time, seconds.
-    pub sim_s: f64,
-    /// Wall time, seconds.
-    pub wall_s: f64,
-}
-
-/// `teletwin bench trials`: one trial per mode × (latency, predictor) of the default sweep's
-/// corners, simulated time against wall time.
-pub fn trials(scene: &Scene, model: &Model) -> Result<Vec<TrialBench>, BenchError> {
-    let mut rows = Vec::new();
-    for video in [VideoMode::State, VideoMode::Full] {
-        for (latency_ms, filter) in [(0.0, "hold"), (200.0, "sg-lkf"), (800.0, "adaptive")] {
-            let cfg = TrialConfig {
-                latency_ms,
-                filter: filter.into(),
-                video,
-                ..Default::default()
-            };
-            let started = Instant::now();
-            let r = run_trial(scene, model, &cfg)?;
-            rows.push(TrialBench {
-                video,
-                latency_ms,
-                filter: filter.into(),
-                sim_s: r.metrics.completion_s.unwrap_or(cfg.timeout_s),
-                wall_s: started.elapsed().as_secs_f64(),
-            });
-        }
-    }
-    Ok(rows)
 }
 
 /// One case of `teletwin bench physics`: a simulated second of the pick-and-place scene.

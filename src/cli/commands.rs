@@ -800,7 +800,7 @@ pub(crate) fn bench(a: BenchArgs) -> Result<()> {
         BenchWhat::Trials => {
             let (scene, model, _) = setup()?;
             println!("| mode | latency | predictor | sim time (s) | wall time (s) | faster than real time |\n|---|---:|---|---:|---:|---:|");
-            for r in benches::trials(&scene, &model)? {
+            for r in trial::bench::trials(&scene, &model)? {
                 let (mode, speed) = (format!("{:?}", r.video), r.sim_s / r.wall_s);
                 println!(
                     "| {mode} | {} ms | {} | {:.2} | {:.3} | {speed:.0}× |",

@@ -17,6 +17,7 @@
 //! [`sweep::sweep`] runs many trials in parallel; [`report`] tabulates them as thesis Tables 2–4
 //! and writes and merges their files (`teletwin trials`, `teletwin trials merge`).
 
+pub mod bench;
 pub mod report;
 pub mod sweep;
 pub mod thesis;
