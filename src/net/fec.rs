@@ -194,7 +194,7 @@ pub struct Frame {
 }
 
 /// What the assembler has done.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct AssemblyStats {
     /// Frames given complete.
     pub complete: u64,
@@ -208,6 +208,20 @@ pub struct AssemblyStats {
     pub late: u64,
     /// Repair datagrams that did not fit their frame (refused, counted).
     pub bad_repairs: u64,
+}
+
+impl std::ops::Add for AssemblyStats {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        AssemblyStats {
+            complete: self.complete + o.complete,
+            repaired: self.repaired + o.repaired,
+            retransmitted: self.retransmitted + o.retransmitted,
+            lost: self.lost + o.lost,
+            late: self.late + o.late,
+            bad_repairs: self.bad_repairs + o.bad_repairs,
+        }
+    }
 }
 
 #[derive(Debug)]

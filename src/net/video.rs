@@ -351,14 +351,7 @@ impl FrameReceiver {
     /// under new sequence numbers): what was being assembled, asked for and metered is dropped;
     /// the counts go on.
     pub fn restart(&mut self) {
-        let a = self.assembler.stats();
-        let b = &mut self.assembly_before;
-        b.complete += a.complete;
-        b.repaired += a.repaired;
-        b.retransmitted += a.retransmitted;
-        b.lost += a.lost;
-        b.late += a.late;
-        b.bad_repairs += a.bad_repairs;
+        self.assembly_before = self.assembly_before + *self.assembler.stats();
         let m = self.meter.total();
         self.datagrams_before.expected += m.expected;
         self.datagrams_before.lost += m.lost;
@@ -495,15 +488,7 @@ impl FrameReceiver {
         t: f64,
         mut emit: impl FnMut(Header, &[u8]) -> Result<bool, E>,
     ) -> Result<(), E> {
-        let (a, b) = (self.assembler.stats(), &self.assembly_before);
-        self.stats.assembly = AssemblyStats {
-            complete: b.complete + a.complete,
-            repaired: b.repaired + a.repaired,
-            retransmitted: b.retransmitted + a.retransmitted,
-            lost: b.lost + a.lost,
-            late: b.late + a.late,
-            bad_repairs: b.bad_repairs + a.bad_repairs,
-        };
+        self.stats.assembly = self.assembly_before + *self.assembler.stats();
         if t + 1e-9 >= self.next_report {
             self.next_report += REPORT_INTERVAL_S;
             let b = self.assembler.take_bursts();

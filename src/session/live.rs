@@ -149,11 +149,16 @@ impl std::fmt::Display for RemoteReport {
     }
 }
 
-fn remote_report<T: Transport>(site: &RemoteSite<T>, seconds: f64, skipped: u64) -> RemoteReport {
+fn remote_report<T: Transport>(
+    site: &RemoteSite<T>,
+    seconds: f64,
+    skipped: u64,
+    operator_silences: u64,
+) -> RemoteReport {
     let s = site.stats();
     RemoteReport {
         seconds,
-        operator_silences: 0,
+        operator_silences,
         kernel: kernel_counts(site.transport()),
         frames: s.frames,
         keyframes: s.keyframes,
@@ -380,9 +385,7 @@ pub fn run_remote<T: Transport>(
         }
     }
     site.finish()?;
-    let mut report = remote_report(&site, clock.now(), clock.skipped());
-    report.operator_silences = silences;
-    Ok(report)
+    Ok(remote_report(&site, clock.now(), clock.skipped(), silences))
 }
 
 /// What the operator loop's station is built with, and where its displayed frames and samples

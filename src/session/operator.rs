@@ -607,7 +607,7 @@ impl<T: Transport> OperatorSite<T> {
             let s = &mut self.stats;
             s.skipped = r.skipped;
             s.concealed = r.concealed;
-            s.assembly = r.assembly.clone();
+            s.assembly = r.assembly;
             s.nacks = r.nacks;
             s.reports = r.reports;
             s.keyframe_requests = r.keyframe_requests;

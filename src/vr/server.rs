@@ -218,7 +218,8 @@ impl Shared {
     }
 }
 
-/// A slot held by a source address until dropped.
+/// A slot held by a source address until released or dropped; a pending one also holds one of
+/// the [`MAX_PENDING`] slots of all sources.
 struct Held<'a> {
     sh: &'a Shared,
     ip: IpAddr,
@@ -229,6 +230,9 @@ impl Held<'_> {
     fn release(&mut self) {
         if let Some(s) = self.slot.take() {
             self.sh.give_back(self.ip, s);
+            if matches!(s, Slot::Pending) {
+                self.sh.pending.fetch_sub(1, Ordering::AcqRel);
+            }
         }
     }
 }
@@ -522,24 +526,7 @@ fn respond(stream: &mut TcpStream, status: &str, kind: &str, body: &[u8]) -> std
     stream.write_all(body)
 }
 
-struct Pending<'a>(Option<&'a AtomicUsize>);
-
-impl Pending<'_> {
-    fn done(&mut self) {
-        if let Some(p) = self.0.take() {
-            p.fetch_sub(1, Ordering::AcqRel);
-        }
-    }
-}
-
-impl Drop for Pending<'_> {
-    fn drop(&mut self) {
-        self.done();
-    }
-}
-
 fn serve(mut stream: TcpStream, ip: IpAddr, sh: &Shared) -> std::io::Result<()> {
-    let mut pending = Pending(Some(&sh.pending));
     let mut head_slot = Held {
         sh,
         ip,
@@ -548,7 +535,6 @@ fn serve(mut stream: TcpStream, ip: IpAddr, sh: &Shared) -> std::io::Result<()> 
     stream.set_write_timeout(Some(Duration::from_secs(2)))?;
     let _ = stream.set_nodelay(true);
     let request = request_path(&mut stream);
-    pending.done();
     head_slot.release();
     let Some((method, path, query)) = request? else {
         return respond(
