@@ -63,6 +63,14 @@ pub enum TelemetryError {
         /// Why.
         message: String,
     },
+    /// The viewer could not be reached.
+    #[error("opening the Rerun recording ({target}): {source}")]
+    Viewer {
+        /// The viewer's address, as the sink names it.
+        target: String,
+        /// Why.
+        source: ViewerError,
+    },
     /// A mesh of the arm could not be read.
     #[error("link {link}: mesh {}: {message}", path.display())]
     Mesh {
@@ -79,6 +87,53 @@ pub enum TelemetryError {
     /// Rerun refused to log or flush.
     #[error("Rerun: {0}")]
     Log(String),
+}
+
+/// Why a running viewer could not be reached.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ViewerError {
+    /// The address is not a Rerun gRPC URL.
+    #[error("`{url}` is not a Rerun gRPC URL (rerun+http://HOST:PORT/proxy){}", why.as_deref().map(|w| format!(": {w}")).unwrap_or_default())]
+    NotAUrl {
+        /// The address given (bounded).
+        url: String,
+        /// The URL parser's message, where it gave one.
+        why: Option<String>,
+    },
+    /// The host does not resolve.
+    #[error("`{authority}`: {source}")]
+    Resolve {
+        /// `host:port`.
+        authority: String,
+        /// The resolver's error.
+        source: std::io::Error,
+    },
+    /// Nothing listens at the address.
+    #[error(
+        "no Rerun viewer is listening at {authority}: start one with `rerun`, or save the \
+         session with --rrd FILE"
+    )]
+    NotListening {
+        /// `host:port`.
+        authority: String,
+    },
+    /// The viewer refused or closed the connection before it was made.
+    #[error("the viewer at {url} closed the connection ({reason})")]
+    Closed {
+        /// The address.
+        url: String,
+        /// What the gRPC client reported.
+        reason: String,
+    },
+    /// The viewer did not take the connection in time ([`CONNECT_TIMEOUT`]).
+    #[error("the viewer at {url} did not take the connection within {secs} s")]
+    NoConnection {
+        /// The address.
+        url: String,
+        /// How long it was waited for.
+        secs: u64,
+    },
 }
 
 fn log_err(e: impl std::fmt::Display) -> TelemetryError {
@@ -227,14 +282,12 @@ impl Telemetry {
             }
             Sink::Viewer(url) => {
                 let url = url.clone().unwrap_or_else(|| DEFAULT_VIEWER.to_string());
-                viewer_listening(&url).map_err(|message| TelemetryError::Open {
+                let viewer_err = |source| TelemetryError::Viewer {
                     target: sink.to_string(),
-                    message,
-                })?;
-                let sink_ = connected_sink(&url).map_err(|message| TelemetryError::Open {
-                    target: sink.to_string(),
-                    message,
-                })?;
+                    source,
+                };
+                viewer_listening(&url).map_err(viewer_err)?;
+                let sink_ = connected_sink(&url).map_err(viewer_err)?;
                 let rec = builder.buffered().map_err(open_err)?;
                 rec.set_sink(Box::new(sink_));
                 rec
@@ -796,26 +849,29 @@ fn grpc_authority(url: &str) -> Option<&str> {
 
 /// Whether something listens at the viewer's address (checked before a session starts, so that
 /// a viewer that is not running is a clear error, not a session logging into the void).
-fn viewer_listening(url: &str) -> Result<(), String> {
+fn viewer_listening(url: &str) -> Result<(), ViewerError> {
     use std::net::ToSocketAddrs;
     let Some(authority) = grpc_authority(url) else {
-        return Err(format!(
-            "`{url}` is not a Rerun gRPC URL (rerun+http://HOST:PORT/proxy)"
-        ));
+        return Err(ViewerError::NotAUrl {
+            url: crate::text::excerpt(url),
+            why: None,
+        });
     };
     let addrs: Vec<_> = authority
         .to_socket_addrs()
-        .map_err(|e| format!("`{authority}`: {e}"))?
+        .map_err(|source| ViewerError::Resolve {
+            authority: authority.to_string(),
+            source,
+        })?
         .collect();
     for a in &addrs {
         if std::net::TcpStream::connect_timeout(a, std::time::Duration::from_secs(2)).is_ok() {
             return Ok(());
         }
     }
-    Err(format!(
-        "no Rerun viewer is listening at {authority}: start one with `rerun`, or save the \
-         session with --rrd FILE"
-    ))
+    Err(ViewerError::NotListening {
+        authority: authority.to_string(),
+    })
 }
 
 /// How long [`Telemetry::open`] waits for the viewer to take the gRPC connection.
@@ -826,24 +882,30 @@ pub const CONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(
 /// connected would leave every later log and the final flush waiting on that queue. Waiting here
 /// makes it a clear error before the session starts; once connected, a viewer that goes away
 /// ends the connection and what is logged after is dropped at once.
-fn connected_sink(url: &str) -> Result<rerun::sink::GrpcSink, String> {
+fn connected_sink(url: &str) -> Result<rerun::sink::GrpcSink, ViewerError> {
     use rerun::sink::GrpcSinkConnectionState as State;
-    let uri: rerun::external::re_uri::ProxyUri = url
-        .parse()
-        .map_err(|e| format!("`{url}` is not a Rerun gRPC URL: {e}"))?;
+    let uri: rerun::external::re_uri::ProxyUri =
+        url.parse()
+            .map_err(|e: rerun::external::re_uri::Error| ViewerError::NotAUrl {
+                url: crate::text::excerpt(url),
+                why: Some(e.to_string()),
+            })?;
     let sink = rerun::sink::GrpcSink::new(uri);
     let asked = std::time::Instant::now();
     loop {
         match sink.status() {
             State::Connected => return Ok(sink),
             State::Disconnected(r) => {
-                return Err(format!("the viewer at {url} closed the connection ({r:?})"));
+                return Err(ViewerError::Closed {
+                    url: url.to_string(),
+                    reason: format!("{r:?}"),
+                });
             }
             State::Connecting { .. } if asked.elapsed() > CONNECT_TIMEOUT => {
-                return Err(format!(
-                    "the viewer at {url} did not take the connection within {} s",
-                    CONNECT_TIMEOUT.as_secs()
-                ));
+                return Err(ViewerError::NoConnection {
+                    url: url.to_string(),
+                    secs: CONNECT_TIMEOUT.as_secs(),
+                });
             }
             State::Connecting { .. } => std::thread::sleep(std::time::Duration::from_millis(10)),
         }
@@ -878,9 +940,13 @@ mod tests {
             .map(|a| a.port())
             .unwrap();
         let e = viewer_listening(&format!("rerun+http://127.0.0.1:{port}/proxy")).unwrap_err();
-        assert!(e.contains("no Rerun viewer is listening"), "{e}");
+        assert!(matches!(e, ViewerError::NotListening { .. }), "{e}");
+        assert!(
+            e.to_string().contains("no Rerun viewer is listening"),
+            "{e}"
+        );
         let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
         let url = format!("rerun+http://{}/proxy", l.local_addr().unwrap());
-        assert_eq!(viewer_listening(&url), Ok(()));
+        assert!(viewer_listening(&url).is_ok());
     }
 }

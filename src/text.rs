@@ -1,6 +1,7 @@
 //! Input quoted back in error messages, bounded: a malformed field or line is named by its first
 //! [`EXCERPT_CHARS`] characters and its length, never echoed whole (a 20 MB line stays out of
-//! the terminal and the logs).
+//! the terminal and the logs). And the two errors every configuration shares: a value outside
+//! its domain ([`Invalid`]) and a name that is none of the known ones ([`Unknown`]).
 
 /// The most characters of an input an error quotes.
 pub const EXCERPT_CHARS: usize = 80;
@@ -26,6 +27,50 @@ pub fn bounded(message: &str) -> String {
     out.join("\n")
 }
 
+/// A configuration value outside its domain: the value as its file or flag names it
+/// (`vibration.frequency_hz`, `lens.k1`) and the rule it breaks, with what it was.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{field} {rule}")]
+pub struct Invalid {
+    /// The value, as its file or flag names it.
+    pub field: String,
+    /// The rule it breaks (`must be in 100..=300 (got 20)`).
+    pub rule: String,
+}
+
+impl Invalid {
+    /// `field` breaks `rule`.
+    pub fn new(field: impl Into<String>, rule: impl Into<String>) -> Self {
+        Invalid {
+            field: field.into(),
+            rule: rule.into(),
+        }
+    }
+}
+
+/// A name that is none of the known ones: what was named, the name (bounded) and what it may be.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown {what} `{name}`: use {known}")]
+pub struct Unknown {
+    /// What kind of name (`device`, `repair mode`).
+    pub what: &'static str,
+    /// The name given, as [`excerpt`] quotes it.
+    pub name: String,
+    /// The names it may be, as the message lists them.
+    pub known: &'static str,
+}
+
+impl Unknown {
+    /// `name` is no `what`; `known` lists the names it may be.
+    pub fn new(what: &'static str, name: &str, known: &'static str) -> Self {
+        Unknown {
+            what,
+            name: excerpt(name),
+            known,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -45,5 +90,16 @@ mod tests {
         assert!(m.starts_with("TOML parse error at line 1\n"));
         let many: String = (0..100).map(|i| format!("line {i}\n")).collect();
         assert!(bounded(&many).ends_with("… (88 more lines)"));
+    }
+
+    #[test]
+    fn errors_name_the_value_and_the_rule() {
+        let e = Invalid::new("lens.k1", "must be finite (got NaN)");
+        assert_eq!(e.to_string(), "lens.k1 must be finite (got NaN)");
+        let u = Unknown::new("device", &"x".repeat(1000), "`omni` or `scripted`");
+        assert!(u.to_string().starts_with("unknown device `xxx"));
+        assert!(u
+            .to_string()
+            .ends_with("(1000 bytes)`: use `omni` or `scripted`"));
     }
 }

@@ -25,6 +25,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::text::Invalid;
+
 use super::lkf::{CvNoise, Lkf};
 use super::robust::RobustConfig;
 use super::{Angles, FilterError, Predictor, Sample};
@@ -69,30 +71,36 @@ impl Default for AdaptiveConfig {
 }
 
 impl AdaptiveConfig {
-    pub(crate) fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
         self.noise.validate("adaptive.noise")?;
         if self.damping_s.iter().any(|t| t.is_nan() || *t < 0.0) {
-            return Err("adaptive.damping_s must be >= 0 (inf keeps the velocity)".into());
+            return Err(Invalid::new(
+                "adaptive.damping_s",
+                "must be >= 0 (inf keeps the velocity)",
+            ));
         }
         if self.max_lag == 0 || self.max_lag > MAX_LAG {
-            return Err(format!(
-                "adaptive.max_lag must be in 1..={MAX_LAG} (got {})",
-                self.max_lag
+            return Err(Invalid::new(
+                "adaptive.max_lag",
+                format!("must be in 1..={MAX_LAG} (got {})", self.max_lag),
             ));
         }
         if !(self.forget > 0.0 && self.forget < 1.0) {
-            return Err(format!(
-                "adaptive.forget must be in (0, 1) (got {})",
-                self.forget
+            return Err(Invalid::new(
+                "adaptive.forget",
+                format!("must be in (0, 1) (got {})", self.forget),
             ));
         }
         if !(self.power.is_finite() && self.power > 0.0) {
-            return Err(format!("adaptive.power must be > 0 (got {})", self.power));
+            return Err(Invalid::new(
+                "adaptive.power",
+                format!("must be > 0 (got {})", self.power),
+            ));
         }
         if !(self.nominal_dt.is_finite() && self.nominal_dt > 0.0) {
-            return Err(format!(
-                "adaptive.nominal_dt must be > 0 (got {})",
-                self.nominal_dt
+            return Err(Invalid::new(
+                "adaptive.nominal_dt",
+                format!("must be > 0 (got {})", self.nominal_dt),
             ));
         }
         Ok(())
@@ -141,7 +149,7 @@ pub struct Adaptive {
 impl Adaptive {
     /// A predictor with the given configuration.
     pub fn new(config: &AdaptiveConfig, robust: &RobustConfig) -> Result<Self, FilterError> {
-        config.validate().map_err(FilterError::InvalidConfig)?;
+        config.validate()?;
         let mut a = Adaptive {
             config: *config,
             robust: *robust,

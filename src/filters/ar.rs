@@ -28,6 +28,43 @@ use serde::{Deserialize, Serialize};
 
 use super::robust::{self, RobustConfig, Step, Timeline};
 use super::{Angles, FilterError, Predictor, Sample};
+use crate::text::Invalid;
+
+/// Why a model could not be learned (by [`train`] or [`super::nn::train`]) or read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum TrainError {
+    /// Too little gap-free motion to learn from.
+    #[error("{rows} training rows are too few (at least {needed} are needed)")]
+    TooFewRows {
+        /// Rows the traces gave.
+        rows: u64,
+        /// Rows needed.
+        needed: u64,
+    },
+    /// The ridge system could not be solved.
+    #[error("the training data's normal equations are singular")]
+    Singular,
+    /// The tensor library failed at a stage of training.
+    #[error("{stage}: {message}")]
+    Tensor {
+        /// The stage (`forward`, `AdamW`, ...).
+        stage: &'static str,
+        /// The library's message.
+        message: String,
+    },
+    /// Training gave a model with values outside their domain (weights that are not finite).
+    #[error("the trained model is invalid: {0}")]
+    Model(#[from] Invalid),
+    /// A shipped model's file did not parse.
+    #[error("{file}: {message}")]
+    Shipped {
+        /// The model file.
+        file: &'static str,
+        /// The parser's message, bounded.
+        message: String,
+    },
+}
 
 /// Past displacements per joint the model looks at.
 pub const WINDOW: usize = 8;
@@ -89,9 +126,12 @@ struct Shipped {
 }
 
 /// The shipped model, parsed (a test checks it parses).
-pub fn shipped() -> Result<ArModel, String> {
+pub fn shipped() -> Result<ArModel, TrainError> {
     let c = toml::from_str::<Shipped>(SHIPPED)
-        .map_err(|e| format!("models/ar.toml: {e}"))?
+        .map_err(|e| TrainError::Shipped {
+            file: "models/ar.toml",
+            message: crate::text::bounded(&e.to_string()),
+        })?
         .ar;
     Ok(ArModel {
         fps: c.fps,
@@ -121,15 +161,21 @@ pub fn fingerprint(segments: &[&[Angles]]) -> u64 {
 
 impl ArModel {
     /// Check its values.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         if !(self.fps.is_finite() && self.fps > 0.0) {
-            return Err(format!("ar.fps must be > 0 (got {})", self.fps));
+            return Err(Invalid::new(
+                "ar.fps",
+                format!("must be > 0 (got {})", self.fps),
+            ));
         }
         if !(self.lambda.is_finite() && self.lambda >= 0.0) {
-            return Err(format!("ar.lambda must be >= 0 (got {})", self.lambda));
+            return Err(Invalid::new(
+                "ar.lambda",
+                format!("must be >= 0 (got {})", self.lambda),
+            ));
         }
         if self.weights.iter().flatten().any(|w| !w.is_finite()) {
-            return Err("ar.weights must be finite".into());
+            return Err(Invalid::new("ar.weights", "must be finite"));
         }
         Ok(())
     }
@@ -157,7 +203,7 @@ impl WindowModel for ArModel {
             .sum()
     }
 
-    fn check(&self) -> Result<(), String> {
+    fn check(&self) -> Result<(), Invalid> {
         self.validate()
     }
 }
@@ -179,7 +225,7 @@ pub trait WindowModel: Clone + std::fmt::Debug + Send + 'static {
         (at(lo), at(hi))
     }
     /// Check the model's values.
-    fn check(&self) -> Result<(), String>;
+    fn check(&self) -> Result<(), Invalid>;
 }
 
 /// The displacement `k` frames ahead (fractional): between two learned horizons, the two
@@ -203,7 +249,7 @@ pub fn train(
     fps: f64,
     lambda: f64,
     traces: &[u64],
-) -> Result<ArModel, String> {
+) -> Result<ArModel, TrainError> {
     use nalgebra::{SMatrix, SVector};
     let mut xtx = SMatrix::<f64, WINDOW, WINDOW>::zeros();
     let mut xty = SMatrix::<f64, WINDOW, HORIZONS>::zeros();
@@ -227,13 +273,12 @@ pub fn train(
             }
         }
     }
-    if rows < (10 * WINDOW) as u64 {
-        return Err(format!("{rows} training rows are too few"));
+    let needed = (10 * WINDOW) as u64;
+    if rows < needed {
+        return Err(TrainError::TooFewRows { rows, needed });
     }
     let a = xtx + SMatrix::<f64, WINDOW, WINDOW>::identity() * (lambda * rows as f64);
-    let chol = a
-        .cholesky()
-        .ok_or("the training data's normal equations are singular")?;
+    let chol = a.cholesky().ok_or(TrainError::Singular)?;
     let w = chol.solve(&xty);
     let mut weights = [[0.0; WINDOW]; HORIZONS];
     for (k, row) in weights.iter_mut().enumerate() {
@@ -277,7 +322,7 @@ pub type Ar = Windowed<ArModel>;
 impl<M: WindowModel> Windowed<M> {
     /// A predictor with `model`.
     pub fn new(model: &M, robust: &RobustConfig) -> Result<Self, FilterError> {
-        model.check().map_err(FilterError::InvalidConfig)?;
+        model.check()?;
         Ok(Windowed {
             model: model.clone(),
             robust: *robust,

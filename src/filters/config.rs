@@ -6,6 +6,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::text::Invalid;
+
 use super::adaptive::AdaptiveConfig;
 use super::ar::ArModel;
 use super::cakf::CaKfConfig;
@@ -50,8 +52,10 @@ pub struct PredictorConfig {
 impl PredictorConfig {
     /// Parse a TOML document; `origin` names it in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, FilterError> {
-        let c: PredictorConfig = toml::from_str(text)
-            .map_err(|e| FilterError::InvalidConfig(format!("{origin}: {e}")))?;
+        let c: PredictorConfig = toml::from_str(text).map_err(|e| FilterError::ConfigFile {
+            origin: origin.to_string(),
+            message: crate::text::bounded(&e.to_string()),
+        })?;
         c.validate()?;
         Ok(c)
     }
@@ -75,7 +79,10 @@ impl PredictorConfig {
                 ("cakf.p0", self.cakf.p0),
             ] {
                 if !v.is_finite() || v < 0.0 {
-                    return Err(format!("{n} must be finite and >= 0 (got {v})"));
+                    return Err(Invalid::new(
+                        n,
+                        format!("must be finite and >= 0 (got {v})"),
+                    ));
                 }
             }
             self.adaptive.validate()?;

@@ -15,6 +15,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::text::Invalid;
+
 use super::robust::{self, RobustConfig, Step, Timeline};
 use super::{Angles, FilterError, Predictor, Sample};
 
@@ -51,16 +53,18 @@ impl Desp {
     /// A predictor with the given configuration; α must lie in (0, 1).
     pub fn new(config: &DespConfig, robust: &RobustConfig) -> Result<Self, FilterError> {
         if !(config.alpha > 0.0 && config.alpha < 1.0) {
-            return Err(FilterError::InvalidConfig(format!(
-                "desp.alpha must be in (0, 1) (got {})",
-                config.alpha
-            )));
+            return Err(Invalid::new(
+                "desp.alpha",
+                format!("must be in (0, 1) (got {})", config.alpha),
+            )
+            .into());
         }
         if !(config.nominal_dt > 0.0 && config.nominal_dt.is_finite()) {
-            return Err(FilterError::InvalidConfig(format!(
-                "desp.nominal_dt must be > 0 (got {})",
-                config.nominal_dt
-            )));
+            return Err(Invalid::new(
+                "desp.nominal_dt",
+                format!("must be > 0 (got {})", config.nominal_dt),
+            )
+            .into());
         }
         Ok(Desp {
             config: *config,

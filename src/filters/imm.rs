@@ -44,6 +44,8 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::text::Invalid;
+
 use super::robust::{self, RobustConfig, Step, Timeline};
 use super::{Angles, FilterError, Predictor, Sample};
 
@@ -90,24 +92,25 @@ impl Default for ImmConfig {
 
 impl ImmConfig {
     /// Check every value's domain.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         for (i, row) in self.transition.iter().enumerate() {
             if row
                 .iter()
                 .any(|p| !(p.is_finite() && (0.0..=1.0).contains(p)))
                 || (row.iter().sum::<f64>() - 1.0).abs() > 1e-6
             {
-                return Err(format!(
-                    "imm.transition row {i} must be probabilities summing to 1 (got {row:?})"
+                return Err(Invalid::new(
+                    format!("imm.transition row {i}"),
+                    format!("must be probabilities summing to 1 (got {row:?})"),
                 ));
             }
         }
         if self.mu0.iter().any(|p| !(p.is_finite() && *p >= 0.0))
             || (self.mu0.iter().sum::<f64>() - 1.0).abs() > 1e-6
         {
-            return Err(format!(
-                "imm.mu0 must be probabilities summing to 1 (got {:?})",
-                self.mu0
+            return Err(Invalid::new(
+                "imm.mu0",
+                format!("must be probabilities summing to 1 (got {:?})", self.mu0),
             ));
         }
         for (n, v) in [
@@ -117,12 +120,15 @@ impl ImmConfig {
             ("imm.p0", self.p0),
         ] {
             if !v.is_finite() || v < 0.0 {
-                return Err(format!("{n} must be finite and >= 0 (got {v})"));
+                return Err(Invalid::new(
+                    n,
+                    format!("must be finite and >= 0 (got {v})"),
+                ));
             }
         }
         for (n, v) in [("imm.sigma_r", self.sigma_r), ("imm.dt_ref", self.dt_ref)] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{n} must be finite and > 0 (got {v})"));
+                return Err(Invalid::new(n, format!("must be finite and > 0 (got {v})")));
             }
         }
         Ok(())
@@ -201,7 +207,7 @@ fn transition_for(c: &ImmConfig, dt: f64) -> [[f64; MODES]; MODES] {
 impl Imm {
     /// A filter with the given configuration.
     pub fn new(config: &ImmConfig, robust: &RobustConfig) -> Result<Self, FilterError> {
-        config.validate().map_err(FilterError::InvalidConfig)?;
+        config.validate()?;
         let m = Mode {
             x: Vector3::zeros(),
             p: Matrix3::identity() * config.p0,

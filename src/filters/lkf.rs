@@ -28,6 +28,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::text::Invalid;
+
 use super::robust::{self, RobustConfig, Step, Timeline};
 use super::{Angles, FilterError, Predictor, Sample};
 
@@ -58,7 +60,7 @@ impl Default for CvNoise {
 }
 
 impl CvNoise {
-    pub(crate) fn validate(&self, what: &str) -> Result<(), String> {
+    pub(crate) fn validate(&self, what: &str) -> Result<(), Invalid> {
         for (name, v) in [
             ("sigma_theta", self.sigma_theta),
             ("sigma_omega", self.sigma_omega),
@@ -66,11 +68,17 @@ impl CvNoise {
             ("p0", self.p0),
         ] {
             if !v.is_finite() || v < 0.0 {
-                return Err(format!("{what}.{name} must be finite and >= 0 (got {v})"));
+                return Err(Invalid::new(
+                    format!("{what}.{name}"),
+                    format!("must be finite and >= 0 (got {v})"),
+                ));
             }
         }
         if self.sigma_r == 0.0 && self.p0 == 0.0 {
-            return Err(format!("{what}: sigma_r and p0 cannot both be 0"));
+            return Err(Invalid::new(
+                format!("{what}.sigma_r and {what}.p0"),
+                "cannot both be 0",
+            ));
         }
         Ok(())
     }

@@ -91,7 +91,15 @@ pub enum FilterError {
     UnknownName(String),
     /// A configuration value out of its domain.
     #[error("invalid predictor configuration: {0}")]
-    InvalidConfig(String),
+    InvalidConfig(#[from] crate::text::Invalid),
+    /// A configuration file that is not a predictor configuration.
+    #[error("{origin}: {message}")]
+    ConfigFile {
+        /// The file (or the document's origin).
+        origin: String,
+        /// What the parser found, bounded.
+        message: String,
+    },
 }
 
 /// A motion predictor.

@@ -29,8 +29,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::ar::{self, WindowModel, Windowed, HORIZONS, MAX_TRAINED_ON, WINDOW};
+use super::ar::{self, TrainError, WindowModel, Windowed, HORIZONS, MAX_TRAINED_ON, WINDOW};
 use super::Angles;
+use crate::text::Invalid;
 
 /// Hidden units.
 pub const HIDDEN: usize = 32;
@@ -83,10 +84,13 @@ struct Shipped {
 }
 
 /// The shipped model, parsed.
-pub fn shipped() -> Result<NnModel, String> {
+pub fn shipped() -> Result<NnModel, TrainError> {
     toml::from_str::<Shipped>(SHIPPED)
         .map(|s| s.nn)
-        .map_err(|e| format!("models/nn.toml: {e}"))
+        .map_err(|e| TrainError::Shipped {
+            file: "models/nn.toml",
+            message: crate::text::bounded(&e.to_string()),
+        })
 }
 
 impl NnModel {
@@ -108,14 +112,20 @@ impl NnModel {
     }
 
     /// Check its values.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         if !(self.fps.is_finite() && self.fps > 0.0) {
-            return Err(format!("nn.fps must be > 0 (got {})", self.fps));
+            return Err(Invalid::new(
+                "nn.fps",
+                format!("must be > 0 (got {})", self.fps),
+            ));
         }
         if !(self.in_scale.is_finite() && self.in_scale > 0.0)
             || self.out_scale.iter().any(|s| !(s.is_finite() && *s > 0.0))
         {
-            return Err("nn.in_scale and nn.out_scale must be finite and > 0".into());
+            return Err(Invalid::new(
+                "nn.in_scale and nn.out_scale",
+                "must be finite and > 0",
+            ));
         }
         let weights = self
             .w1
@@ -126,7 +136,7 @@ impl NnModel {
             .chain(self.skip.iter().flatten())
             .chain(&self.b2);
         if weights.clone().any(|w| !w.is_finite()) {
-            return Err("nn weights must be finite".into());
+            return Err(Invalid::new("nn weights", "must be finite"));
         }
         Ok(())
     }
@@ -178,7 +188,7 @@ impl WindowModel for NnModel {
         (at(lo), at(hi))
     }
 
-    fn check(&self) -> Result<(), String> {
+    fn check(&self) -> Result<(), Invalid> {
         self.validate()
     }
 }
@@ -218,7 +228,7 @@ pub fn train(
     fps: f64,
     traces: &[u64],
     config: &TrainConfig,
-) -> Result<NnModel, String> {
+) -> Result<NnModel, TrainError> {
     use candle_core::{DType, Device, Tensor, Var};
     use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 
@@ -238,7 +248,10 @@ pub fn train(
     }
     let rows = xs.len();
     if rows < 20 * BATCH {
-        return Err(format!("{rows} training rows are too few"));
+        return Err(TrainError::TooFewRows {
+            rows: rows as u64,
+            needed: (20 * BATCH) as u64,
+        });
     }
     let rms = |v: &mut dyn Iterator<Item = f64>| {
         let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
@@ -248,7 +261,12 @@ pub fn train(
     let out_scale: [f64; HORIZONS] = std::array::from_fn(|k| rms(&mut ys.iter().map(|y| y[k])));
     // The linear skip starts at the ridge solution, in normalised units.
     let linear = ar::train(segments, fps, 1e-4, traces)?;
-    let e = |what: &'static str| move |err: candle_core::Error| format!("{what}: {err}");
+    let e = |stage: &'static str| {
+        move |err: candle_core::Error| TrainError::Tensor {
+            stage,
+            message: err.to_string(),
+        }
+    };
     let dev = Device::Cpu;
     let mut rng = crate::rng::SplitMix::new(config.seed);
     let flat = |v: &[f32], r: usize, c: usize| Tensor::from_vec(v.to_vec(), (r, c), &dev);
@@ -302,7 +320,7 @@ pub fn train(
             .map_err(e("forward"))?;
         opt.backward_step(&loss).map_err(e("backward"))?;
     }
-    let read = |v: &Var| -> Result<Vec<f32>, String> {
+    let read = |v: &Var| -> Result<Vec<f32>, TrainError> {
         v.as_tensor()
             .flatten_all()
             .and_then(|t| t.to_vec1::<f32>())

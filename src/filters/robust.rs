@@ -63,14 +63,17 @@ impl RobustConfig {
         w.clamp(-m, m)
     }
 
-    pub(crate) fn validate(&self) -> Result<(), String> {
+    pub(crate) fn validate(&self) -> Result<(), crate::text::Invalid> {
         for (name, v) in [
             ("robust.gap_s", self.gap_s),
             ("robust.jump_deg", self.jump_deg),
             ("robust.max_speed_deg_s", self.max_speed_deg_s),
         ] {
             if v.is_nan() || v <= 0.0 {
-                return Err(format!("{name} must be > 0 (got {v})"));
+                return Err(crate::text::Invalid::new(
+                    name,
+                    format!("must be > 0 (got {v})"),
+                ));
             }
         }
         Ok(())

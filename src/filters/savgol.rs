@@ -29,6 +29,8 @@ use std::collections::VecDeque;
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
+use crate::text::Invalid;
+
 use super::{Angles, FilterError, Predictor, Sample};
 
 /// Configuration of the Savitzky–Golay smoother.
@@ -61,16 +63,22 @@ pub const MAX_WINDOW: usize = 51;
 /// in window order, oldest first).
 pub fn coefficients(window: usize, order: usize) -> Result<Vec<f64>, FilterError> {
     if window < 3 || window % 2 == 0 || window > MAX_WINDOW || order >= window {
-        return Err(FilterError::InvalidConfig(format!(
-            "savgol: window must be odd in 3..={MAX_WINDOW} and order < window (got window {window}, order {order})"
-        )));
+        return Err(Invalid::new(
+            "savgol.window and savgol.order",
+            format!(
+                "must be an odd window in 3..={MAX_WINDOW} and an order below it (got window \
+                 {window}, order {order})"
+            ),
+        )
+        .into());
     }
     let m = (window / 2) as f64;
     let a = DMatrix::from_fn(window, order + 1, |i, j| (i as f64 - m).powi(j as i32));
     let ata = a.transpose() * &a;
     let inv = ata.try_inverse().ok_or_else(|| {
-        FilterError::InvalidConfig(format!(
-            "savgol: singular design for window {window}, order {order}"
+        FilterError::from(Invalid::new(
+            "savgol.window and savgol.order",
+            format!("give a singular design (window {window}, order {order})"),
         ))
     })?;
     // Row 0 of (AᵀA)⁻¹Aᵀ: the constant term of the fit, i.e. its value at the centre.
@@ -97,10 +105,11 @@ impl<P: Predictor + Clone> Smoothed<P> {
     pub fn new(inner: P, config: &SavgolConfig) -> Result<Self, FilterError> {
         let coeffs = coefficients(config.window, config.order)?;
         if !(config.nominal_dt > 0.0 && config.nominal_dt.is_finite()) {
-            return Err(FilterError::InvalidConfig(format!(
-                "savgol.nominal_dt must be > 0 (got {})",
-                config.nominal_dt
-            )));
+            return Err(Invalid::new(
+                "savgol.nominal_dt",
+                format!("must be > 0 (got {})", config.nominal_dt),
+            )
+            .into());
         }
         let half = config.window / 2;
         Ok(Smoothed {

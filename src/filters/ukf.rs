@@ -155,10 +155,14 @@ impl Ukf {
     pub fn new(config: &UkfConfig, robust: &RobustConfig) -> Result<Self, FilterError> {
         let weights = MerweWeights::new(6, config.alpha, config.beta, config.kappa);
         if !(weights.scale > 0.0 && weights.scale.is_finite()) {
-            return Err(FilterError::InvalidConfig(format!(
-                "ukf: n + λ = {} must be > 0 (alpha = {}, kappa = {})",
-                weights.scale, config.alpha, config.kappa
-            )));
+            return Err(crate::text::Invalid::new(
+                "ukf.alpha and ukf.kappa",
+                format!(
+                    "must give a positive sigma-point scale n + λ (got {} from alpha = {}, kappa = {})",
+                    weights.scale, config.alpha, config.kappa
+                ),
+            )
+            .into());
         }
         Ok(Ukf {
             config: *config,

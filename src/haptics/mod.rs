@@ -144,16 +144,18 @@ pub enum DeviceSpec {
 }
 
 impl std::str::FromStr for DeviceSpec {
-    type Err = String;
+    type Err = crate::text::Unknown;
 
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "omni" => Ok(DeviceSpec::Omni),
             "scripted" => Ok(DeviceSpec::Scripted),
             _ => match s.strip_prefix("replay:") {
                 Some(f) if !f.is_empty() => Ok(DeviceSpec::Replay(PathBuf::from(f))),
-                _ => Err(format!(
-                    "unknown device `{s}`: use `omni`, `scripted` or `replay:FILE`"
+                _ => Err(crate::text::Unknown::new(
+                    "device",
+                    s,
+                    "`omni`, `scripted` or `replay:FILE`",
                 )),
             },
         }
@@ -413,7 +415,8 @@ mod tests {
         );
         for bad in ["replay:", "omni2", ""] {
             let e = bad.parse::<DeviceSpec>().unwrap_err();
-            assert!(e.contains("replay:FILE"), "{e}");
+            assert_eq!(e.what, "device");
+            assert!(e.to_string().contains("replay:FILE"), "{e}");
         }
     }
 }

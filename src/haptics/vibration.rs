@@ -16,6 +16,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::text::Invalid;
+
 /// Parameters of the vibration.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -52,11 +54,11 @@ impl Default for VibrationConfig {
 
 impl VibrationConfig {
     /// Check the domain of every value.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         if !(100.0..=300.0).contains(&self.frequency_hz) {
-            return Err(format!(
-                "vibration.frequency_hz must be in 100..=300 (got {})",
-                self.frequency_hz
+            return Err(Invalid::new(
+                "vibration.frequency_hz",
+                format!("must be in 100..=300 (got {})", self.frequency_hz),
             ));
         }
         for (k, v) in [
@@ -67,12 +69,15 @@ impl VibrationConfig {
             ("vibration.burst_s", self.burst_s),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("{k} must be finite and >= 0 (got {v})"));
+                return Err(Invalid::new(
+                    k,
+                    format!("must be finite and >= 0 (got {v})"),
+                ));
             }
         }
         let n = self.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
         if !(n > 0.0 && n.is_finite()) {
-            return Err("vibration.axis must be a non-zero vector".into());
+            return Err(Invalid::new("vibration.axis", "must be a non-zero vector"));
         }
         Ok(())
     }
@@ -89,7 +94,7 @@ pub struct Vibration {
 
 impl Vibration {
     /// A renderer with `config` (validated).
-    pub fn new(config: &VibrationConfig) -> Result<Self, String> {
+    pub fn new(config: &VibrationConfig) -> Result<Self, Invalid> {
         config.validate()?;
         let n = config.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
         Ok(Vibration {

@@ -16,6 +16,7 @@
 use nalgebra::{Isometry3, Matrix3, Matrix4, Perspective3, Point3, Vector3};
 
 use super::Image;
+use crate::sim::mesh::MeshError;
 use crate::sim::urdf::{Model, Shape};
 use crate::sim::Scene;
 
@@ -32,13 +33,13 @@ pub enum RenderError {
     /// Reading the frame back failed.
     #[error("reading the frame back: {0}")]
     Readback(String),
-    /// A mesh could not be read.
-    #[error("link `{link}`: {message}")]
+    /// A mesh could not be read or has no volume to draw.
+    #[error("link `{link}`: {source}")]
     Mesh {
         /// The link.
         link: String,
         /// What went wrong.
-        message: String,
+        source: crate::sim::mesh::MeshError,
     },
     /// A size out of range.
     #[error("render size {0}×{1} is not within 16..=8192")]
@@ -310,18 +311,27 @@ fn unit_sphere(v: &mut Vec<Vertex>, i: &mut Vec<u32>, seg: u32) -> (u32, u32) {
 }
 
 /// The convex hull of a mesh file's vertices (flat-shaded).
-fn hull(v: &mut Vec<Vertex>, i: &mut Vec<u32>, points: &[[f64; 3]]) -> Result<(u32, u32), String> {
+fn hull(
+    v: &mut Vec<Vertex>,
+    i: &mut Vec<u32>,
+    points: &[[f64; 3]],
+    path: &std::path::Path,
+) -> Result<(u32, u32), MeshError> {
     use rapier3d::glamx::Vec3;
     let pts: Vec<Vec3> = points
         .iter()
         .map(|p| Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32))
         .collect();
+    let no_volume = || MeshError::NoVolume {
+        path: path.to_path_buf(),
+        vertices: pts.len(),
+    };
     if pts.len() < 4 {
-        return Err("a mesh needs at least four vertices".into());
+        return Err(no_volume());
     }
     let (hp, tris) = rapier3d::parry::transformation::convex_hull(&pts);
     if tris.is_empty() {
-        return Err("the mesh's vertices span no volume".into());
+        return Err(no_volume());
     }
     let first = i.len() as u32;
     for t in tris {
@@ -433,14 +443,12 @@ fn scene_geometry(scene: &Scene, model: &Model) -> Result<Geometry, RenderError>
                     }
                 }
                 Shape::Mesh { path, scale } => {
-                    let err = |message: String| RenderError::Mesh {
+                    let err = |source| RenderError::Mesh {
                         link: link.name.clone(),
-                        message,
+                        source,
                     };
-                    let pts =
-                        crate::sim::mesh::vertices(path, *scale).map_err(|e| err(e.to_string()))?;
-                    let r = hull(&mut verts, &mut idx, &pts)
-                        .map_err(|m| err(format!("{}: {m}", path.display())))?;
+                    let pts = crate::sim::mesh::vertices(path, *scale).map_err(err)?;
+                    let r = hull(&mut verts, &mut idx, &pts, path).map_err(err)?;
                     add(range(r), vis.pose, [1.0; 3]);
                 }
             }

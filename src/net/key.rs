@@ -6,24 +6,42 @@ use std::path::{Path, PathBuf};
 
 /// The session key file is missing, unreadable or malformed.
 #[derive(Debug, thiserror::Error)]
-#[error("session key {path}: {message}")]
+#[error("session key {path}: {problem}")]
 pub struct KeyError {
     /// The key file.
     pub path: PathBuf,
     /// Why.
-    pub message: String,
+    pub problem: KeyProblem,
+}
+
+/// What is wrong with a session key file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum KeyProblem {
+    /// No random bytes for a new key.
+    #[error("no randomness for a new key: {0}")]
+    NoRandomness(std::io::Error),
+    /// A new key could not be written.
+    #[error("writing a new key: {0}")]
+    Write(std::io::Error),
+    /// The file could not be read.
+    #[error("{0} (the remote site creates it; give the operator the same file)")]
+    Read(std::io::Error),
+    /// The file does not hold a key.
+    #[error("the key must be 64 hex digits")]
+    Malformed,
 }
 
 /// Read the 32-byte session key (64 hex digits) from `path`; with `create`, make a fresh random
 /// one there first if the file does not exist (readable by its owner only).
 pub fn session_key(path: &Path, create: bool) -> Result<[u8; 32], KeyError> {
-    let err = |m: String| KeyError {
+    let err = |problem: KeyProblem| KeyError {
         path: path.to_path_buf(),
-        message: m,
+        problem,
     };
     if create && !path.exists() {
         let mut k = [0u8; 32];
-        random_bytes(&mut k).map_err(|e| err(format!("no randomness for a new key: {e}")))?;
+        random_bytes(&mut k).map_err(|e| err(KeyProblem::NoRandomness(e)))?;
         let hex: String = k.iter().map(|b| format!("{b:02x}")).collect();
         let mut opts = std::fs::OpenOptions::new();
         opts.write(true).create_new(true);
@@ -32,21 +50,18 @@ pub fn session_key(path: &Path, create: bool) -> Result<[u8; 32], KeyError> {
             use std::os::unix::fs::OpenOptionsExt;
             opts.mode(0o600);
         }
-        let mut f = opts.open(path).map_err(|e| err(e.to_string()))?;
-        writeln!(f, "{hex}").map_err(|e| err(e.to_string()))?;
+        let mut f = opts.open(path).map_err(|e| err(KeyProblem::Write(e)))?;
+        writeln!(f, "{hex}").map_err(|e| err(KeyProblem::Write(e)))?;
     }
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        err(format!(
-            "{e} (the remote site creates it; give the operator the same file)"
-        ))
-    })?;
+    let text = std::fs::read_to_string(path).map_err(|e| err(KeyProblem::Read(e)))?;
     let hex = text.trim();
     if hex.len() != 64 || !hex.chars().all(|c| c.is_ascii_hexdigit()) {
-        return Err(err("the key must be 64 hex digits".into()));
+        return Err(err(KeyProblem::Malformed));
     }
     let mut k = [0u8; 32];
     for (i, b) in k.iter_mut().enumerate() {
-        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|e| err(e.to_string()))?;
+        *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16)
+            .map_err(|_| err(KeyProblem::Malformed))?;
     }
     Ok(k)
 }

@@ -24,6 +24,7 @@ use super::wire::{
     fragment_even, fragment_nal_aligned, Header, Kind, LossReport, Nack, FLAG_KEYFRAME,
     FLAG_RETRANSMITTED, MAX_PAYLOAD,
 };
+use crate::text::{excerpt, Invalid};
 
 /// How many Reed–Solomon repair datagrams go with each video frame ([`crate::net::fec`]).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -48,32 +49,45 @@ impl Default for FecMode {
 
 impl FecMode {
     /// Check the domain.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         match *self {
-            FecMode::Auto { residual } if !(residual > 0.0 && residual < 1.0) => {
-                Err(format!("fec residual {residual} is not in (0, 1)"))
-            }
-            FecMode::Fixed(share) if !(share > 0.0 && share <= 2.0) => {
-                Err(format!("fec share {share} is not in (0, 2]"))
-            }
+            FecMode::Auto { residual } if !(residual > 0.0 && residual < 1.0) => Err(Invalid::new(
+                "fec residual",
+                format!("must be in (0, 1) (got {residual})"),
+            )),
+            FecMode::Fixed(share) if !(share > 0.0 && share <= 2.0) => Err(Invalid::new(
+                "fec share",
+                format!("must be in (0, 2] (got {share})"),
+            )),
             _ => Ok(()),
         }
     }
 }
 
 impl std::str::FromStr for FecMode {
-    type Err = String;
+    type Err = Invalid;
     /// `off`, `auto`, `auto:RESIDUAL` or a share such as `0.25`.
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, Invalid> {
         let m = match s {
             "off" => FecMode::Off,
             "auto" => FecMode::default(),
             _ => match s.strip_prefix("auto:") {
                 Some(r) => FecMode::Auto {
-                    residual: r.parse().map_err(|_| format!("`{r}` is not a number"))?,
+                    residual: r.parse().map_err(|_| {
+                        Invalid::new(
+                            "fec residual",
+                            format!("must be a number (got `{}`)", excerpt(r)),
+                        )
+                    })?,
                 },
                 None => FecMode::Fixed(s.parse().map_err(|_| {
-                    format!("fec `{s}`: expected off, auto, auto:RESIDUAL or a share like 0.25")
+                    Invalid::new(
+                        "fec",
+                        format!(
+                            "must be off, auto, auto:RESIDUAL or a share like 0.25 (got `{}`)",
+                            excerpt(s)
+                        ),
+                    )
                 })?),
             },
         };

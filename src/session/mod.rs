@@ -105,8 +105,8 @@ pub enum SessionError {
     #[error("starting a thread")]
     Thread(#[source] std::io::Error),
     /// A setting is out of its domain.
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] crate::text::Invalid),
     /// Whatever watches the session (the telemetry) failed.
     #[error("observing the session")]
     Observer(#[source] Box<dyn std::error::Error + Send + Sync>),

@@ -29,6 +29,7 @@ use crate::net::transport::Transport;
 pub use crate::net::video::Recovery;
 use crate::net::video::{FrameReceiver, ReceiverConfig};
 use crate::net::wire::{Control, Feedback, Header, Kind, StateFrame, MAX_DATAGRAM};
+use crate::text::Invalid;
 
 /// What the operator site sends and how.
 #[derive(Debug, Clone)]
@@ -246,16 +247,21 @@ impl<T: Transport> OperatorSite<T> {
         keying: &Keying,
     ) -> Result<Self, SessionError> {
         if !(config.liveness_s.is_finite() && config.liveness_s > 0.0) {
-            return Err(SessionError::Config(format!(
-                "the liveness time {} s must be positive",
-                config.liveness_s
-            )));
+            return Err(Invalid::new(
+                "the liveness time",
+                format!("must be positive (got {} s)", config.liveness_s),
+            )
+            .into());
         }
         if !(config.fps > 0.0 && config.horizon_s.is_finite() && config.horizon_s >= 0.0) {
-            return Err(SessionError::Config(format!(
-                "fps {} must be positive and the horizon {} s ≥ 0",
-                config.fps, config.horizon_s
-            )));
+            return Err(Invalid::new(
+                "fps and horizon",
+                format!(
+                    "must be positive and ≥ 0 (got {} fps, {} s)",
+                    config.fps, config.horizon_s
+                ),
+            )
+            .into());
         }
         Ok(OperatorSite {
             transport,
@@ -277,7 +283,7 @@ impl<T: Transport> OperatorSite<T> {
             },
             states: BTreeMap::new(),
             next_up: 0.0,
-            vibration: Vibration::new(&config.vibration).map_err(SessionError::Config)?,
+            vibration: Vibration::new(&config.vibration)?,
             latest: None,
             last_feedback: None,
             last_control: None,

@@ -175,12 +175,16 @@ impl<T: Transport> RemoteSite<T> {
         keying: &Keying,
     ) -> Result<Self, SessionError> {
         if !(config.fps > 0.0 && config.fps <= 240.0 && config.feedback_hz > 0.0) {
-            return Err(SessionError::Config(format!(
-                "fps {} and feedback rate {} must be positive (fps ≤ 240)",
-                config.fps, config.feedback_hz
-            )));
+            return Err(crate::text::Invalid::new(
+                "fps and feedback rate",
+                format!(
+                    "must be positive, fps ≤ 240 (got {} fps, {} Hz)",
+                    config.fps, config.feedback_hz
+                ),
+            )
+            .into());
         }
-        config.fec.validate().map_err(SessionError::Config)?;
+        config.fec.validate()?;
         let (video, source) = match &config.video {
             Some(c) => {
                 let mut renderer = Renderer::new(scene, model, c.width, c.height)?;

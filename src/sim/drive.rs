@@ -58,8 +58,8 @@ pub enum DriveError {
     #[error("the scene has neither `[mapping]` nor `[cartesian]`")]
     NoMapping,
     /// The stylus axes name no rotation.
-    #[error("cartesian.stylus_axes: {0}")]
-    Axes(String),
+    #[error(transparent)]
+    Axes(crate::text::Invalid),
 }
 
 /// The Cartesian mapping's state: the model, the chain, the frames, the warm start.

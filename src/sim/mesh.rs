@@ -30,6 +30,15 @@ pub enum MeshError {
         /// What is wrong.
         message: String,
     },
+    /// The mesh's vertices enclose no volume (fewer than four, or all in one plane): it has no
+    /// convex hull to collide with or to draw.
+    #[error("{path}: its {vertices} vertices span no volume")]
+    NoVolume {
+        /// The file.
+        path: PathBuf,
+        /// How many vertices it has.
+        vertices: usize,
+    },
 }
 
 fn format_err(path: &Path, message: impl Into<String>) -> MeshError {

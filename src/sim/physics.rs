@@ -54,12 +54,12 @@ pub enum PhysicsError {
     #[error("scene: arm joint `{0}` is not a revolute or prismatic joint of the URDF")]
     NoSuchJoint(String),
     /// A link's collision mesh cannot be read or has no volume.
-    #[error("link `{link}`: collision mesh: {message}")]
+    #[error("link `{link}`: collision mesh: {source}")]
     MeshCollision {
         /// The link.
         link: String,
         /// What is wrong.
-        message: String,
+        source: super::mesh::MeshError,
     },
     /// rapier refused a joint.
     #[error("joint `{0}`: rapier could not insert it into the multibody")]
@@ -777,11 +777,10 @@ fn insert_link_colliders(
     for (li, link) in model.links.iter().enumerate() {
         let body = bodies[carrier[li]];
         for c in &link.collisions {
-            let (shape, local) =
-                rapier_shape(c).map_err(|message| PhysicsError::MeshCollision {
-                    link: link.name.clone(),
-                    message,
-                })?;
+            let (shape, local) = rapier_shape(c).map_err(|source| PhysicsError::MeshCollision {
+                link: link.name.clone(),
+                source,
+            })?;
             let builder = ColliderBuilder::new(shape);
             let is_finger = finger_links.contains(&li);
             let friction = if is_finger { finger_friction } else { 0.5 };

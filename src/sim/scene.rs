@@ -248,7 +248,8 @@ fn default_ik_iterations() -> usize {
 impl Cartesian {
     /// The rotation from the Omni's frame to the world's that `stylus_axes` names, or why it
     /// names none (each world axis exactly once, with an optional sign).
-    pub fn rotation(&self) -> Result<nalgebra::Matrix3<f64>, String> {
+    pub fn rotation(&self) -> Result<nalgebra::Matrix3<f64>, crate::text::Invalid> {
+        let bad = |rule: String| crate::text::Invalid::new("cartesian.stylus_axes", rule);
         let mut r = nalgebra::Matrix3::zeros();
         let mut used = [false; 3];
         for (col, name) in self.stylus_axes.iter().enumerate() {
@@ -260,10 +261,17 @@ impl Cartesian {
                 "x" => 0,
                 "y" => 1,
                 "z" => 2,
-                _ => return Err(format!("`{name}` is not an axis (x, y, z, -x, -y or -z)")),
+                _ => {
+                    return Err(bad(format!(
+                        "must name axes x, y, z, -x, -y or -z (got `{}`)",
+                        crate::text::excerpt(name)
+                    )))
+                }
             };
             if used[row] {
-                return Err(format!("world axis {axis} named twice"));
+                return Err(bad(format!(
+                    "must name each world axis once (it names {axis} twice)"
+                )));
             }
             used[row] = true;
             r[(row, col)] = sign;
@@ -656,7 +664,7 @@ impl Scene {
                 if !(c.scale.is_finite() && c.scale > 0.0) {
                     return Err(bad("cartesian.scale", format!("must be > 0 (got {})", c.scale)));
                 }
-                c.rotation().map_err(|m| bad("cartesian.stylus_axes", m))?;
+                c.rotation().map_err(|e| bad(&e.field, e.rule))?;
                 if let Some([lo, hi]) = c.bounds_m {
                     if (0..3).any(|i| !(lo[i].is_finite() && hi[i].is_finite() && lo[i] <= hi[i])) {
                         return Err(bad(

@@ -15,6 +15,7 @@ use rapier3d::geometry::SharedShape;
 use rapier3d::glamx::{Quat, Vec3};
 use rapier3d::math::Pose;
 
+use super::mesh::MeshError;
 use super::urdf::{GeometryInertia, Placed, Shape};
 
 /// The twin's inertia from collision shapes ([`from_geometry`]), for
@@ -50,7 +51,7 @@ pub(crate) fn from_pose(p: &Pose) -> Isometry3<f64> {
 /// The shape of one URDF collision and its pose in the link's frame, as rapier takes it (URDF
 /// cylinders lie along z, rapier's along y); for a mesh whose vertices cannot be read or span no
 /// volume, why.
-pub(crate) fn rapier_shape(c: &Placed) -> Result<(SharedShape, Isometry3<f64>), String> {
+pub(crate) fn rapier_shape(c: &Placed) -> Result<(SharedShape, Isometry3<f64>), MeshError> {
     let turn_z_to_y = Isometry3::from_parts(
         Translation3::identity(),
         UnitQuaternion::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.0),
@@ -70,13 +71,15 @@ pub(crate) fn rapier_shape(c: &Placed) -> Result<(SharedShape, Isometry3<f64>), 
         ),
         Shape::Sphere(r) => (SharedShape::ball(*r as f32), c.pose),
         Shape::Mesh { path, scale } => {
-            let v = super::mesh::vertices(path, *scale).map_err(|e| e.to_string())?;
+            let v = super::mesh::vertices(path, *scale)?;
             let pts: Vec<Vec3> = v
                 .iter()
                 .map(|p| Vec3::new(p[0] as f32, p[1] as f32, p[2] as f32))
                 .collect();
-            let hull = SharedShape::convex_hull(&pts)
-                .ok_or_else(|| format!("{}: the vertices span no volume", path.display()))?;
+            let hull = SharedShape::convex_hull(&pts).ok_or_else(|| MeshError::NoVolume {
+                path: path.clone(),
+                vertices: pts.len(),
+            })?;
             (hull, c.pose)
         }
     })

@@ -25,6 +25,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::VrError;
+use crate::text::Invalid;
+
 /// How the eye images are shifted.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
@@ -107,21 +110,28 @@ impl LensConfig {
     }
 
     /// Check the domain of every value.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), Invalid> {
         let c = self.shift.cut_fraction();
         if !(c.is_finite() && c.abs() < 0.5) {
-            return Err(format!(
-                "the eye shift cuts {c} of the width; it must be within ±0.5"
+            return Err(Invalid::new(
+                "the eye shift",
+                format!("must cut within ±0.5 of the width (it cuts {c})"),
             ));
         }
         for (n, v) in [("k1", self.k1), ("k2", self.k2)] {
             if !v.is_finite() || v.abs() > 10.0 {
-                return Err(format!("{n} = {v} is not a plausible lens coefficient"));
+                return Err(Invalid::new(
+                    n,
+                    format!("must be a plausible lens coefficient, within ±10 (got {v})"),
+                ));
             }
         }
         if let Some(s) = self.chromatic {
             if s.iter().any(|v| !(v.is_finite() && *v > 0.5 && *v < 2.0)) {
-                return Err(format!("chromatic scales {s:?} must be within (0.5, 2)"));
+                return Err(Invalid::new(
+                    "the chromatic scales",
+                    format!("must be within (0.5, 2) (got {s:?})"),
+                ));
             }
         }
         Ok(())
@@ -185,10 +195,10 @@ pub struct Maps {
 
 impl Maps {
     /// Build the maps for a `width` × `height` input.
-    pub fn build(config: &LensConfig, width: u32, height: u32) -> Result<Self, String> {
+    pub fn build(config: &LensConfig, width: u32, height: u32) -> Result<Self, VrError> {
         config.validate()?;
         if width < 8 || height < 8 {
-            return Err(format!("frame {width}×{height} is too small"));
+            return Err(VrError::FrameSize { width, height });
         }
         let cut = config.shift.cut_fraction();
         let cut_px = (cut.abs() * width as f64).round();

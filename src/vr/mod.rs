@@ -26,7 +26,15 @@ pub enum VrError {
     },
     /// A setting is out of its domain.
     #[error("VR settings: {0}")]
-    Config(String),
+    Config(#[from] crate::text::Invalid),
+    /// A frame too small to make a pair of (at least 8 × 8).
+    #[error("frame {width}×{height} is too small for the VR view (at least 8×8)")]
+    FrameSize {
+        /// Its width.
+        width: u32,
+        /// Its height.
+        height: u32,
+    },
     /// The frame could not be read or the view encoded.
     #[error(transparent)]
     Jpeg(#[from] crate::media::jpeg::JpegError),
@@ -56,6 +64,25 @@ struct Prepared {
     cv_maps: Vec<(Mat, Mat)>,
 }
 
+impl Prepared {
+    fn build(config: &LensConfig, w: u32, h: u32) -> Result<Self, VrError> {
+        let maps = Maps::build(config, w, h)?;
+        let oh = maps.output.1 as i32;
+        let mut cv_maps = Vec::new();
+        for (mx, my) in maps.x.iter().zip(&maps.y) {
+            let fx = Mat::from_slice(mx).map_err(cv("map x"))?;
+            let fx = fx.reshape(1, oh).map_err(cv("map x"))?;
+            let fy = Mat::from_slice(my).map_err(cv("map y"))?;
+            let fy = fy.reshape(1, oh).map_err(cv("map y"))?;
+            let (mut m1, mut m2) = (Mat::default(), Mat::default());
+            imgproc::convert_maps(&fx, &fy, &mut m1, &mut m2, core::CV_16SC2, false)
+                .map_err(cv("converting the maps"))?;
+            cv_maps.push((m1, m2));
+        }
+        Ok(Prepared { maps, cv_maps })
+    }
+}
+
 /// Stereo, distortion and JPEG, with the remap tables kept until the size or settings change.
 pub struct VrView {
     config: LensConfig,
@@ -70,11 +97,13 @@ pub struct VrView {
 impl VrView {
     /// A VR stage with `config` and JPEG `quality` (1–100).
     pub fn new(config: &LensConfig, quality: u8) -> Result<Self, VrError> {
-        config.validate().map_err(VrError::Config)?;
+        config.validate()?;
         if !(1..=100).contains(&quality) {
-            return Err(VrError::Config(format!(
-                "JPEG quality {quality} is not in 1..=100"
-            )));
+            return Err(crate::text::Invalid::new(
+                "JPEG quality",
+                format!("must be in 1..=100 (got {quality})"),
+            )
+            .into());
         }
         Ok(VrView {
             config: *config,
@@ -89,7 +118,7 @@ impl VrView {
 
     /// Change the settings (the tables are rebuilt on the next frame).
     pub fn set_config(&mut self, config: &LensConfig) -> Result<(), VrError> {
-        config.validate().map_err(VrError::Config)?;
+        config.validate()?;
         if *config != self.config {
             self.config = *config;
             self.prepared = None;
@@ -102,31 +131,24 @@ impl VrView {
         self.rebuilt
     }
 
-    fn prepare(&mut self, w: u32, h: u32) -> Result<&Prepared, VrError> {
-        if self
-            .prepared
-            .as_ref()
-            .is_none_or(|p| p.maps.input != (w, h))
-        {
-            let maps = Maps::build(&self.config, w, h).map_err(VrError::Config)?;
-            let oh = maps.output.1 as i32;
-            let mut cv_maps = Vec::new();
-            for (mx, my) in maps.x.iter().zip(&maps.y) {
-                let fx = Mat::from_slice(mx).map_err(cv("map x"))?;
-                let fx = fx.reshape(1, oh).map_err(cv("map x"))?;
-                let fy = Mat::from_slice(my).map_err(cv("map y"))?;
-                let fy = fy.reshape(1, oh).map_err(cv("map y"))?;
-                let (mut m1, mut m2) = (Mat::default(), Mat::default());
-                imgproc::convert_maps(&fx, &fy, &mut m1, &mut m2, core::CV_16SC2, false)
-                    .map_err(cv("converting the maps"))?;
-                cv_maps.push((m1, m2));
+    /// The tables in `slot` for a `w` × `h` frame: those kept when they are for its size, else
+    /// built with `config` (counted in `rebuilt`). Takes the fields, not `self`, so that the
+    /// caller can keep the tables borrowed while it writes its frame buffers.
+    fn prepare<'a>(
+        slot: &'a mut Option<Prepared>,
+        rebuilt: &mut u64,
+        config: &LensConfig,
+        (w, h): (u32, u32),
+    ) -> Result<&'a Prepared, VrError> {
+        let p = match slot.take().filter(|p| p.maps.input == (w, h)) {
+            Some(p) => p,
+            None => {
+                let p = Prepared::build(config, w, h)?;
+                *rebuilt += 1;
+                p
             }
-            self.prepared = Some(Prepared { maps, cv_maps });
-            self.rebuilt += 1;
-        }
-        self.prepared
-            .as_ref()
-            .ok_or_else(|| VrError::Config("no tables".into()))
+        };
+        Ok(slot.insert(p))
     }
 
     /// The pair (RGBA) without JPEG: for tests and for other consumers.
@@ -147,10 +169,8 @@ impl VrView {
     /// [`VrView::process`]; what `teletwin bench vr` times on its own.
     pub fn remap(&mut self, frame: &Image) -> Result<(), VrError> {
         jpeg::to_bgr(frame, &mut self.bgr)?;
-        self.prepare(frame.width, frame.height)?;
-        let Some(p) = &self.prepared else {
-            return Err(VrError::Config("no tables".into()));
-        };
+        let size = (frame.width, frame.height);
+        let p = Self::prepare(&mut self.prepared, &mut self.rebuilt, &self.config, size)?;
         let black = core::Scalar::all(0.0);
         if p.cv_maps.len() == 1 {
             let (m1, m2) = &p.cv_maps[0];
