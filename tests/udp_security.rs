@@ -210,7 +210,10 @@ fn a_peer_that_moves_is_followed_once_it_authenticates() {
     let n = a
         .recv(&mut b2)
         .expect("the welcome comes back to the hello's source");
-    assert!(matches!(op.open(0.0, &b2[..n]), Opened::Established));
+    assert!(matches!(op.open(0.0, &b2[..n]), Opened::Welcomed));
+    // The confirm: the remote takes the session, and its sender as the peer, on it.
+    assert!(op.hello(0.0, &mut buf).unwrap());
+    a.send_to(&buf, addr).unwrap();
     let control = |t: f64| Control {
         joints: hand(&scene, t).joints,
         gimbal: [0.0; 3],
@@ -263,6 +266,108 @@ fn a_peer_that_moves_is_followed_once_it_authenticates() {
     assert_eq!(received(&a), 0, "and no longer to the old one");
     assert!(remote.rejected() >= 1);
     assert_eq!(remote.sessions(), 1);
+}
+
+/// Handshakes made by hand with `remote` from `sock` at `t`: the hello and the confirm sent,
+/// as a recording of the session start would hold them.
+fn recorded_start(
+    remote: &mut RemoteSite<UdpTransport>,
+    sock: &UdpSocket,
+    t: f64,
+) -> (Vec<u8>, Vec<u8>) {
+    let addr = remote.transport().local_addr().unwrap();
+    let mut op = Link::new(&PSK, Role::Operator).unwrap();
+    let (mut hello, mut confirm) = (Vec::new(), Vec::new());
+    assert!(op.hello(t, &mut hello).unwrap());
+    sock.send_to(&hello, addr).unwrap();
+    let mut b = [0u8; 2048];
+    let mut n = 0;
+    common::wait_until("the welcome", || {
+        remote.step(t).unwrap();
+        sock.recv(&mut b).map(|len| n = len).is_ok()
+    });
+    assert!(matches!(op.open(t, &b[..n]), Opened::Welcomed));
+    assert!(op.hello(t, &mut confirm).unwrap());
+    sock.send_to(&confirm, addr).unwrap();
+    let sessions = remote.sessions();
+    common::wait_until("the session", || {
+        remote.step(t).unwrap();
+        remote.sessions() > sessions
+    });
+    (hello, confirm)
+}
+
+#[test]
+fn recorded_session_starts_replayed_deny_no_new_session() {
+    let (scene, model) = scene();
+    let (rc, oc) = state_mode();
+    for k in 1..=8usize {
+        let listen = UdpTransport::listen("127.0.0.1:0").unwrap();
+        let addr = listen.local_addr().unwrap();
+        let mut remote = RemoteSite::new(&scene, &model, &rc, listen, &PSK).unwrap();
+        // K earlier operator processes' session starts, recorded.
+        let earlier = UdpSocket::bind("127.0.0.1:0").unwrap();
+        earlier.set_nonblocking(true).unwrap();
+        let recorded: Vec<(Vec<u8>, Vec<u8>)> = (0..k)
+            .map(|_| recorded_start(&mut remote, &earlier, 0.0))
+            .collect();
+        assert_eq!(remote.sessions(), k as u64);
+        // Replayed round-robin at 200 a second from another address while a new operator starts.
+        let stop = Arc::new(AtomicBool::new(false));
+        let replayer = {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+                let mut sent = 0u64;
+                for (hello, confirm) in recorded.iter().cycle() {
+                    if stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    for d in [hello, confirm] {
+                        sock.send_to(d, addr).unwrap();
+                        sent += 1;
+                        std::thread::sleep(std::time::Duration::from_millis(5));
+                    }
+                }
+                sent
+            })
+        };
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let transport = UdpTransport::connect(&addr.to_string()).unwrap();
+        let mut op = OperatorSite::new(&oc, transport, &PSK).unwrap();
+        // Until the operator has shown 10 frames, at least 1.5 s of loop time (300 replays).
+        let mut t = 0.0;
+        let mut k_tick = 0u64;
+        while t < 1.5 || op.stats().shown < 10 {
+            k_tick += 1;
+            t = k_tick as f64 * 1e-3;
+            op.step(t, Some(&hand(&scene, t))).unwrap();
+            remote.step(t).unwrap();
+            std::thread::sleep(std::time::Duration::from_micros(200));
+            assert!(t < 120.0, "K = {k}: the operator never got its video");
+        }
+        stop.store(true, Ordering::Relaxed);
+        let replayed = replayer.join().unwrap();
+        assert!(replayed >= 100, "K = {k}: {replayed} replayed");
+        let at = op.stats().established_at.expect("established");
+        assert!(at < 0.5, "K = {k}: established at {at} s");
+        assert_eq!(
+            remote.sessions(),
+            k as u64 + 1,
+            "K = {k}: no old session made again"
+        );
+        assert!(
+            remote.stats().controls >= 10,
+            "K = {k}: {}",
+            remote.stats().controls
+        );
+        // The operator binds the wildcard address: its port says who it is.
+        assert_eq!(
+            remote.transport().peer().map(|a| a.port()),
+            Some(op.transport().local_addr().unwrap().port()),
+            "K = {k}: the peer is the new operator"
+        );
+    }
 }
 
 #[test]

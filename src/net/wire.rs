@@ -83,6 +83,9 @@ pub enum Kind {
     /// The operator's count of video datagrams expected and lost since its last report
     /// ([`LossReport`]), from which the remote sizes its repair (uplink).
     Report = 10,
+    /// The operator takes up a welcome: both random values, the remote's a cookie it can check
+    /// without having kept anything (laid out as a [`Welcome`]) (uplink).
+    Confirm = 11,
 }
 
 impl Kind {
@@ -107,6 +110,7 @@ impl Kind {
             8 => Kind::Repair,
             9 => Kind::Nack,
             10 => Kind::Report,
+            11 => Kind::Confirm,
             _ => return None,
         })
     }
@@ -703,8 +707,14 @@ impl Welcome {
 
     /// Decode, rejecting a wrong length.
     pub fn decode(b: &[u8]) -> Result<Self, WireError> {
+        Self::decode_as(b, Kind::Welcome)
+    }
+
+    /// Decode the same layout carried by `kind` (a [`Kind::Confirm`] echoes both values), an
+    /// error naming that kind.
+    pub fn decode_as(b: &[u8], kind: Kind) -> Result<Self, WireError> {
         if b.len() != Self::LEN {
-            return Err(WireError::Payload(Kind::Welcome, "length is not 32 bytes"));
+            return Err(WireError::Payload(kind, "length is not 32 bytes"));
         }
         let mut w = Welcome {
             operator_random: [0; RANDOM_LEN],

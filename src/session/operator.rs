@@ -465,19 +465,20 @@ impl<T: Transport> OperatorSite<T> {
         while self.transport.recv(t, &mut self.rx_buf)? {
             let (h, payload) = match self.link.open(t, &self.rx_buf) {
                 Opened::Data {
-                    header, payload, ..
-                } => (header, payload),
-                Opened::Established => {
-                    if self.stats.established_at.is_some() {
-                        // A session after a silence: the remote's frames start again from 0.
-                        self.new_session()?;
+                    header,
+                    payload,
+                    new_session,
+                } => {
+                    if new_session {
+                        if self.stats.established_at.is_some() {
+                            // A session after a silence: the remote's frames start again from 0.
+                            self.new_session()?;
+                        }
+                        self.stats.established_at = Some(t);
                     }
-                    self.stats.established_at = Some(t);
-                    self.last_heard = Some(t);
-                    self.silent_since = None;
-                    continue;
+                    (header, payload)
                 }
-                Opened::Reply | Opened::Ignored => continue,
+                Opened::Reply | Opened::Welcomed | Opened::Ignored => continue,
                 Opened::Rejected(_) => {
                     self.transport.rejected();
                     continue;

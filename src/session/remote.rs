@@ -385,7 +385,7 @@ impl<T: Transport> RemoteSite<T> {
                     self.stats.welcomes += 1;
                     continue;
                 }
-                Opened::Established | Opened::Ignored => continue,
+                Opened::Welcomed | Opened::Ignored => continue,
                 Opened::Rejected(_) => {
                     self.transport.rejected();
                     continue;
