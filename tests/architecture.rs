@@ -491,3 +491,66 @@ fn the_checker_finds_each_kind_of_breach_on_a_planted_tree() {
         "sim/mod.rs re-exports its children and names others only in comments and strings"
     );
 }
+
+/// The places in `code` where a `Result` has `String` for its error type: `Result<T, String>`,
+/// whatever `T` is (its own generics and tuples included).
+fn string_errors(code: &str) -> Vec<String> {
+    let mut found = Vec::new();
+    let mut rest = code;
+    while let Some(i) = rest.find("Result<") {
+        let boundary = rest[..i]
+            .chars()
+            .next_back()
+            .is_none_or(|c| !(c.is_alphanumeric() || c == '_'));
+        let args = &rest[i + "Result<".len()..];
+        let (mut depth, mut last, mut end) = (0i32, 0, args.len());
+        for (k, c) in args.char_indices() {
+            match c {
+                '<' | '(' | '[' => depth += 1,
+                '>' | ')' | ']' if depth == 0 => {
+                    end = k;
+                    break;
+                }
+                '>' | ')' | ']' => depth -= 1,
+                ',' if depth == 0 => last = k + 1,
+                _ => {}
+            }
+        }
+        let error: String = args[last..end].split_whitespace().collect();
+        if boundary && last > 0 && matches!(error.as_str(), "String" | "std::string::String") {
+            found.push(args[..end].split_whitespace().collect::<Vec<_>>().join(" "));
+        }
+        rest = &args[end.min(args.len())..];
+    }
+    found
+}
+
+#[test]
+fn errors_are_typed_not_strings() {
+    // The checker finds what it looks for, and only that.
+    let planted = "fn a() -> Result<(u32, Vec<u8>), String> {}\n\
+                   fn b() -> io::Result<String> {}\n\
+                   fn c() -> Result<String, Invalid> {}\n\
+                   fn d() -> std::result::Result<Vec<String>,\n    std::string::String> {}";
+    assert_eq!(
+        string_errors(planted),
+        vec!["(u32, Vec<u8>), String", "Vec<String>, std::string::String"]
+    );
+    let mut files = Vec::new();
+    rust_files(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("src"),
+        &mut files,
+    );
+    let mut found = Vec::new();
+    for f in &files {
+        let code = code_of(&std::fs::read_to_string(f).unwrap());
+        for r in string_errors(&code) {
+            found.push(format!("{}: Result<{r}>", f.display()));
+        }
+    }
+    assert!(
+        found.is_empty(),
+        "errors as strings (use a typed error: text::Invalid, or the module's enum):\n{}",
+        found.join("\n")
+    );
+}
