@@ -26,6 +26,7 @@
 //! | `latency/glass_to_glass_ms`, `latency/rtt_ms`, `latency/horizon_ms` | per-frame latencies | as measured |
 //! | `latency/render_ms`, `latency/encode_ms`, `latency/decode_ms` | stage times | per frame |
 //! | `net/remote_rejected`, `net/operator_rejected` | datagrams each site has rejected so far (the wire format's checks) | when it changes |
+//! | `net/remote_kernel_drops`, `net/operator_kernel_drops` | datagrams the kernel dropped at each site's socket for want of buffer space, so far (real sockets only) | read 4 times a second, logged when it changes |
 //! | `video/frames_repaired`, `video/frames_retransmitted`, `video/frames_concealed`, `video/frames_lost`, `video/nacks`, `video/datagram_loss` | the video through the link so far (the operator site's counts) | when one changes |
 //! | `events` | operator, twin and guard events (`TextLog`) | as they happen |
 //!
@@ -545,6 +546,47 @@ impl Every {
     }
 }
 
+/// How often the kernel's drop count at a site's socket is read (it is a scan of
+/// `/proc/net/udp`, too dear for every tick).
+const KERNEL_DROPS_HZ: f64 = 4.0;
+
+/// A site's kernel drops, logged under `path` when they change.
+struct KernelDrops {
+    path: &'static str,
+    every: Every,
+    logged: Option<u64>,
+}
+
+impl KernelDrops {
+    fn new(path: &'static str) -> Self {
+        KernelDrops {
+            path,
+            every: Every::new(KERNEL_DROPS_HZ),
+            logged: None,
+        }
+    }
+
+    fn record(
+        &mut self,
+        tel: &Telemetry,
+        t: f64,
+        transport: &impl Transport,
+    ) -> Result<(), TelemetryError> {
+        if !self.every.due(t) {
+            return Ok(());
+        }
+        let Some(n) = transport.kernel_drops() else {
+            return Ok(());
+        };
+        if self.logged != Some(n) {
+            self.logged = Some(n);
+            tel.at(t);
+            tel.scalar(self.path, n as f64)?;
+        }
+        Ok(())
+    }
+}
+
 /// The remote site's side of the log: the twin at the sample rate and every encoded frame.
 pub struct RemoteProbe {
     tel: Telemetry,
@@ -553,6 +595,7 @@ pub struct RemoteProbe {
     codec_logged: bool,
     stage_times: usize,
     rejected: u64,
+    kernel_drops: KernelDrops,
 }
 
 impl RemoteProbe {
@@ -565,6 +608,7 @@ impl RemoteProbe {
             codec_logged: false,
             stage_times: 0,
             rejected: 0,
+            kernel_drops: KernelDrops::new("net/remote_kernel_drops"),
         }
     }
 
@@ -583,6 +627,7 @@ impl RemoteProbe {
             self.tel
                 .scalar("net/remote_rejected", self.rejected as f64)?;
         }
+        self.kernel_drops.record(&self.tel, t, site.transport())?;
         let s = site.stats();
         if s.render_ms.len() > self.stage_times {
             self.tel.at(t);
@@ -638,6 +683,7 @@ pub struct OperatorProbe {
     shown: u64,
     rtt: usize,
     rejected: u64,
+    kernel_drops: KernelDrops,
     video: crate::session::VideoCounts,
     ghost_static: bool,
     divergence: usize,
@@ -653,6 +699,7 @@ impl OperatorProbe {
             shown: 0,
             rtt: 0,
             rejected: 0,
+            kernel_drops: KernelDrops::new("net/operator_kernel_drops"),
             video: Default::default(),
             ghost_static: false,
             divergence: 0,
@@ -714,6 +761,7 @@ impl OperatorProbe {
             tel.at(t);
             tel.scalar("net/operator_rejected", self.rejected as f64)?;
         }
+        self.kernel_drops.record(tel, t, site.transport())?;
         let mut v = site.video_counts();
         v.shown = self.video.shown;
         if v != self.video {

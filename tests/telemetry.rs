@@ -259,6 +259,53 @@ fn rejected_datagrams_are_logged_as_they_are_counted() {
 }
 
 #[test]
+fn kernel_drops_at_a_real_socket_are_logged() {
+    use teletwin::net::handshake::Keying;
+    use teletwin::net::transport::{Transport, UdpTransport};
+    use teletwin::session::{RemoteSite, RemoteSiteConfig};
+    use teletwin::telemetry::{RemoteProbe, Sink, Telemetry};
+    let (scene, model) = common::default_scene();
+    let listen = UdpTransport::listen("127.0.0.1:0").unwrap();
+    let addr = listen.local_addr().unwrap();
+    let buffer = listen.receive_buffer().expect("a real socket has a buffer");
+    let cfg = RemoteSiteConfig {
+        video: None,
+        ..Default::default()
+    };
+    let site = RemoteSite::new(&scene, &model, &cfg, listen, &Keying::PreShared([7; 32])).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("drops.rrd");
+    let tel = Telemetry::open(
+        &Sink::File(rrd.clone()),
+        "drops",
+        &scene,
+        &model,
+        Default::default(),
+    )
+    .unwrap();
+    let mut probe = RemoteProbe::new(&tel);
+    probe.record(0.0, &site).unwrap();
+    // Four buffers' worth of datagrams the site does not read: the kernel drops the rest.
+    let sender = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let datagram = [0u8; 1200];
+    for _ in 0..(4 * buffer / datagram.len()).max(1) {
+        sender.send_to(&datagram, addr).unwrap();
+    }
+    let mut drops = 0;
+    common::wait_until("the kernel's drops", || {
+        drops = site.transport().kernel_drops().unwrap_or(0);
+        drops > 0
+    });
+    probe.record(0.5, &site).unwrap();
+    tel.finish().unwrap();
+    drop((probe, tel));
+    verify(&rrd);
+    let s = summary(&rrd);
+    // Read at 0 s (none) and at 0.5 s (some): two rows.
+    assert_eq!(rows(&s, "net/remote_kernel_drops"), 2, "{drops} dropped");
+}
+
+#[test]
 fn trials_rrd_records_the_first_repeat_of_each_cell() {
     let dir = tempfile::tempdir().unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_teletwin"))

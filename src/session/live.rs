@@ -260,7 +260,7 @@ impl std::fmt::Display for OperatorReport {
         if let Some(e) = self.established_s {
             writeln!(
                 f,
-                "operator: session established at {:.0} ms ({} hellos)",
+                "operator: session established at {:.0} ms ({} handshake datagrams sent)",
                 e * 1e3,
                 self.hellos
             )?;

@@ -145,9 +145,10 @@ pub struct VideoCounts {
 pub struct OperatorStats {
     /// Datagrams received that authenticated under the session key.
     pub authenticated: u64,
-    /// Hellos sent (the handshake).
+    /// Handshake datagrams sent (hellos, and the confirms that take up a welcome).
     pub hellos: u64,
-    /// When the session was established (the welcome arrived), loop time, seconds.
+    /// When the session was established (the remote's first datagram under the session key
+    /// arrived), loop time, seconds.
     pub established_at: Option<f64>,
     /// Frames displayed.
     pub shown: u64,
