@@ -26,6 +26,7 @@ fn check(operator: OperatorConfig, fixture: &str) {
     let scene = Scene::from_file(&root.join("scenes/pick_place.toml")).unwrap();
     let model = Model::from_file(&scene.urdf_path()).unwrap();
     let spec = SweepSpec {
+        realities: Vec::new(),
         displays: vec![teletwin::session::ghost::Display::Video],
         filters: vec!["hold".into(), "sg-lkf".into()],
         latencies_ms: vec![0.0, 400.0],

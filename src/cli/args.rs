@@ -533,6 +533,12 @@ pub(crate) struct TrialsArgs {
     /// operator-side twin over the video, trusted by the scripted operator).
     #[arg(long, value_enum, default_value = "video", value_delimiter = ',')]
     pub(crate) display: Vec<DisplayArg>,
+    /// How the remote differs from the operator's model, comma-separated presets: `none` (the
+    /// thesis: the remote is the model), `mild`, `realistic`, `severe` (the object's mass,
+    /// friction and start pose, the joints' calibration and the servos' gains, drawn per seed
+    /// and applied to the remote twin only); the tables get a block per preset.
+    #[arg(long, default_value = "none", value_delimiter = ',')]
+    pub(crate) reality: Vec<String>,
     /// Push the remote twin's object at a sim time: `T:IX,IY,IZ` (seconds; impulse in N·s, world
     /// frame), a disturbance the operator-side twin cannot foresee.
     #[arg(long, value_name = "T:IX,IY,IZ")]

@@ -13,6 +13,7 @@ use teletwin::net::transport::{NetemConfig, UdpTransport};
 use teletwin::session::live::{self, Outputs};
 use teletwin::session::station::{OperatorDevice, StationOptions, StationParts};
 use teletwin::session::{OperatorSiteConfig, RemoteSiteConfig};
+use teletwin::sim::reality::Reality;
 use teletwin::sim::{Model, Scene};
 use teletwin::telemetry::{OperatorProbe, RemoteProbe, Sink, Telemetry, TelemetryConfig};
 use teletwin::trace::{self, LoadOptions};
@@ -89,7 +90,16 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let started = std::time::Instant::now();
+    let realities = a
+        .reality
+        .iter()
+        .map(|name| {
+            let name = name.trim();
+            Ok((name.to_string(), Reality::preset(name)?))
+        })
+        .collect::<Result<Vec<_>>>()?;
     let spec = trial::SweepSpec {
+        realities,
         displays: a.display.iter().map(|&d| d.into()).collect(),
         filters: filters::parse_names(&a.filter)?,
         latencies_ms: a.latency_ms.clone(),

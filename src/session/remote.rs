@@ -46,6 +46,10 @@ pub struct RemoteSiteConfig {
     /// Forward error correction of the video (default: sized to the loss the operator reports,
     /// none while it reports none).
     pub fec: FecMode,
+    /// Each arm joint's calibration offset, radians (default none): the joint settles this far
+    /// from the target the control gives, and the angles the remote reports do not show it (a
+    /// real arm's encoder offset; [`crate::sim::reality`]).
+    pub joint_offsets_rad: Vec<f64>,
 }
 
 impl Default for RemoteSiteConfig {
@@ -56,6 +60,7 @@ impl Default for RemoteSiteConfig {
             video: Some(CodecConfig::default()),
             charge_compute: true,
             fec: FecMode::default(),
+            joint_offsets_rad: Vec::new(),
         }
     }
 }
@@ -132,6 +137,8 @@ pub struct RemoteSite<T: Transport> {
     stopwatch: Stopwatch,
     /// Loop time of the operator's last datagram of the session.
     last_heard: Option<f64>,
+    /// The arm's targets with the joint offsets added.
+    offset_targets: Vec<f64>,
 }
 
 /// Seal `payload` under `header` and send it at `t`, counted (before a session, nothing is
@@ -185,6 +192,13 @@ impl<T: Transport> RemoteSite<T> {
             .into());
         }
         config.fec.validate()?;
+        if config.joint_offsets_rad.iter().any(|o| !o.is_finite()) {
+            return Err(crate::text::Invalid::new(
+                "the joint offsets",
+                format!("must be finite (got {:?})", config.joint_offsets_rad),
+            )
+            .into());
+        }
         let (video, source) = match &config.video {
             Some(c) => {
                 let mut renderer = Renderer::new(scene, model, c.width, c.height)?;
@@ -223,6 +237,7 @@ impl<T: Transport> RemoteSite<T> {
             stats: RemoteStats::default(),
             stopwatch: Stopwatch::Real,
             last_heard: None,
+            offset_targets: Vec::new(),
         })
     }
 
@@ -272,7 +287,12 @@ impl<T: Transport> RemoteSite<T> {
     /// The twin's arm in the operator's view (the three coordinates the state datagrams carry;
     /// [`crate::sim::drive`]).
     pub fn view(&self) -> [f64; 3] {
-        self.drive.view(&self.twin.arm_q())
+        let mut q = self.twin.arm_q();
+        for (qi, o) in q.iter_mut().zip(&self.config.joint_offsets_rad) {
+            // What the encoders read.
+            *qi -= o;
+        }
+        self.drive.view(&q)
     }
 
     /// The hand → arm mapping.
@@ -400,8 +420,21 @@ impl<T: Transport> RemoteSite<T> {
                     let newer = |c: &Control| self.newest_control.is_none_or(|n| c.operator_t > n);
                     if let Some(c) = Control::decode(&payload).ok().filter(newer) {
                         self.newest_control = Some(c.operator_t);
-                        self.twin
-                            .set_arm_targets(self.drive.targets_turned(&c.joints, &c.gimbal));
+                        let targets = self.drive.targets_turned(&c.joints, &c.gimbal);
+                        let offsets = &self.config.joint_offsets_rad;
+                        if offsets.is_empty() {
+                            self.twin.set_arm_targets(targets);
+                        } else {
+                            // Where the joints really go: off by their calibration.
+                            self.offset_targets.clear();
+                            self.offset_targets.extend(
+                                targets
+                                    .iter()
+                                    .zip(offsets.iter().chain(std::iter::repeat(&0.0)))
+                                    .map(|(t, o)| t + o),
+                            );
+                            self.twin.set_arm_targets(&self.offset_targets);
+                        }
                         self.twin.set_gripper_closed(c.buttons & 1 == 1);
                         self.applied_operator_t = c.operator_t;
                         // Applied from the next step on: the state after that step is the first

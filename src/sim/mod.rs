@@ -10,6 +10,8 @@
 //! - [`drive`]: the hand → arm mapping the scene names (joint angles, or the stylus position onto
 //!   an end-effector by IK) and the operator's view of the arm;
 //! - [`script`]: waypoint scripts (`teletwin sim`); [`ik`]: position and pose IK on a model;
+//! - [`reality`]: how the remote differs from the model (presets, seeded perturbations of the
+//!   remote twin only);
 //! - [`shapes`]: where the twin meets rapier (its pose and shape types, and a link's inertia from
 //!   its collision shapes, handed to the URDF reader through its load options).
 
@@ -17,6 +19,7 @@ pub mod drive;
 pub mod ik;
 pub mod mesh;
 pub mod physics;
+pub mod reality;
 pub mod scene;
 pub mod script;
 pub mod shapes;

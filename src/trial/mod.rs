@@ -40,6 +40,7 @@ use crate::session::{
     Event, FecMode, HorizonSource, OperatorSite, OperatorSiteConfig, RemoteObserver, RemoteSite,
     RemoteSiteConfig, SessionError, Station, StationObserver,
 };
+use crate::sim::reality::Reality;
 use crate::sim::{Model, Scene};
 use crate::stats::mean_finite;
 use crate::telemetry::{OperatorProbe, RemoteProbe, Sink, Telemetry, TelemetryConfig};
@@ -116,6 +117,10 @@ pub struct TrialConfig {
     pub nack: bool,
     /// What follows a lost video frame (default: a keyframe request).
     pub recovery: Recovery,
+    /// How the remote differs from the operator's model (default: not at all, the thesis's
+    /// setup); each trial's perturbation is drawn from its seed and applied to the remote twin
+    /// only ([`crate::sim::reality`]).
+    pub reality: Reality,
 }
 
 /// A push on the remote twin's object: what the operator-side twin cannot foresee.
@@ -150,6 +155,7 @@ impl Default for TrialConfig {
             fec: FecMode::default(),
             nack: true,
             recovery: Recovery::default(),
+            reality: Reality::default(),
         }
     }
 }
@@ -212,6 +218,8 @@ pub struct TrialMetrics {
 /// One trial of a sweep.
 #[derive(Debug, Clone)]
 pub struct TrialRun {
+    /// The reality preset the remote was drawn from (`none`: the remote is the model).
+    pub reality: String,
     /// What the display showed.
     pub display: Display,
     /// Predictor.
@@ -373,9 +381,13 @@ fn trial_loop(
         ..cfg.codec.clone()
     };
     let clock = VirtualClock::new();
+    // The remote as it differs from the model the operator's side keeps (none by default: then
+    // the remote's scene is the operator's, untouched).
+    let perturbation = cfg.reality.draw(seed, scene.arm.joints.len());
+    let perturbed = (!perturbation.is_none()).then(|| perturbation.apply(scene));
     // A virtual clock: stages are not charged their compute time, so a seed gives one run.
     let mut remote = RemoteSite::new(
-        scene,
+        perturbed.as_ref().unwrap_or(scene),
         model,
         &RemoteSiteConfig {
             fps: cfg.fps,
@@ -383,6 +395,10 @@ fn trial_loop(
             video: full.then_some(codec),
             charge_compute: clock.is_real(),
             fec: cfg.fec,
+            joint_offsets_rad: match perturbed {
+                Some(_) => perturbation.joint_offsets_rad.clone(),
+                None => Vec::new(),
+            },
         },
         remote_end,
         &Keying::Session(key),

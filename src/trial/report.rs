@@ -76,6 +76,8 @@ fn write_json<T: serde::Serialize + ?Sized>(path: &Path, value: &T) -> Result<()
 /// Tables 3 and 4's measures).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct SweepRow {
+    /// How the remote differed from the model: the reality preset's name (`none`: not at all).
+    pub reality: String,
     /// What the display showed.
     pub display: Display,
     /// Predictor.
@@ -143,6 +145,9 @@ fn mean_some(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
 /// One trial's numbers, as written to `trials.json` and read back to merge shards.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrialRecord {
+    /// The reality preset the remote was drawn from (absent in files written before it: `none`).
+    #[serde(default = "no_reality")]
+    pub reality: String,
     /// What the display showed (absent in files written before the ghost: the video).
     #[serde(default)]
     pub display: Display,
@@ -161,12 +166,29 @@ impl TrialRecord {
     /// The numbers of a run.
     pub fn of(run: &TrialRun) -> Self {
         TrialRecord {
+            reality: run.reality.clone(),
             display: run.display,
             filter: run.filter.clone(),
             latency_ms: run.latency_ms,
             seed: run.seed,
             metrics: run.result.metrics.clone(),
         }
+    }
+}
+
+fn no_reality() -> String {
+    NO_REALITY.to_string()
+}
+
+/// The reality of the thesis's setup: the remote is its model.
+pub const NO_REALITY: &str = "none";
+
+/// A predictor on a display under a reality, as errors and file names give it: [`label`], and
+/// the reality in brackets unless it is `none`.
+pub fn named(reality: &str, display: Display, filter: &str) -> String {
+    match reality {
+        NO_REALITY => label(display, filter),
+        r => format!("{} [{r}]", label(display, filter)),
     }
 }
 
@@ -191,6 +213,32 @@ impl SweepRow {
 /// 0 ms row on the video when there is one (the thesis's "standard spending time", the task
 /// without latency), else from each predictor's lowest latency on the same display.
 pub fn summarize(
+    records: &[TrialRecord],
+    filters: &[String],
+    latencies_ms: &[f64],
+) -> Vec<SweepRow> {
+    // One block per reality, in the order the records first name them; each its own baseline.
+    let mut realities: Vec<&str> = Vec::new();
+    for r in records {
+        if !realities.contains(&r.reality.as_str()) {
+            realities.push(&r.reality);
+        }
+    }
+    let mut rows = Vec::new();
+    for reality in realities {
+        let block: Vec<TrialRecord> = records
+            .iter()
+            .filter(|r| r.reality == reality)
+            .cloned()
+            .collect();
+        rows.extend(summarize_block(reality, &block, filters, latencies_ms));
+    }
+    rows
+}
+
+/// [`summarize`] for the records of one reality.
+fn summarize_block(
+    reality: &str,
     records: &[TrialRecord],
     filters: &[String],
     latencies_ms: &[f64],
@@ -226,6 +274,7 @@ pub fn summarize(
                     0.0
                 };
                 rows.push(SweepRow {
+                    reality: reality.to_string(),
                     display: d,
                     filter: f.clone(),
                     latency_ms: l,
@@ -338,6 +387,32 @@ pub fn markdown_table(rows: &[SweepRow]) -> String {
 /// Table 4, the predictor's compute time per trial and per frame. Then what else happened:
 /// drops, knock-overs, frames lost, measured round trip and glass-to-glass latency.
 pub fn thesis_tables(rows: &[SweepRow]) -> String {
+    let mut realities: Vec<&str> = Vec::new();
+    for r in rows {
+        if !realities.contains(&r.reality.as_str()) {
+            realities.push(&r.reality);
+        }
+    }
+    if realities.len() <= 1 && realities.first().is_none_or(|r| *r == NO_REALITY) {
+        return tables_of_block(rows);
+    }
+    // A block per reality, as Table 2 is read: the same rows under each remote.
+    realities
+        .iter()
+        .map(|reality| {
+            let block: Vec<SweepRow> = rows
+                .iter()
+                .filter(|r| r.reality == *reality)
+                .cloned()
+                .collect();
+            format!("## Reality `{reality}`\n\n{}", tables_of_block(&block))
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// [`thesis_tables`] for the rows of one reality.
+fn tables_of_block(rows: &[SweepRow]) -> String {
     let mut filters: Vec<String> = Vec::new();
     let mut latencies: Vec<f64> = Vec::new();
     for r in rows {
@@ -527,6 +602,7 @@ struct CsvRow<'a> {
     ghost_object_mm: Option<f64>,
     frames_repaired: usize,
     frames_concealed: usize,
+    reality: &'a str,
 }
 
 impl<'a> CsvRow<'a> {
@@ -556,6 +632,7 @@ impl<'a> CsvRow<'a> {
             ghost_object_mm: r.ghost_object_mm.map(|x| round(x, 3)),
             frames_repaired: r.frames_repaired,
             frames_concealed: r.frames_concealed,
+            reality: &rec.reality,
         }
     }
 }
@@ -576,10 +653,13 @@ fn write_trials_csv(path: &Path, records: &[TrialRecord]) -> Result<(), ReportEr
 /// Write a trial's angle trace into `out` as `angles_FILTER_LATENCYms.csv` (t, the hand's three
 /// angles, the three the display implied) and its plot beside it (thesis figures 13–18).
 pub fn write_angles(out: &Path, run: &TrialRun) -> Result<(), ReportError> {
-    let who = match run.display {
+    let mut who = match run.display {
         Display::Video => run.filter.clone(),
         Display::Ghost => format!("{}_ghost", run.filter),
     };
+    if run.reality != NO_REALITY {
+        who = format!("{who}_{}", run.reality);
+    }
     let name = format!("angles_{who}_{}ms.csv", run.latency_ms);
     let mut csv = String::from("t,q1,q2,q3,shown_q1,shown_q2,shown_q3\n");
     for x in &run.result.angles {
@@ -605,7 +685,7 @@ pub fn write_angles(out: &Path, run: &TrialRun) -> Result<(), ReportError> {
         &[],
         &format!(
             "trial {} at {} ms (seed {}): the operator's hand vs what the display showed",
-            label(run.display, &run.filter),
+            named(&run.reality, run.display, &run.filter),
             run.latency_ms,
             run.seed
         ),
@@ -641,9 +721,10 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, ReportError> {
     }
     let mut seen = std::collections::HashSet::new();
     for r in &records {
-        if !seen.insert((r.display, r.filter.clone(), r.latency_ms.to_bits(), r.seed)) {
+        let key = (r.reality.clone(), r.display, r.filter.clone());
+        if !seen.insert((key, r.latency_ms.to_bits(), r.seed)) {
             return Err(ReportError::Duplicate {
-                filter: label(r.display, &r.filter),
+                filter: named(&r.reality, r.display, &r.filter),
                 latency_ms: r.latency_ms,
                 seed: r.seed,
             });
@@ -660,11 +741,21 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, ReportError> {
         }
     }
     latencies.sort_by(f64::total_cmp);
-    // The sweep's own order (predictor, latency, seed), so that sums come out the same.
+    let mut realities: Vec<String> = Vec::new();
+    for r in &records {
+        if !realities.contains(&r.reality) {
+            realities.push(r.reality.clone());
+        }
+    }
+    // The sweep's own order (reality, display, predictor, latency, seed), so that sums come out
+    // the same.
     let pos = |f: &str| filters.iter().position(|x| x == f).unwrap_or(usize::MAX);
+    let rpos = |r: &str| realities.iter().position(|x| x == r).unwrap_or(usize::MAX);
     records.sort_by(|a, b| {
-        (a.display as u8, pos(&a.filter), a.latency_ms, a.seed)
-            .partial_cmp(&(b.display as u8, pos(&b.filter), b.latency_ms, b.seed))
+        let ka = (rpos(&a.reality), a.display as u8, pos(&a.filter));
+        let kb = (rpos(&b.reality), b.display as u8, pos(&b.filter));
+        (ka, a.latency_ms, a.seed)
+            .partial_cmp(&(kb, b.latency_ms, b.seed))
             .unwrap_or(std::cmp::Ordering::Equal)
     });
     let rows = summarize(&records, &filters, &latencies);

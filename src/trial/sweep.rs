@@ -1,16 +1,22 @@
-//! Sweeps: many trials in parallel, every display × predictor × latency × repeat, the same seeds giving
-//! the same numbers whatever the thread count; shards of a sweep for job arrays.
+//! Sweeps: many trials in parallel, every reality × display × predictor × latency × repeat, the
+//! same seeds giving the same numbers whatever the thread count; shards of a sweep for job arrays.
 
 use indicatif::{ProgressBar, ProgressStyle};
 
+use super::report::NO_REALITY;
 use super::report::{summarize, SweepRow, TrialRecord};
 use super::{run_trial, TrialConfig, TrialError, TrialResult, TrialRun};
 use crate::session::ghost::Display;
+use crate::sim::reality::Reality;
 use crate::sim::{Model, Scene};
 
 /// What a sweep runs.
 #[derive(Debug, Clone)]
 pub struct SweepSpec {
+    /// How the remote differs from the model, by preset name (none given: `none`, the thesis's
+    /// setup); each trial draws its perturbation from its seed, so the same seed meets the same
+    /// remote under every display and predictor.
+    pub realities: Vec<(String, Reality)>,
     /// What the operator's display shows (the thesis: the video alone).
     pub displays: Vec<Display>,
     /// Predictors.
@@ -48,16 +54,24 @@ pub fn sweep(
         spec.seed,
         spec.threads,
     );
+    let thesis = [(NO_REALITY.to_string(), Reality::default())];
+    let realities = if spec.realities.is_empty() {
+        &thesis[..]
+    } else {
+        &spec.realities[..]
+    };
     let mut jobs = Vec::new();
     let mut index = 0usize;
-    for &d in &spec.displays {
-        for f in filters {
-            for &l in latencies_ms {
-                for r in 0..repeats as u64 {
-                    if spec.shard.is_none_or(|(i, n)| index % n.max(1) == i) {
-                        jobs.push((d, f.clone(), l, seed + r));
+    for (k, _) in realities.iter().enumerate() {
+        for &d in &spec.displays {
+            for f in filters {
+                for &l in latencies_ms {
+                    for r in 0..repeats as u64 {
+                        if spec.shard.is_none_or(|(i, n)| index % n.max(1) == i) {
+                            jobs.push((k, d, f.clone(), l, seed + r));
+                        }
+                        index += 1;
                     }
-                    index += 1;
                 }
             }
         }
@@ -79,16 +93,18 @@ pub fn sweep(
         for _ in 0..threads.max(1) {
             s.spawn(|| loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let Some((d, f, l, sd)) = jobs.get(i) else {
+                let Some((k, d, f, l, sd)) = jobs.get(i) else {
                     break;
                 };
+                let (reality_name, reality) = &realities[*k];
                 let mut cfg = base.clone();
+                cfg.reality = *reality;
                 cfg.display = *d;
                 cfg.filter = f.clone();
                 cfg.latency_ms = *l;
                 cfg.operator.seed = *sd;
                 if let Some(dir) = spec.rrd_dir.as_deref().filter(|_| *sd == seed) {
-                    let name = super::report::label(*d, f);
+                    let name = super::report::named(reality_name, *d, f);
                     cfg.rrd = Some(crate::telemetry::trial_file(dir, &name, *l, *sd));
                 }
                 let r = run_trial(scene, model, &cfg);
@@ -102,9 +118,10 @@ pub fn sweep(
     bar.finish();
     let results = results.into_inner().map_err(|_| TrialError::Panicked)?;
     let mut all = Vec::with_capacity(jobs.len());
-    for ((display, filter, latency_ms, seed), r) in jobs.into_iter().zip(results) {
+    for ((k, display, filter, latency_ms, seed), r) in jobs.into_iter().zip(results) {
         let result = r.ok_or(TrialError::Panicked)??;
         all.push(TrialRun {
+            reality: realities[k].0.clone(),
             display,
             filter,
             latency_ms,

@@ -174,6 +174,7 @@ pub fn check(
     let mut latencies = vec![0.0];
     latencies.extend(LATENCIES_MS);
     let spec = SweepSpec {
+        realities: Vec::new(),
         displays: vec![crate::session::ghost::Display::Video],
         filters: vec!["hold".into()],
         latencies_ms: latencies.clone(),

@@ -1,0 +1,275 @@
+//! The remote as it differs from the operator's model: a real robot is never the model its
+//! operator's side simulates. A [`Reality`] says how far each part may be off — the object's mass
+//! and friction, where the object really is (a perception error), the arm's joint calibration
+//! (encoder offsets), its servos' gains — and [`Reality::draw`] picks, from a seed, one
+//! [`Perturbation`] within those bounds: the same seed, the same perturbation. The perturbation
+//! is applied to the remote's twin only ([`Perturbation::apply`] to its scene, and the joint
+//! offsets by the remote site), never to the operator's ghost, which keeps the nominal model.
+//!
+//! The presets ([`Reality::preset`]): `none` (the model is exact: the thesis's setup, and the
+//! default), `mild`, `realistic` and `severe`. Their bounds are orders of magnitude, not one
+//! robot's measurements: an object's position off by 5, 15 or 30 mm (a camera's tabletop pose
+//! estimate), joint calibrations off by 0.5, 1 or 3 degrees, mass and friction guessed within 10,
+//! 30 or 50 %, servo gains within 10, 20 or 40 % of the URDF's. Tying them to published
+//! measurements of pose estimators and arm calibrations is still to do (see the README).
+
+use serde::{Deserialize, Serialize};
+
+use super::scene::Scene;
+use crate::rng::SplitMix;
+use crate::text::{Invalid, Unknown};
+
+/// How far the remote may be from the model; each factor is drawn from `[lo, hi]`, each offset
+/// from `±max` (the object's position uniformly within a disc of that radius on the table).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Reality {
+    /// The object's mass × a factor in this range.
+    pub mass_factor: [f64; 2],
+    /// The object's friction × a factor in this range.
+    pub friction_factor: [f64; 2],
+    /// Where the object really starts, off the scene's position by up to this, millimetres
+    /// (the perception error of a camera's pose estimate).
+    pub object_offset_mm: f64,
+    /// Its start rotation about z off by up to this, degrees.
+    pub object_yaw_deg: f64,
+    /// Each arm joint's calibration off by up to this, degrees: the joint settles this far from
+    /// where the servo is told, and its encoder does not see it.
+    pub joint_offset_deg: f64,
+    /// The arm servos' stiffness × a factor in this range.
+    pub servo_gain_factor: [f64; 2],
+    /// The arm servos' damping × a factor in this range.
+    pub servo_damping_factor: [f64; 2],
+}
+
+/// The presets' names, as `--reality` takes them.
+pub const PRESETS: [&str; 4] = ["none", "mild", "realistic", "severe"];
+
+impl Default for Reality {
+    /// `none`: the model is exact.
+    fn default() -> Self {
+        Reality {
+            mass_factor: [1.0; 2],
+            friction_factor: [1.0; 2],
+            object_offset_mm: 0.0,
+            object_yaw_deg: 0.0,
+            joint_offset_deg: 0.0,
+            servo_gain_factor: [1.0; 2],
+            servo_damping_factor: [1.0; 2],
+        }
+    }
+}
+
+impl Reality {
+    /// A preset by name (see the module docs).
+    pub fn preset(name: &str) -> Result<Self, Unknown> {
+        let spread = |f: f64| [1.0 - f, 1.0 + f];
+        Ok(match name {
+            "none" => Reality::default(),
+            "mild" => Reality {
+                mass_factor: spread(0.1),
+                friction_factor: spread(0.1),
+                object_offset_mm: 5.0,
+                object_yaw_deg: 2.0,
+                joint_offset_deg: 0.5,
+                servo_gain_factor: spread(0.1),
+                servo_damping_factor: spread(0.1),
+            },
+            "realistic" => Reality {
+                mass_factor: spread(0.3),
+                friction_factor: spread(0.3),
+                object_offset_mm: 15.0,
+                object_yaw_deg: 5.0,
+                joint_offset_deg: 1.0,
+                servo_gain_factor: spread(0.2),
+                servo_damping_factor: spread(0.2),
+            },
+            "severe" => Reality {
+                mass_factor: spread(0.5),
+                friction_factor: spread(0.5),
+                object_offset_mm: 30.0,
+                object_yaw_deg: 10.0,
+                joint_offset_deg: 3.0,
+                servo_gain_factor: spread(0.4),
+                servo_damping_factor: spread(0.4),
+            },
+            other => {
+                return Err(Unknown::new(
+                    "reality preset",
+                    other,
+                    "none, mild, realistic or severe",
+                ))
+            }
+        })
+    }
+
+    /// Check every bound: factors positive with lo ≤ hi, offsets finite and ≥ 0.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        for (name, [lo, hi]) in [
+            ("reality.mass_factor", self.mass_factor),
+            ("reality.friction_factor", self.friction_factor),
+            ("reality.servo_gain_factor", self.servo_gain_factor),
+            ("reality.servo_damping_factor", self.servo_damping_factor),
+        ] {
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+                return Err(Invalid::new(
+                    name,
+                    format!("must be [lo, hi] with 0 < lo ≤ hi (got [{lo}, {hi}])"),
+                ));
+            }
+        }
+        for (name, v, max) in [
+            ("reality.object_offset_mm", self.object_offset_mm, 200.0),
+            ("reality.object_yaw_deg", self.object_yaw_deg, 180.0),
+            ("reality.joint_offset_deg", self.joint_offset_deg, 30.0),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(Invalid::new(
+                    name,
+                    format!("must be in 0..={max} (got {v})"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The perturbation of the trial with `seed`, for an arm of `joints` servoed joints. Its own
+    /// stream of random numbers, so that it does not change the operator's or the link's.
+    pub fn draw(&self, seed: u64, joints: usize) -> Perturbation {
+        let mut rng = SplitMix::new(seed ^ 0x7ea1_1177_0b1e_c75e);
+        let within = |rng: &mut SplitMix, [lo, hi]: [f64; 2]| lo + (hi - lo) * rng.uniform();
+        let sym = |rng: &mut SplitMix, max: f64| max * (2.0 * rng.uniform() - 1.0);
+        let mass_factor = within(&mut rng, self.mass_factor);
+        let friction_factor = within(&mut rng, self.friction_factor);
+        let servo_gain_factor = within(&mut rng, self.servo_gain_factor);
+        let servo_damping_factor = within(&mut rng, self.servo_damping_factor);
+        let radius = self.object_offset_mm * 1e-3 * rng.uniform().sqrt();
+        let angle = std::f64::consts::TAU * rng.uniform();
+        let object_offset_m = [radius * angle.cos(), radius * angle.sin()];
+        let object_yaw_rad = sym(&mut rng, self.object_yaw_deg).to_radians();
+        let joint_offsets_rad = (0..joints)
+            .map(|_| sym(&mut rng, self.joint_offset_deg).to_radians())
+            .collect();
+        Perturbation {
+            mass_factor,
+            friction_factor,
+            object_offset_m,
+            object_yaw_rad,
+            joint_offsets_rad,
+            servo_gain_factor,
+            servo_damping_factor,
+        }
+    }
+}
+
+/// One remote's departure from the model, drawn by [`Reality::draw`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Perturbation {
+    /// The object's mass × this.
+    pub mass_factor: f64,
+    /// The object's friction × this.
+    pub friction_factor: f64,
+    /// The object's real start, off the scene's by this (x, y), metres.
+    pub object_offset_m: [f64; 2],
+    /// Its start rotation off by this, radians.
+    pub object_yaw_rad: f64,
+    /// Each arm joint's calibration offset, radians (the remote site applies them).
+    pub joint_offsets_rad: Vec<f64>,
+    /// The arm servos' stiffness × this.
+    pub servo_gain_factor: f64,
+    /// The arm servos' damping × this.
+    pub servo_damping_factor: f64,
+}
+
+impl Perturbation {
+    /// The remote's scene: `scene` with its object and servos as the perturbation has them (the
+    /// joint offsets are the remote site's, [`Perturbation::joint_offsets_rad`]).
+    pub fn apply(&self, scene: &Scene) -> Scene {
+        let mut s = scene.clone();
+        s.object.mass_kg *= self.mass_factor;
+        s.object.friction *= self.friction_factor;
+        s.object.start_m[0] += self.object_offset_m[0];
+        s.object.start_m[1] += self.object_offset_m[1];
+        s.object.start_yaw_rad += self.object_yaw_rad;
+        for k in &mut s.arm.servo_stiffness {
+            *k *= self.servo_gain_factor;
+        }
+        for d in &mut s.arm.servo_damping {
+            *d *= self.servo_damping_factor;
+        }
+        s
+    }
+
+    /// Whether it changes nothing.
+    pub fn is_none(&self) -> bool {
+        self.mass_factor == 1.0
+            && self.friction_factor == 1.0
+            && self.object_offset_m == [0.0; 2]
+            && self.object_yaw_rad == 0.0
+            && self.joint_offsets_rad.iter().all(|o| *o == 0.0)
+            && self.servo_gain_factor == 1.0
+            && self.servo_damping_factor == 1.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_valid_none_changes_nothing_and_bad_bounds_are_named() {
+        for p in PRESETS {
+            Reality::preset(p).unwrap().validate().unwrap();
+        }
+        assert!(Reality::preset("none").unwrap().draw(7, 3).is_none());
+        assert!(!Reality::preset("mild").unwrap().draw(7, 3).is_none());
+        let e = Reality::preset("harsh").unwrap_err();
+        assert!(
+            e.to_string().contains("none, mild, realistic or severe"),
+            "{e}"
+        );
+        let bad = Reality {
+            mass_factor: [1.2, 0.8],
+            ..Default::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().field, "reality.mass_factor");
+        let bad = Reality {
+            joint_offset_deg: f64::NAN,
+            ..Default::default()
+        };
+        assert_eq!(
+            bad.validate().unwrap_err().field,
+            "reality.joint_offset_deg"
+        );
+    }
+
+    #[test]
+    fn a_seed_gives_one_perturbation_within_the_bounds() {
+        let r = Reality::preset("realistic").unwrap();
+        assert_eq!(r.draw(11, 3), r.draw(11, 3));
+        assert_ne!(r.draw(11, 3), r.draw(12, 3));
+        for seed in 0..200 {
+            let p = r.draw(seed, 7);
+            assert!((0.7..=1.3).contains(&p.mass_factor));
+            assert!((0.7..=1.3).contains(&p.friction_factor));
+            assert!((0.8..=1.2).contains(&p.servo_gain_factor));
+            let off = p.object_offset_m[0].hypot(p.object_offset_m[1]);
+            assert!(off <= 0.015 + 1e-12, "{off}");
+            assert!(p.object_yaw_rad.abs() <= 5f64.to_radians());
+            assert_eq!(p.joint_offsets_rad.len(), 7);
+            assert!(p
+                .joint_offsets_rad
+                .iter()
+                .all(|o| o.abs() <= 1f64.to_radians()));
+        }
+    }
+
+    #[test]
+    fn it_reads_from_toml_with_unknown_keys_refused() {
+        let r: Reality =
+            toml::from_str("object_offset_mm = 8.0\nmass_factor = [0.5, 1.5]").unwrap();
+        assert_eq!(r.object_offset_mm, 8.0);
+        assert_eq!(r.friction_factor, [1.0; 2]);
+        assert!(toml::from_str::<Reality>("object_ofset_mm = 8.0").is_err());
+    }
+}

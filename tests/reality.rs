@@ -1,0 +1,110 @@
+//! A remote that differs from the operator's model (`sim::reality`): the perturbation reaches the
+//! remote twin only, never the ghost, and a seed always draws the same remote.
+
+mod common;
+
+use teletwin::session::ghost::Display;
+use teletwin::sim::reality::Reality;
+use teletwin::trial::{run_trial, TrialConfig};
+
+fn trial(reality: &str, seed: u64) -> teletwin::trial::TrialResult {
+    let (scene, model) = common::default_scene();
+    let mut cfg = TrialConfig {
+        latency_ms: 200.0,
+        display: Display::Ghost,
+        reality: Reality::preset(reality).unwrap(),
+        ..Default::default()
+    };
+    cfg.operator.seed = seed;
+    run_trial(&scene, &model, &cfg).unwrap()
+}
+
+#[test]
+fn a_preset_changes_the_remote_and_not_the_ghost() {
+    let exact = trial("none", 3);
+    let off = trial("severe", 3);
+    let m = |r: &teletwin::trial::TrialResult| {
+        (
+            r.metrics.ghost_arm_deg.unwrap(),
+            r.metrics.ghost_arm_p95_deg.unwrap(),
+            r.metrics.ghost_object_mm.unwrap(),
+        )
+    };
+    // The remote is its model: the ghost agrees with it (to rounding: 4e-5 degrees at p95).
+    assert!(m(&exact).1 < 1e-3, "{:?}", m(&exact));
+    assert_eq!(exact.metrics.ghost_corrections, Some(0));
+    // Off by its calibration and its servos, the remote's arm is not where the ghost's is; its
+    // object not where the ghost believes.
+    assert!(m(&off).1 > 0.05, "{:?}", m(&off));
+    assert!(off.metrics.ghost_corrections > Some(0));
+    // The same seed meets the same remote (all but the predictor's compute time, a wall-clock
+    // measurement).
+    let again = trial("severe", 3).metrics;
+    let timeless = |mut m: teletwin::trial::TrialMetrics| {
+        m.compute_ms = 0.0;
+        m
+    };
+    assert_eq!(timeless(again), timeless(off.metrics.clone()));
+}
+
+#[test]
+fn a_sweep_gets_a_block_per_reality_and_none_is_the_thesis() {
+    use teletwin::trial::{sweep, SweepSpec};
+    let (scene, model) = common::default_scene();
+    let spec = SweepSpec {
+        realities: ["none", "mild"]
+            .iter()
+            .map(|n| (n.to_string(), Reality::preset(n).unwrap()))
+            .collect(),
+        displays: vec![Display::Video],
+        filters: vec!["hold".into()],
+        latencies_ms: vec![0.0, 400.0],
+        repeats: 1,
+        seed: 5,
+        threads: 2,
+        shard: None,
+        progress: false,
+        rrd_dir: None,
+    };
+    let (rows, runs) = sweep(&scene, &model, &TrialConfig::default(), &spec).unwrap();
+    assert_eq!(runs.len(), 4);
+    let names: Vec<(&str, f64)> = rows
+        .iter()
+        .map(|r| (r.reality.as_str(), r.latency_ms))
+        .collect();
+    assert_eq!(
+        names,
+        [
+            ("none", 0.0),
+            ("none", 400.0),
+            ("mild", 0.0),
+            ("mild", 400.0)
+        ]
+    );
+    // Each block has its own baseline: hold at 0 ms under the same remote.
+    assert!(rows
+        .iter()
+        .filter(|r| r.latency_ms == 0.0)
+        .all(|r| r.deviation_ms == 0.0));
+    // The `none` block is what a sweep without realities gives.
+    let plain = SweepSpec {
+        realities: Vec::new(),
+        ..spec.clone()
+    };
+    let (alone, _) = sweep(&scene, &model, &TrialConfig::default(), &plain).unwrap();
+    let json = |r: &teletwin::trial::SweepRow| {
+        let mut v = serde_json::to_value(r).unwrap();
+        v.as_object_mut().unwrap().remove("compute_ms");
+        v
+    };
+    assert_eq!(
+        rows[..2].iter().map(json).collect::<Vec<_>>(),
+        alone.iter().map(json).collect::<Vec<_>>()
+    );
+    let md = teletwin::trial::report::thesis_tables(&rows);
+    assert!(
+        md.contains("## Reality `none`") && md.contains("## Reality `mild`"),
+        "{md}"
+    );
+    assert!(!teletwin::trial::report::thesis_tables(&alone).contains("Reality"));
+}
