@@ -108,3 +108,37 @@ fn a_sweep_gets_a_block_per_reality_and_none_is_the_thesis() {
     );
     assert!(!teletwin::trial::report::thesis_tables(&alone).contains("Reality"));
 }
+
+#[test]
+fn a_live_run_meets_the_remote_it_is_given_and_a_bad_preset_is_named() {
+    let run = |reality: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_teletwin"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args([
+                "run",
+                "--state-only",
+                "--duration",
+                "2",
+                "--reality",
+                reality,
+            ])
+            .args(["--reality-seed", "4"])
+            .output()
+            .unwrap()
+    };
+    let o = run("severe");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        out.contains("remote: reality `severe` (seed 4): object mass ×"),
+        "{out}"
+    );
+    let o = run("harsh");
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("unknown reality preset `harsh`"), "{err}");
+}

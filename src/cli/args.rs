@@ -293,6 +293,13 @@ pub(crate) struct VideoArgs {
     /// Send the twin's state only, no pixels.
     #[arg(long)]
     pub(crate) state_only: bool,
+    /// How the remote twin differs from the operator's model: `none`, `mild`, `realistic` or
+    /// `severe` (drawn with --reality-seed; the remote side only).
+    #[arg(long, default_value = "none")]
+    pub(crate) reality: String,
+    /// The seed the --reality perturbation is drawn with.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) reality_seed: u64,
     /// Seconds to run.
     #[arg(long, default_value_t = 10.0)]
     pub(crate) duration: f64,

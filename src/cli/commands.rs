@@ -562,6 +562,37 @@ fn video_setup(v: &VideoArgs) -> Result<(Scene, Model, RemoteSiteConfig)> {
     Ok((scene, model, remote))
 }
 
+/// The remote's scene under `--reality` (the scene itself with `none`), its joint offsets set in
+/// `remote`, and what was drawn said.
+fn remote_reality(v: &VideoArgs, scene: &Scene, remote: &mut RemoteSiteConfig) -> Result<Scene> {
+    let reality = Reality::preset(v.reality.trim())?;
+    let p = reality.draw(v.reality_seed, scene.arm.joints.len());
+    if p.is_none() {
+        return Ok(scene.clone());
+    }
+    let deg: Vec<String> = p
+        .joint_offsets_rad
+        .iter()
+        .map(|o| format!("{:.2}", o.to_degrees()))
+        .collect();
+    println!(
+        "remote: reality `{}` (seed {}): object mass ×{:.2}, friction ×{:.2}, start off by \
+         ({:.1}, {:.1}) mm and {:.1}°; joints off by [{}]°; servos' stiffness ×{:.2}, damping ×{:.2}",
+        v.reality.trim(),
+        v.reality_seed,
+        p.mass_factor,
+        p.friction_factor,
+        1e3 * p.object_offset_m[0],
+        1e3 * p.object_offset_m[1],
+        p.object_yaw_rad.to_degrees(),
+        deg.join(", "),
+        p.servo_gain_factor,
+        p.servo_damping_factor
+    );
+    remote.joint_offsets_rad = p.joint_offsets_rad.clone();
+    Ok(p.apply(scene))
+}
+
 /// The operator site's settings and its device.
 fn operator_setup(
     side: &OperatorSide,
@@ -619,7 +650,8 @@ fn station_parts(
 }
 
 pub(crate) fn remote(a: RemoteArgs) -> Result<()> {
-    let (scene, model, config) = video_setup(&a.video)?;
+    let (scene, model, mut config) = video_setup(&a.video)?;
+    let scene = remote_reality(&a.video, &scene, &mut config)?;
     let key = Keying::PreShared(teletwin::net::key::session_key(&a.key_file, true)?);
     let transport = UdpTransport::listen(&a.listen)?;
     live::stop_on_ctrl_c()?;
@@ -699,7 +731,8 @@ fn failed_if_silent(report: &live::OperatorReport) -> Result<()> {
 }
 
 pub(crate) fn session(a: RunArgs) -> Result<()> {
-    let (scene, model, remote) = video_setup(&a.video)?;
+    let (scene, model, mut remote) = video_setup(&a.video)?;
+    let remote_scene = remote_reality(&a.video, &scene, &mut remote)?;
     let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
     let lossy = lossy_link(a.jitter_ms, a.loss, a.burst)?;
     let link = |seed: u64| NetemConfig {
@@ -757,7 +790,7 @@ pub(crate) fn session(a: RunArgs) -> Result<()> {
         .map(|t| Box::new(RemoteProbe::new(t)) as _);
     let save = a.save_video.as_deref();
     let (r, o) = live::run_session(
-        &scene,
+        &remote_scene,
         &model,
         &remote,
         &config,
