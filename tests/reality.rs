@@ -37,6 +37,11 @@ fn a_preset_changes_the_remote_and_not_the_ghost() {
     // object not where the ghost believes.
     assert!(m(&off).1 > 0.05, "{:?}", m(&off));
     assert!(off.metrics.ghost_corrections > Some(0));
+    // The operator stopped believing the ghost when the video showed the remote elsewhere.
+    assert!(off.metrics.ghost_fallbacks > Some(0), "{:?}", off.metrics);
+    // Believed throughout when the remote is its model.
+    assert_eq!(exact.metrics.ghost_fallbacks, Some(0));
+    assert_eq!(exact.metrics.ghost_wrong_acts, Some(0));
     // The same seed meets the same remote (all but the predictor's compute time, a wall-clock
     // measurement).
     let again = trial("severe", 3).metrics;

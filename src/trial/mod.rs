@@ -213,6 +213,50 @@ pub struct TrialMetrics {
     /// With the ghost: how often its object was moved to where the remote twin had it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ghost_corrections: Option<u64>,
+    /// With the ghost: how often the operator stopped believing it and fell back to the video
+    /// (the video contradicted it: [`crate::human::trust`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ghost_fallbacks: Option<u64>,
+    /// With the ghost: the operator's acts (closing or opening the gripper) made while it
+    /// believed the ghost, that the video contradicted once it showed them: the first comparison
+    /// of the ghost with the remote a round trip after the act fails the trust rule.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ghost_wrong_acts: Option<u64>,
+}
+
+/// The operator's trust in the ghost over a trial: how often it fell back to the video, and how
+/// many of its acts (gripper changes) made while believing the ghost the video then contradicted
+/// (the first comparison at least one median round trip after the act fails the trust rule).
+fn ghost_trust(
+    events: &[(f64, Event)],
+    divergence: &[crate::session::ghost::Divergence],
+    rtt_ms: &[f64],
+) -> (u64, u64) {
+    use crate::human::trust::{trusts_ghost, Disagreement};
+    let rtt = crate::stats::quantile(rtt_ms, 0.5) * 1e-3;
+    let rtt = if rtt.is_finite() { rtt } else { 0.0 };
+    let (mut trusting, mut fallbacks, mut wrong) = (true, 0, 0);
+    for (t, e) in events {
+        match e {
+            Event::GhostTrusted(now) => {
+                fallbacks += u64::from(trusting && !now);
+                trusting = *now;
+            }
+            Event::Buttons(_) if trusting => {
+                let seen = divergence.iter().find(|d| d.t >= t + rtt);
+                let contradicted = seen.is_some_and(|d| {
+                    !trusts_ghost(Some(Disagreement {
+                        grasp_agrees: d.grasp_agrees,
+                        object_mm: d.object_mm,
+                        arm_deg: d.arm_deg,
+                    }))
+                });
+                wrong += u64::from(contradicted);
+            }
+            _ => {}
+        }
+    }
+    (fallbacks, wrong)
 }
 
 /// One trial of a sweep.
@@ -608,6 +652,7 @@ fn measure(
             crate::stats::quantile(&obj, 0.5),
             crate::stats::quantile(&arm, 0.95),
             g.corrections(),
+            ghost_trust(&events, g.divergence(), &s.rtt_ms),
         )
     });
     TrialResult {
@@ -631,9 +676,44 @@ fn measure(
             ghost_object_mm: ghost.map(|g| g.1),
             ghost_arm_p95_deg: ghost.map(|g| g.2),
             ghost_corrections: ghost.map(|g| g.3),
+            ghost_fallbacks: ghost.map(|g| g.4 .0),
+            ghost_wrong_acts: ghost.map(|g| g.4 .1),
         },
         events,
         angles: log.angles,
         hand: log.hand,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::session::ghost::Divergence;
+
+    #[test]
+    fn trust_counts_fallbacks_and_acts_the_video_then_contradicts() {
+        let seen = |t: f64, arm_deg: f64| Divergence {
+            t,
+            arm_deg,
+            object_mm: 0.0,
+            grasp_agrees: true,
+        };
+        let rtt = [100.0; 5];
+        // A grip at 1 s on the ghost; the comparison a round trip later shows the arm 5° off.
+        let events = [(1.0, Event::Buttons(1))];
+        let off = [seen(1.05, 9.0), seen(1.12, 5.0)];
+        assert_eq!(ghost_trust(&events, &off, &rtt), (0, 1));
+        // The same act, the video agreeing: no wrong act.
+        let on = [seen(1.12, 0.5)];
+        assert_eq!(ghost_trust(&events, &on, &rtt), (0, 0));
+        // Acting on the video (after a fallback) is no act on the ghost; a fallback is counted
+        // once, however long it lasts.
+        let events = [
+            (0.5, Event::GhostTrusted(false)),
+            (1.0, Event::Buttons(1)),
+            (2.0, Event::GhostTrusted(true)),
+            (3.0, Event::GhostTrusted(false)),
+        ];
+        assert_eq!(ghost_trust(&events, &off, &rtt), (2, 0));
     }
 }

@@ -135,6 +135,13 @@ pub struct SweepRow {
     /// With the ghost: the mean over trials of the median object divergence, millimetres.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ghost_object_mm: Option<f64>,
+    /// With the ghost: fallbacks to the video per trial ([`TrialMetrics::ghost_fallbacks`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ghost_fallbacks: Option<f64>,
+    /// With the ghost: acts on a ghost the video then contradicted, per trial
+    /// ([`TrialMetrics::ghost_wrong_acts`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ghost_wrong_acts: Option<f64>,
 }
 
 /// The mean of the values present and finite; None if there are none.
@@ -305,6 +312,12 @@ fn summarize_block(
                     ghost_arm_deg: mean_some(trials.iter().map(|r| r.ghost_arm_deg)),
                     ghost_arm_p95_deg: mean_some(trials.iter().map(|r| r.ghost_arm_p95_deg)),
                     ghost_object_mm: mean_some(trials.iter().map(|r| r.ghost_object_mm)),
+                    ghost_fallbacks: mean_some(
+                        trials.iter().map(|r| r.ghost_fallbacks.map(|n| n as f64)),
+                    ),
+                    ghost_wrong_acts: mean_some(
+                        trials.iter().map(|r| r.ghost_wrong_acts.map(|n| n as f64)),
+                    ),
                 });
             }
         }
@@ -511,12 +524,17 @@ fn tables_of_block(rows: &[SweepRow]) -> String {
             },
         ),
         table(
-            "What else happened — drops / knock-overs (all trials), frames lost per trial, round trip, glass-to-glass latency and prediction horizon, ms; with the ghost, its divergence from the remote twin (median arm degrees, p95, median object mm)",
+            "What else happened — drops / knock-overs (all trials), frames lost per trial, round trip, glass-to-glass latency and prediction horizon, ms; with the ghost, its divergence from the remote twin (median arm degrees, p95, median object mm), and per trial the operator's fallbacks to the video and its acts on a ghost the video then contradicted",
             &|r| {
                 let ghost = match (r.ghost_arm_deg, r.ghost_arm_p95_deg, r.ghost_object_mm) {
                     (Some(a), Some(p), Some(o)) => format!(", ghost {a:.2}° (p95 {p:.2}°) / {o:.1} mm"),
                     _ => String::new(),
                 };
+                let trust = match (r.ghost_fallbacks, r.ghost_wrong_acts) {
+                    (Some(f), Some(w)) => format!(", {f:.1} fallbacks, {w:.1} wrong acts"),
+                    _ => String::new(),
+                };
+                let ghost = ghost + &trust;
                 let repaired = if r.frames_repaired > 0.0 {
                     format!(" ({} repaired)", num(r.frames_repaired, 1))
                 } else {
@@ -600,6 +618,8 @@ struct CsvRow<'a> {
     display: Display,
     ghost_arm_deg: Option<f64>,
     ghost_object_mm: Option<f64>,
+    ghost_fallbacks: Option<u64>,
+    ghost_wrong_acts: Option<u64>,
     frames_repaired: usize,
     frames_concealed: usize,
     reality: &'a str,
@@ -630,6 +650,8 @@ impl<'a> CsvRow<'a> {
             display: rec.display,
             ghost_arm_deg: r.ghost_arm_deg.map(|x| round(x, 3)),
             ghost_object_mm: r.ghost_object_mm.map(|x| round(x, 3)),
+            ghost_fallbacks: r.ghost_fallbacks,
+            ghost_wrong_acts: r.ghost_wrong_acts,
             frames_repaired: r.frames_repaired,
             frames_concealed: r.frames_concealed,
             reality: &rec.reality,
