@@ -93,10 +93,7 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
     let realities = a
         .reality
         .iter()
-        .map(|name| {
-            let name = name.trim();
-            Ok((name.to_string(), Reality::preset(name)?))
-        })
+        .map(|spec| Ok(Reality::named(spec)?))
         .collect::<Result<Vec<_>>>()?;
     let spec = trial::SweepSpec {
         realities,
@@ -565,7 +562,7 @@ fn video_setup(v: &VideoArgs) -> Result<(Scene, Model, RemoteSiteConfig)> {
 /// The remote's scene under `--reality` (the scene itself with `none`), its joint offsets set in
 /// `remote`, and what was drawn said.
 fn remote_reality(v: &VideoArgs, scene: &Scene, remote: &mut RemoteSiteConfig) -> Result<Scene> {
-    let reality = Reality::preset(v.reality.trim())?;
+    let (name, reality) = Reality::named(&v.reality)?;
     let p = reality.draw(v.reality_seed, scene.arm.joints.len());
     if p.is_none() {
         return Ok(scene.clone());
@@ -578,7 +575,7 @@ fn remote_reality(v: &VideoArgs, scene: &Scene, remote: &mut RemoteSiteConfig) -
     println!(
         "remote: reality `{}` (seed {}): object mass ×{:.2}, friction ×{:.2}, start off by \
          ({:.1}, {:.1}) mm and {:.1}°; joints off by [{}]°; servos' stiffness ×{:.2}, damping ×{:.2}",
-        v.reality.trim(),
+        name,
         v.reality_seed,
         p.mass_factor,
         p.friction_factor,

@@ -42,6 +42,34 @@ pub struct Reality {
     pub servo_damping_factor: [f64; 2],
 }
 
+/// Why a reality could not be had.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RealityError {
+    /// No such preset.
+    #[error(transparent)]
+    Preset(#[from] Unknown),
+    /// A bound out of its domain.
+    #[error(transparent)]
+    Invalid(#[from] Invalid),
+    /// The file could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not a `[reality]` table.
+    #[error("{}: {message}", path.display())]
+    Parse {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The parser's message, bounded.
+        message: String,
+    },
+}
+
 /// The presets' names, as `--reality` takes them.
 pub const PRESETS: [&str; 4] = ["none", "mild", "realistic", "severe"];
 
@@ -101,6 +129,36 @@ impl Reality {
                 ))
             }
         })
+    }
+
+    /// A preset by name, or the `[reality]` table of a TOML file (a path ending in `.toml`;
+    /// keys left out are exact, as in `none`); the name the tables give it is the preset's or
+    /// the file's stem.
+    pub fn named(spec: &str) -> Result<(String, Self), RealityError> {
+        let spec = spec.trim();
+        if !spec.ends_with(".toml") {
+            return Ok((spec.to_string(), Reality::preset(spec)?));
+        }
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct File {
+            reality: Reality,
+        }
+        let path = std::path::Path::new(spec);
+        let text = std::fs::read_to_string(path).map_err(|source| RealityError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let f: File = toml::from_str(&text).map_err(|e| RealityError::Parse {
+            path: path.to_path_buf(),
+            message: crate::text::bounded(&e.to_string()),
+        })?;
+        f.reality.validate()?;
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| spec.to_string());
+        Ok((name, f.reality))
     }
 
     /// Check every bound: factors positive with lo ≤ hi, offsets finite and ≥ 0.
@@ -262,6 +320,39 @@ mod tests {
                 .iter()
                 .all(|o| o.abs() <= 1f64.to_radians()));
         }
+    }
+
+    #[test]
+    fn a_file_gives_its_own_bounds_named_by_its_stem() {
+        let dir = std::env::temp_dir().join(format!("teletwin-reality-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let ok = dir.join("lab.toml");
+        std::fs::write(&ok, "[reality]\nobject_offset_mm = 8.0\n").unwrap();
+        let (name, r) = Reality::named(ok.to_str().unwrap()).unwrap();
+        assert_eq!(
+            (name.as_str(), r.object_offset_mm, r.mass_factor),
+            ("lab", 8.0, [1.0; 2])
+        );
+        assert_eq!(
+            Reality::named("mild").unwrap().1,
+            Reality::preset("mild").unwrap()
+        );
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, "[reality]\nmass_factor = [2.0, 1.0]\n").unwrap();
+        let e = Reality::named(bad.to_str().unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("reality.mass_factor"), "{e}");
+        std::fs::write(&bad, "[reality]\nmass = 1.0\n").unwrap();
+        let e = Reality::named(bad.to_str().unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bad.toml") && e.contains("mass"), "{e}");
+        let e = Reality::named("/nonexistent/r.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("/nonexistent/r.toml"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
