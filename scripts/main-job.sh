@@ -40,3 +40,9 @@ echo
 target/release/teletwin trials --scene scenes/pick_place.toml \
   --latency-ms 0,800 --filter hold --display video,ghost --repeats 10 --push 2.5:0.03,0,0 \
   --out "$out/trials-ghost-push"
+echo
+# A remote that is not its model: the same sweep under the exact model and a realistic mismatch
+# (object, calibration and servos drawn per seed, applied to the remote twin only).
+target/release/teletwin trials --scene scenes/pick_place.toml \
+  --latency-ms 0,200,400,800 --filter hold,sg-lkf --display video,ghost --repeats 10 \
+  --reality none,realistic --out "$out/trials-reality"
