@@ -7,6 +7,8 @@ bash scripts/setup.sh
 # The Rerun SDK for Python that reads the .rrd files back (tests/telemetry.rs).
 bash scripts/setup_rerun_sdk.sh
 bash scripts/setup_pybullet_data.sh
+# Cyclone DDS for Python: the independent ROS 2 peer of tests/ros2.rs.
+bash scripts/setup_cyclonedds.sh
 cargo fmt --check
 cargo clippy --all-targets --quiet -- -D warnings
 cargo test --quiet --benches

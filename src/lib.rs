@@ -4,7 +4,8 @@
 //! The modules follow the loop (see `ARCHITECTURE.md`). The leaves know nothing of the session:
 //! [`filters`] (predictors), [`trace`] (recorded motion), [`sim`] (the physics twin),
 //! [`haptics`] (devices), [`human`] (the scripted operator: a model of a person), [`media`] (the frame: render, codec, source),
-//! [`net`] (wire format, transports, key) and [`vr`] (the Cardboard view). [`session`] puts them
+//! [`net`] (wire format, transports, key), [`ros2`] (ROS 2 messages and the twin as a ROS 2 node)
+//! and [`vr`] (the Cardboard view). [`session`] puts them
 //! into the loop — the two sites, the one operator-station tick, the clocks, the live loops.
 //! Above it: [`trial`] (the session on the virtual clock, sweeps and reports), [`telemetry`]
 //! (Rerun, watching a session) and [`mod@bench`]; [`evaluate`] and [`plot`] score and draw predictors
@@ -24,6 +25,7 @@ pub mod media;
 pub mod net;
 pub mod plot;
 pub mod rng;
+pub mod ros2;
 pub mod session;
 pub mod sim;
 pub mod stats;

@@ -22,8 +22,9 @@ use std::path::{Path, PathBuf};
 /// `["sim"]`, `lib.rs` is `[]`.
 type Module = Vec<String>;
 
-const LEAVES: [&str; 11] = [
+const LEAVES: [&str; 12] = [
     "filters", "trace", "sim", "haptics", "human", "media", "net", "vr", "stats", "rng", "text",
+    "ros2",
 ];
 const ABOVE_THE_SESSION: [&str; 3] = ["trial", "telemetry", "bench"];
 

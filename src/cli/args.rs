@@ -317,6 +317,11 @@ pub(crate) struct RemoteArgs {
     /// Also write the encoded stream, exactly as sent, to this Annex-B file (.hevc).
     #[arg(long)]
     pub(crate) save_video: Option<PathBuf>,
+    /// Be a ROS 2 robot instead of a datagram site: publish `/joint_states` and
+    /// `/robot_description`, take position commands on `/forward_position_controller/commands`
+    /// (`std_msgs/msg/Float64MultiArray`), on the domain `ROS_DOMAIN_ID` names (default 0).
+    #[arg(long)]
+    pub(crate) ros2: bool,
     #[command(flatten)]
     pub(crate) video: VideoArgs,
 }

@@ -559,6 +559,35 @@ fn video_setup(v: &VideoArgs) -> Result<(Scene, Model, RemoteSiteConfig)> {
     Ok((scene, model, remote))
 }
 
+/// `teletwin remote --ros2`: the twin as a ROS 2 robot.
+fn remote_ros2(a: &RemoteArgs, scene: &Scene, model: &Model) -> Result<()> {
+    let path = scene.urdf_path();
+    let urdf =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let domain = teletwin::ros2::domain_from_env()?;
+    let topics = teletwin::ros2::Topics::default();
+    live::stop_on_ctrl_c()?;
+    println!(
+        "remote: the twin as a ROS 2 robot on domain {domain} for {} s: /{} and /{} published, commands on /{} ({} joints: {})",
+        a.video.duration,
+        topics.joint_states,
+        topics.robot_description,
+        topics.commands,
+        scene.arm.joints.len(),
+        scene.arm.joints.join(", ")
+    );
+    let report = teletwin::session::ros2::run_ros2_robot(
+        scene,
+        model,
+        urdf,
+        domain,
+        &topics,
+        a.video.duration,
+    )?;
+    println!("{report}");
+    Ok(())
+}
+
 /// The remote's scene under `--reality` (the scene itself with `none`), its joint offsets set in
 /// `remote`, and what was drawn said.
 fn remote_reality(v: &VideoArgs, scene: &Scene, remote: &mut RemoteSiteConfig) -> Result<Scene> {
@@ -649,6 +678,9 @@ fn station_parts(
 pub(crate) fn remote(a: RemoteArgs) -> Result<()> {
     let (scene, model, mut config) = video_setup(&a.video)?;
     let scene = remote_reality(&a.video, &scene, &mut config)?;
+    if a.ros2 {
+        return remote_ros2(&a, &scene, &model);
+    }
     let key = Keying::PreShared(teletwin::net::key::session_key(&a.key_file, true)?);
     let transport = UdpTransport::listen(&a.listen)?;
     live::stop_on_ctrl_c()?;

@@ -22,6 +22,7 @@ pub mod ghost;
 pub mod live;
 pub mod operator;
 pub mod remote;
+pub mod ros2;
 pub mod station;
 
 use std::path::PathBuf;
@@ -107,6 +108,9 @@ pub enum SessionError {
     /// A setting is out of its domain.
     #[error(transparent)]
     Config(#[from] crate::text::Invalid),
+    /// The ROS 2 side.
+    #[error(transparent)]
+    Ros2(#[from] crate::ros2::Ros2Error),
     /// Whatever watches the session (the telemetry) failed.
     #[error("observing the session")]
     Observer(#[source] Box<dyn std::error::Error + Send + Sync>),

@@ -1,0 +1,301 @@
+//! teletwin on a ROS 2 graph, without a ROS installation: the ROS 2 client library over RustDDS,
+//! the standard message types laid out as ROS 2 sends them (CDR, type names
+//! `pkg::msg::dds_::Name_`, topics under `rt/`), so that any ROS 2 node — or any DDS
+//! implementation given the ROS 2 names, as the tests give Cyclone DDS — talks to it.
+//!
+//! [`RobotNode`] is the twin as a ROS 2 robot: it publishes `/joint_states` (every arm and
+//! gripper joint by its URDF name, best effort, keep last, as sensor data goes) and
+//! `/robot_description` (the URDF text, reliable and transient local, as robot_state_publisher
+//! does, so a late subscriber still gets it), and takes position commands on a ros2_control
+//! forward position controller's topic (`/forward_position_controller/commands`,
+//! `std_msgs/msg/Float64MultiArray`, one value per servoed joint in the scene's order). A
+//! command of the wrong length or with a value that is not finite is refused and counted, never
+//! applied.
+//!
+//! DDS without SROS2 authenticates nothing: anyone who reaches the graph's domain can command
+//! the arm. Keep the domain on this machine (`ROS_DOMAIN_ID`, and a network the graph does not
+//! leave), or use the datagram link, which is authenticated.
+
+pub mod msg;
+
+use std::collections::BTreeMap;
+
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
+    QosProfile, Subscription,
+};
+
+use msg::{Float64MultiArray, Header, JointState, StringMsg, Time};
+
+/// Errors of the ROS 2 side.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Ros2Error {
+    /// The DDS participant, node, topic, reader or writer could not be made.
+    #[error("ROS 2: creating the {what}: {message}")]
+    Create {
+        /// What was being made.
+        what: &'static str,
+        /// RustDDS's message.
+        message: String,
+    },
+    /// A name is not a valid ROS 2 name.
+    #[error("ROS 2: `{name}` is not a valid ROS 2 name: {message}")]
+    Name {
+        /// The name.
+        name: String,
+        /// Why.
+        message: String,
+    },
+    /// `ROS_DOMAIN_ID` is not a domain.
+    #[error("ROS_DOMAIN_ID `{0}` is not a domain id (0-232)")]
+    Domain(String),
+}
+
+/// The topics a [`RobotNode`] uses (defaults: ROS 2's usual names).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Topics {
+    /// Namespace of the node and its topics (`/`: none).
+    pub namespace: String,
+    /// The joint states it publishes.
+    pub joint_states: String,
+    /// The URDF it publishes.
+    pub robot_description: String,
+    /// The position commands it takes (a forward position controller's).
+    pub commands: String,
+}
+
+impl Default for Topics {
+    fn default() -> Self {
+        Topics {
+            namespace: "/".into(),
+            joint_states: "joint_states".into(),
+            robot_description: "robot_description".into(),
+            commands: "forward_position_controller/commands".into(),
+        }
+    }
+}
+
+/// Why a command was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Refused {
+    /// Not one value per servoed joint.
+    Length,
+    /// A value that is not finite.
+    NotFinite,
+    /// The message could not be read (RustDDS could not decode it).
+    Malformed,
+}
+
+impl Refused {
+    /// As the reports name it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Refused::Length => "length",
+            Refused::NotFinite => "not finite",
+            Refused::Malformed => "malformed",
+        }
+    }
+}
+
+/// The DDS domain of `ROS_DOMAIN_ID` (0 when it is not set), as ROS 2 reads it.
+pub fn domain_from_env() -> Result<u16, Ros2Error> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Err(_) => Ok(0),
+        Ok(v) if v.trim().is_empty() => Ok(0),
+        Ok(v) => v
+            .trim()
+            .parse::<u16>()
+            .ok()
+            .filter(|d| *d <= 232)
+            .ok_or(Ros2Error::Domain(crate::text::excerpt(&v))),
+    }
+}
+
+/// The twin as a ROS 2 robot (see the module docs).
+pub struct RobotNode {
+    // Kept alive: dropping them ends the node and its participant.
+    _context: Context,
+    _node: Node,
+    joint_states: Publisher<JointState>,
+    description: Publisher<StringMsg>,
+    commands: Subscription<Float64MultiArray>,
+    urdf: String,
+    servoed: usize,
+    published: u64,
+    accepted: u64,
+    refused: BTreeMap<Refused, u64>,
+}
+
+fn create<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> Ros2Error {
+    move |e| Ros2Error::Create {
+        what,
+        message: format!("{e:?}"),
+    }
+}
+
+/// The topic `name` (relative, may hold slashes) in `namespace`, as a full ROS 2 name.
+fn topic_name(namespace: &str, name: &str) -> Result<Name, Ros2Error> {
+    let full = format!(
+        "{}/{}",
+        namespace.trim_end_matches('/'),
+        name.trim_start_matches('/')
+    );
+    Name::parse(&full).map_err(|e| Ros2Error::Name {
+        name: crate::text::excerpt(&full),
+        message: format!("{e:?}"),
+    })
+}
+
+impl RobotNode {
+    /// A node `name` on `domain` with `topics`, for a robot whose URDF text is `urdf` and that
+    /// has `servoed` position-commanded joints. Publishes the description at once.
+    pub fn new(
+        name: &str,
+        domain: u16,
+        topics: &Topics,
+        urdf: String,
+        servoed: usize,
+    ) -> Result<Self, Ros2Error> {
+        let context = Context::with_options(ContextOptions::new().domain_id(domain))
+            .map_err(create("DDS participant"))?;
+        let node_name = NodeName::new(&topics.namespace, name).map_err(|e| Ros2Error::Name {
+            name: name.to_string(),
+            message: format!("{e:?}"),
+        })?;
+        let mut node = context
+            .new_node(node_name, NodeOptions::new())
+            .map_err(create("node"))?;
+        let sensor = QosProfile::publisher_default()
+            .reliability_best_effort()
+            .history(ros2_client::qos::History::KeepLast { depth: 5 });
+        let latched = QosProfile::publisher_default()
+            .reliability_reliable(ros2_client::qos::WhenFull::DEFAULT)
+            .durability(ros2_client::qos::Durability::TransientLocal)
+            .history(ros2_client::qos::History::KeepLast { depth: 1 });
+        let reliable = QosProfile::publisher_default()
+            .reliability_reliable(ros2_client::qos::WhenFull::DEFAULT)
+            .history(ros2_client::qos::History::KeepLast { depth: 10 });
+        let js = node
+            .create_topic(
+                &topic_name(&topics.namespace, &topics.joint_states)?,
+                MessageTypeName::new("sensor_msgs", "JointState"),
+                &sensor,
+            )
+            .map_err(create("joint state topic"))?;
+        let rd = node
+            .create_topic(
+                &topic_name(&topics.namespace, &topics.robot_description)?,
+                MessageTypeName::new("std_msgs", "String"),
+                &latched,
+            )
+            .map_err(create("description topic"))?;
+        let cmd = node
+            .create_topic(
+                &topic_name(&topics.namespace, &topics.commands)?,
+                MessageTypeName::new("std_msgs", "Float64MultiArray"),
+                &reliable,
+            )
+            .map_err(create("command topic"))?;
+        let joint_states = node
+            .create_publisher::<JointState>(&js, Some(sensor))
+            .map_err(create("joint state writer"))?;
+        let description = node
+            .create_publisher::<StringMsg>(&rd, Some(latched))
+            .map_err(create("description writer"))?;
+        let commands = node
+            .create_subscription::<Float64MultiArray>(&cmd, Some(reliable))
+            .map_err(create("command reader"))?;
+        let me = RobotNode {
+            _context: context,
+            _node: node,
+            joint_states,
+            description,
+            commands,
+            urdf,
+            servoed,
+            published: 0,
+            accepted: 0,
+            refused: BTreeMap::new(),
+        };
+        me.publish_description();
+        Ok(me)
+    }
+
+    /// Publish the description again (transient local keeps the last for late subscribers).
+    pub fn publish_description(&self) {
+        // A sample that cannot be written now is written again by the next call; DDS keeps the
+        // last one for subscribers that join later.
+        let _ = self.description.publish(StringMsg {
+            data: self.urdf.clone(),
+        });
+    }
+
+    /// Publish the joints `names` at `positions` (and `velocities`), stamped `t` seconds.
+    pub fn publish_joint_states(
+        &mut self,
+        t: f64,
+        names: &[String],
+        positions: &[f64],
+        velocities: &[f64],
+    ) {
+        let m = JointState {
+            header: Header {
+                stamp: Time::from_secs(t),
+                frame_id: String::new(),
+            },
+            name: names.to_vec(),
+            position: positions.to_vec(),
+            velocity: velocities.to_vec(),
+            effort: Vec::new(),
+        };
+        if self.joint_states.publish(m).is_ok() {
+            self.published += 1;
+        }
+    }
+
+    /// The newest valid command received since the last call, if any: one finite value per
+    /// servoed joint. Commands that are not are refused and counted.
+    pub fn take_command(&mut self) -> Option<Vec<f64>> {
+        let mut newest = None;
+        loop {
+            match self.commands.take() {
+                Ok(Some((m, _))) => match self.check(&m.data) {
+                    Ok(()) => {
+                        self.accepted += 1;
+                        newest = Some(m.data);
+                    }
+                    Err(r) => *self.refused.entry(r).or_default() += 1,
+                },
+                Ok(None) => break,
+                Err(_) => *self.refused.entry(Refused::Malformed).or_default() += 1,
+            }
+        }
+        newest
+    }
+
+    fn check(&self, data: &[f64]) -> Result<(), Refused> {
+        if data.len() != self.servoed {
+            return Err(Refused::Length);
+        }
+        if data.iter().any(|v| !v.is_finite()) {
+            return Err(Refused::NotFinite);
+        }
+        Ok(())
+    }
+
+    /// Joint state messages published.
+    pub fn published(&self) -> u64 {
+        self.published
+    }
+
+    /// Commands applied (valid ones).
+    pub fn accepted(&self) -> u64 {
+        self.accepted
+    }
+
+    /// Commands refused, by reason.
+    pub fn refused(&self) -> &BTreeMap<Refused, u64> {
+        &self.refused
+    }
+}

@@ -1,0 +1,111 @@
+//! The ROS 2 messages teletwin speaks, as ROS 2 lays them out in CDR (field order and types of
+//! the `.msg` definitions): `builtin_interfaces/Time`, `std_msgs/Header`, `std_msgs/String`,
+//! `std_msgs/Float64MultiArray` (with its layout), `sensor_msgs/JointState`.
+
+use ros2_client::Message;
+use serde::{Deserialize, Serialize};
+
+/// `builtin_interfaces/msg/Time`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Time {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds within the second.
+    pub nanosec: u32,
+}
+
+impl Time {
+    /// `t` seconds (≥ 0; a negative or non-finite time is 0).
+    pub fn from_secs(t: f64) -> Self {
+        if !(t.is_finite() && t > 0.0) {
+            return Time::default();
+        }
+        let sec = t.floor();
+        Time {
+            sec: sec.min(i32::MAX as f64) as i32,
+            nanosec: (((t - sec) * 1e9) as u32).min(999_999_999),
+        }
+    }
+
+    /// In seconds.
+    pub fn secs(&self) -> f64 {
+        self.sec as f64 + self.nanosec as f64 * 1e-9
+    }
+}
+
+/// `std_msgs/msg/Header`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Header {
+    /// When.
+    pub stamp: Time,
+    /// The frame.
+    pub frame_id: String,
+}
+
+/// `std_msgs/msg/String`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct StringMsg {
+    /// The text.
+    pub data: String,
+}
+impl Message for StringMsg {}
+
+/// `std_msgs/msg/MultiArrayDimension`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct MultiArrayDimension {
+    /// The dimension's label.
+    pub label: String,
+    /// Its size.
+    pub size: u32,
+    /// Its stride.
+    pub stride: u32,
+}
+
+/// `std_msgs/msg/MultiArrayLayout`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct MultiArrayLayout {
+    /// The dimensions.
+    pub dim: Vec<MultiArrayDimension>,
+    /// Padding elements at the front of `data`.
+    pub data_offset: u32,
+}
+
+/// `std_msgs/msg/Float64MultiArray`: what a ros2_control forward position controller takes.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Float64MultiArray {
+    /// The layout (empty for a plain vector).
+    pub layout: MultiArrayLayout,
+    /// The values.
+    pub data: Vec<f64>,
+}
+impl Message for Float64MultiArray {}
+
+/// `sensor_msgs/msg/JointState`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct JointState {
+    /// Stamp and frame.
+    pub header: Header,
+    /// Joint names.
+    pub name: Vec<String>,
+    /// Positions, rad or m.
+    pub position: Vec<f64>,
+    /// Velocities.
+    pub velocity: Vec<f64>,
+    /// Efforts.
+    pub effort: Vec<f64>,
+}
+impl Message for JointState {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn times_split_into_seconds_and_nanoseconds() {
+        let t = Time::from_secs(12.25);
+        assert_eq!((t.sec, t.nanosec), (12, 250_000_000));
+        assert!((t.secs() - 12.25).abs() < 1e-9);
+        assert_eq!(Time::from_secs(f64::NAN), Time::default());
+        assert_eq!(Time::from_secs(-3.0), Time::default());
+    }
+}

@@ -1,0 +1,124 @@
+//! The twin as a ROS 2 robot (`teletwin remote --ros2`): the remote's twin stepped at 1 kHz in
+//! real time, its joints published on `/joint_states` at 100 Hz with stamps from the twin's clock,
+//! its URDF on `/robot_description`, and position commands taken from a forward position
+//! controller's topic ([`crate::ros2::RobotNode`]). Any ROS 2 node can watch it or drive it.
+
+use std::time::{Duration, Instant};
+
+use super::live::stopped;
+use super::SessionError;
+use crate::ros2::{RobotNode, Topics};
+use crate::sim::{Model, Scene, Twin};
+
+/// Joint states a second.
+pub const JOINT_STATE_HZ: f64 = 100.0;
+
+/// What a ROS 2 robot session did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ros2Report {
+    /// How long it ran, seconds.
+    pub seconds: f64,
+    /// Joint state messages published.
+    pub published: u64,
+    /// Commands applied.
+    pub commands: u64,
+    /// Commands refused, by reason.
+    pub refused: Vec<(&'static str, u64)>,
+    /// Physics ticks the loop could not keep up with (skipped, not run late).
+    pub ticks_skipped: u64,
+}
+
+impl std::fmt::Display for Ros2Report {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let refused: u64 = self.refused.iter().map(|(_, n)| n).sum();
+        write!(
+            f,
+            "remote (ROS 2): {:.1} s, {} joint states published, {} commands applied, {} refused",
+            self.seconds, self.published, self.commands, refused
+        )?;
+        if refused > 0 {
+            let r: Vec<String> = self
+                .refused
+                .iter()
+                .map(|(k, n)| format!("{k} {n}"))
+                .collect();
+            write!(f, " (by reason: {})", r.join(", "))?;
+        }
+        write!(f, ", {} ticks skipped", self.ticks_skipped)
+    }
+}
+
+/// The names and values of every joint the robot reports: the servoed arm joints in the scene's
+/// order, then the gripper's driving joint.
+fn joint_names(scene: &Scene) -> Vec<String> {
+    let mut names = scene.arm.joints.clone();
+    names.push(scene.arm.gripper_joint.clone());
+    names
+}
+
+/// Run the twin of `scene` as a ROS 2 robot on `domain` for `seconds` (or until Ctrl-C), its URDF
+/// text `urdf` published as its description.
+pub fn run_ros2_robot(
+    scene: &Scene,
+    model: &Model,
+    urdf: String,
+    domain: u16,
+    topics: &Topics,
+    seconds: f64,
+) -> Result<Ros2Report, SessionError> {
+    let mut twin = Twin::new(scene, model)?;
+    let mut node = RobotNode::new(
+        "teletwin_twin",
+        domain,
+        topics,
+        urdf,
+        scene.arm.joints.len(),
+    )?;
+    let names = joint_names(scene);
+    let dt = crate::sim::physics::DT;
+    let start = Instant::now();
+    let (mut next_state, mut skipped, mut commands, mut ticks) = (0.0, 0u64, 0u64, 0u64);
+    let (mut q, mut v) = (Vec::new(), Vec::new());
+    loop {
+        let now = start.elapsed().as_secs_f64();
+        if now >= seconds || stopped() {
+            break;
+        }
+        if let Some(c) = node.take_command() {
+            twin.set_arm_targets(&c);
+            commands += 1;
+        }
+        // One physics step per tick of the wall clock; ticks the loop fell behind on are skipped
+        // and counted (as the live remote does), so a stall never makes the twin race after it.
+        let due = (now / dt).floor() as u64;
+        if due > ticks {
+            twin.step();
+            skipped += due - ticks - 1;
+            ticks = due;
+        }
+        if twin.time() + 1e-9 >= next_state {
+            next_state += 1.0 / JOINT_STATE_HZ;
+            q.clear();
+            v.clear();
+            for s in twin.arm_state() {
+                q.push(s.q);
+                v.push(s.v);
+            }
+            let g = twin.gripper_state();
+            q.push(g.q);
+            v.push(g.v);
+            node.publish_joint_states(twin.time(), &names, &q, &v);
+        }
+        let next = start + Duration::from_secs_f64((ticks + 1) as f64 * dt);
+        if let Some(wait) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+    }
+    Ok(Ros2Report {
+        seconds: start.elapsed().as_secs_f64(),
+        published: node.published(),
+        commands,
+        refused: node.refused().iter().map(|(r, n)| (r.name(), *n)).collect(),
+        ticks_skipped: skipped,
+    })
+}
