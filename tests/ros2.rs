@@ -71,6 +71,21 @@ fn cyclone_dds_reads_the_twin_and_drives_it_over_ros2() {
         urdf.chars().count(),
         "{said}"
     );
+    // The object where the scene puts it (its centre half its height above the start), in the
+    // world frame, with a unit quaternion.
+    let object = &seen["object"];
+    assert_eq!(object["frame"], "world", "{said}");
+    let p: Vec<f64> = serde_json::from_value(object["position"].clone()).unwrap();
+    let start = scene.object.start_m;
+    let centre = [start[0], start[1], start[2] + scene.object.size_m[2] / 2.0];
+    assert!(
+        p.iter().zip(centre).all(|(a, b)| (a - b).abs() < 2e-3),
+        "{p:?} vs {centre:?}"
+    );
+    assert!(
+        (object["norm"].as_f64().unwrap() - 1.0).abs() < 1e-6,
+        "{said}"
+    );
     // The commands moved the twin to the targets.
     assert_eq!(seen["reached"], true, "{said}\n{report}");
     // The bad commands were refused, each by its reason, and the good ones applied.

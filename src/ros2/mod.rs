@@ -25,7 +25,7 @@ use ros2_client::{
     QosProfile, Subscription,
 };
 
-use msg::{Float64MultiArray, Header, JointState, StringMsg, Time};
+use msg::{Float64MultiArray, Header, JointState, PoseStamped, StringMsg, Time};
 
 /// Errors of the ROS 2 side.
 #[derive(Debug, thiserror::Error)]
@@ -63,6 +63,8 @@ pub struct Topics {
     pub robot_description: String,
     /// The position commands it takes (a forward position controller's).
     pub commands: String,
+    /// The pick object's pose it publishes (in the world frame).
+    pub object_pose: String,
 }
 
 impl Default for Topics {
@@ -72,6 +74,7 @@ impl Default for Topics {
             joint_states: "joint_states".into(),
             robot_description: "robot_description".into(),
             commands: "forward_position_controller/commands".into(),
+            object_pose: "object_pose".into(),
         }
     }
 }
@@ -118,6 +121,7 @@ pub struct RobotNode {
     _context: Context,
     _node: Node,
     joint_states: Publisher<JointState>,
+    object_pose: Publisher<PoseStamped>,
     description: Publisher<StringMsg>,
     commands: Subscription<Float64MultiArray>,
     urdf: String,
@@ -198,8 +202,18 @@ impl RobotNode {
             )
             .map_err(create("command topic"))?;
         let joint_states = node
-            .create_publisher::<JointState>(&js, Some(sensor))
+            .create_publisher::<JointState>(&js, Some(sensor.clone()))
             .map_err(create("joint state writer"))?;
+        let op = node
+            .create_topic(
+                &topic_name(&topics.namespace, &topics.object_pose)?,
+                MessageTypeName::new("geometry_msgs", "PoseStamped"),
+                &sensor,
+            )
+            .map_err(create("object pose topic"))?;
+        let object_pose = node
+            .create_publisher::<PoseStamped>(&op, Some(sensor))
+            .map_err(create("object pose writer"))?;
         let description = node
             .create_publisher::<StringMsg>(&rd, Some(latched))
             .map_err(create("description writer"))?;
@@ -210,6 +224,7 @@ impl RobotNode {
             _context: context,
             _node: node,
             joint_states,
+            object_pose,
             description,
             commands,
             urdf,
@@ -252,6 +267,28 @@ impl RobotNode {
         if self.joint_states.publish(m).is_ok() {
             self.published += 1;
         }
+    }
+
+    /// Publish the object's pose at `t` seconds: position (m) and orientation (x, y, z, w) in the
+    /// world frame (`world`).
+    pub fn publish_object_pose(&mut self, t: f64, position: [f64; 3], orientation: [f64; 4]) {
+        let [x, y, z] = position;
+        let [qx, qy, qz, qw] = orientation;
+        let _ = self.object_pose.publish(PoseStamped {
+            header: Header {
+                stamp: Time::from_secs(t),
+                frame_id: "world".into(),
+            },
+            pose: msg::Pose {
+                position: msg::Point { x, y, z },
+                orientation: msg::Quaternion {
+                    x: qx,
+                    y: qy,
+                    z: qz,
+                    w: qw,
+                },
+            },
+        });
     }
 
     /// The newest valid command received since the last call, if any: one finite value per

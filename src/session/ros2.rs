@@ -108,6 +108,9 @@ pub fn run_ros2_robot(
             q.push(g.q);
             v.push(g.v);
             node.publish_joint_states(twin.time(), &names, &q, &v);
+            let o = twin.object_pose();
+            let (p, r) = (o.translation.vector, o.rotation);
+            node.publish_object_pose(twin.time(), [p.x, p.y, p.z], [r.i, r.j, r.k, r.w]);
         }
         let next = start + Duration::from_secs_f64((ticks + 1) as f64 * dt);
         if let Some(wait) = next.checked_duration_since(Instant::now()) {

@@ -51,6 +51,37 @@ class JointState(IdlStruct, typename="sensor_msgs::msg::dds_::JointState_"):
 
 @dataclass
 @annotate.final
+class Point(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+@annotate.final
+class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    x: float64
+    y: float64
+    z: float64
+    w: float64
+
+
+@dataclass
+@annotate.final
+class Pose(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
+    position: Point
+    orientation: Quaternion
+
+
+@dataclass
+@annotate.final
+class PoseStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
+    header: Header
+    pose: Pose
+
+
+@dataclass
+@annotate.final
 class String(IdlStruct, typename="std_msgs::msg::dds_::String_"):
     data: str
 
@@ -91,6 +122,7 @@ def main():
     reliable = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepLast(10))
     states = DataReader(dp, Topic(dp, "rt/joint_states", JointState), qos=sensor)
     description = DataReader(dp, Topic(dp, "rt/robot_description", String), qos=latched)
+    objects = DataReader(dp, Topic(dp, "rt/object_pose", PoseStamped), qos=sensor)
     commands = DataWriter(
         dp, Topic(dp, "rt/forward_position_controller/commands", Float64MultiArray), qos=reliable
     )
@@ -105,6 +137,13 @@ def main():
 
     while out["names"] is None and time.time() < deadline:
         read_states()
+        time.sleep(0.02)
+    out["object"] = None
+    while out["object"] is None and time.time() < deadline:
+        for o in objects.take(N=10):
+            p, q = o.pose.position, o.pose.orientation
+            out["object"] = {"frame": o.header.frame_id, "position": [p.x, p.y, p.z],
+                             "norm": (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w) ** 0.5}
         time.sleep(0.02)
     while out["description"] is None and time.time() < deadline:
         for d in description.take(N=1):
