@@ -38,7 +38,15 @@ fn cyclone_dds_reads_the_twin_and_drives_it_over_ros2() {
         .iter()
         .map(|q| format!("{}", q + 0.15))
         .collect();
+    // Both ends discovered on this machine only: teletwin by default, Cyclone as ROS 2's
+    // ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST sets it up (loopback, unicast to the well-known
+    // ports of this host).
+    let localhost = "<CycloneDDS><Domain id=\"any\"><General><Interfaces>\
+        <NetworkInterface address=\"127.0.0.1\"/></Interfaces><AllowMulticast>false</AllowMulticast>\
+        </General><Discovery><ParticipantIndex>auto</ParticipantIndex><Peers>\
+        <Peer address=\"127.0.0.1\"/></Peers></Discovery></Domain></CycloneDDS>";
     let peer = python()
+        .env("CYCLONEDDS_URI", localhost)
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/ros2_peer.py"))
         .args([&domain, &targets.join(","), "100"])
         .output()

@@ -565,10 +565,15 @@ fn remote_ros2(a: &RemoteArgs, scene: &Scene, model: &Model) -> Result<()> {
     let urdf =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let domain = teletwin::ros2::domain_from_env()?;
+    let scope = teletwin::ros2::discovery_from_env();
     let topics = teletwin::ros2::Topics::default();
     live::stop_on_ctrl_c()?;
     println!(
-        "remote: the twin as a ROS 2 robot on domain {domain} for {} s: /{} and /{} published, commands on /{} ({} joints: {})",
+        "remote: the twin as a ROS 2 robot on domain {domain} ({}) for {} s: /{} and /{} published, commands on /{} ({} joints: {})",
+        match scope {
+            teletwin::ros2::Discovery::Localhost => "discovered on this machine only",
+            teletwin::ros2::Discovery::Subnet => "discovered on the interfaces' networks",
+        },
         a.video.duration,
         topics.joint_states,
         topics.robot_description,
@@ -581,6 +586,7 @@ fn remote_ros2(a: &RemoteArgs, scene: &Scene, model: &Model) -> Result<()> {
         model,
         urdf,
         domain,
+        scope,
         &topics,
         a.video.duration,
     )?;

@@ -21,8 +21,8 @@ pub mod msg;
 use std::collections::BTreeMap;
 
 use ros2_client::{
-    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
-    QosProfile, Subscription,
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile,
+    Subscription,
 };
 
 use msg::{Float64MultiArray, Header, JointState, PoseStamped, StringMsg, Time};
@@ -101,6 +101,26 @@ impl Refused {
     }
 }
 
+/// Where the node may be discovered: this machine only (the default), or the networks of its
+/// interfaces.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Discovery {
+    /// The loopback interface only.
+    Localhost,
+    /// Every interface.
+    Subnet,
+}
+
+/// The discovery range `ROS_AUTOMATIC_DISCOVERY_RANGE` names, as ROS 2 (Iron and later) reads
+/// it: `SUBNET` opens it to the interfaces' networks; anything else, or nothing, keeps it on this
+/// machine (teletwin's default, since DDS without SROS2 authenticates no one).
+pub fn discovery_from_env() -> Discovery {
+    match std::env::var("ROS_AUTOMATIC_DISCOVERY_RANGE").as_deref() {
+        Ok("SUBNET") => Discovery::Subnet,
+        _ => Discovery::Localhost,
+    }
+}
+
 /// The DDS domain of `ROS_DOMAIN_ID` (0 when it is not set), as ROS 2 reads it.
 pub fn domain_from_env() -> Result<u16, Ros2Error> {
     match std::env::var("ROS_DOMAIN_ID") {
@@ -152,17 +172,25 @@ fn topic_name(namespace: &str, name: &str) -> Result<Name, Ros2Error> {
 }
 
 impl RobotNode {
-    /// A node `name` on `domain` with `topics`, for a robot whose URDF text is `urdf` and that
+    /// A node `name` on `domain`, discovered within `scope`, with `topics`, for a robot whose URDF text is `urdf` and that
     /// has `servoed` position-commanded joints. Publishes the description at once.
     pub fn new(
         name: &str,
         domain: u16,
+        scope: Discovery,
         topics: &Topics,
         urdf: String,
         servoed: usize,
     ) -> Result<Self, Ros2Error> {
-        let context = Context::with_options(ContextOptions::new().domain_id(domain))
-            .map_err(create("DDS participant"))?;
+        let mut participant = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain);
+        if scope == Discovery::Localhost {
+            // Announce and multicast on the loopback interface only, as ROS 2's
+            // ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST does.
+            participant = participant.with_only_networks([std::net::Ipv4Addr::LOCALHOST]);
+        }
+        let participant = participant.build().map_err(create("DDS participant"))?;
+        let context =
+            Context::from_domain_participant(participant).map_err(create("ROS 2 context"))?;
         let node_name = NodeName::new(&topics.namespace, name).map_err(|e| Ros2Error::Name {
             name: name.to_string(),
             message: format!("{e:?}"),

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use super::live::stopped;
 use super::SessionError;
-use crate::ros2::{RobotNode, Topics};
+use crate::ros2::{Discovery, RobotNode, Topics};
 use crate::sim::{Model, Scene, Twin};
 
 /// Joint states a second.
@@ -56,13 +56,14 @@ fn joint_names(scene: &Scene) -> Vec<String> {
     names
 }
 
-/// Run the twin of `scene` as a ROS 2 robot on `domain` for `seconds` (or until Ctrl-C), its URDF
+/// Run the twin of `scene` as a ROS 2 robot on `domain`, discovered within `scope`, for `seconds` (or until Ctrl-C), its URDF
 /// text `urdf` published as its description.
 pub fn run_ros2_robot(
     scene: &Scene,
     model: &Model,
     urdf: String,
     domain: u16,
+    scope: Discovery,
     topics: &Topics,
     seconds: f64,
 ) -> Result<Ros2Report, SessionError> {
@@ -70,6 +71,7 @@ pub fn run_ros2_robot(
     let mut node = RobotNode::new(
         "teletwin_twin",
         domain,
+        scope,
         topics,
         urdf,
         scene.arm.joints.len(),
