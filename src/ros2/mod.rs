@@ -171,6 +171,41 @@ fn topic_name(namespace: &str, name: &str) -> Result<Name, Ros2Error> {
     })
 }
 
+/// The topic `name` in `namespace` of type `(package, type)` with `qos`.
+fn topic(
+    node: &mut Node,
+    namespace: &str,
+    name: &str,
+    (package, type_name): (&str, &str),
+    qos: &QosProfile,
+) -> Result<ros2_client::dds::rustdds::Topic, Ros2Error> {
+    node.create_topic(
+        &topic_name(namespace, name)?,
+        MessageTypeName::new(package, type_name),
+        qos,
+    )
+    .map_err(|e| Ros2Error::Create {
+        what: "topic",
+        message: format!("{name}: {e:?}"),
+    })
+}
+
+/// A writer of `M` on the topic `name` (see [`topic`]).
+fn publisher<M: ros2_client::Message>(
+    node: &mut Node,
+    namespace: &str,
+    name: &str,
+    type_name: (&str, &str),
+    qos: &QosProfile,
+) -> Result<Publisher<M>, Ros2Error> {
+    let t = topic(node, namespace, name, type_name, qos)?;
+    node.create_publisher::<M>(&t, Some(qos.clone()))
+        .map_err(|e| Ros2Error::Create {
+            what: "writer",
+            message: format!("{name}: {e:?}"),
+        })
+}
+
 impl RobotNode {
     /// A node `name` on `domain`, discovered within `scope`, with `topics`, for a robot whose URDF text is `urdf` and that
     /// has `servoed` position-commanded joints. Publishes the description at once.
@@ -208,43 +243,35 @@ impl RobotNode {
         let reliable = QosProfile::publisher_default()
             .reliability_reliable(ros2_client::qos::WhenFull::DEFAULT)
             .history(ros2_client::qos::History::KeepLast { depth: 10 });
-        let js = node
-            .create_topic(
-                &topic_name(&topics.namespace, &topics.joint_states)?,
-                MessageTypeName::new("sensor_msgs", "JointState"),
-                &sensor,
-            )
-            .map_err(create("joint state topic"))?;
-        let rd = node
-            .create_topic(
-                &topic_name(&topics.namespace, &topics.robot_description)?,
-                MessageTypeName::new("std_msgs", "String"),
-                &latched,
-            )
-            .map_err(create("description topic"))?;
-        let cmd = node
-            .create_topic(
-                &topic_name(&topics.namespace, &topics.commands)?,
-                MessageTypeName::new("std_msgs", "Float64MultiArray"),
-                &reliable,
-            )
-            .map_err(create("command topic"))?;
-        let joint_states = node
-            .create_publisher::<JointState>(&js, Some(sensor.clone()))
-            .map_err(create("joint state writer"))?;
-        let op = node
-            .create_topic(
-                &topic_name(&topics.namespace, &topics.object_pose)?,
-                MessageTypeName::new("geometry_msgs", "PoseStamped"),
-                &sensor,
-            )
-            .map_err(create("object pose topic"))?;
-        let object_pose = node
-            .create_publisher::<PoseStamped>(&op, Some(sensor))
-            .map_err(create("object pose writer"))?;
-        let description = node
-            .create_publisher::<StringMsg>(&rd, Some(latched))
-            .map_err(create("description writer"))?;
+        let ns = &topics.namespace;
+        let joint_states = publisher(
+            &mut node,
+            ns,
+            &topics.joint_states,
+            ("sensor_msgs", "JointState"),
+            &sensor,
+        )?;
+        let object_pose = publisher(
+            &mut node,
+            ns,
+            &topics.object_pose,
+            ("geometry_msgs", "PoseStamped"),
+            &sensor,
+        )?;
+        let description = publisher(
+            &mut node,
+            ns,
+            &topics.robot_description,
+            ("std_msgs", "String"),
+            &latched,
+        )?;
+        let cmd = topic(
+            &mut node,
+            ns,
+            &topics.commands,
+            ("std_msgs", "Float64MultiArray"),
+            &reliable,
+        )?;
         let commands = node
             .create_subscription::<Float64MultiArray>(&cmd, Some(reliable))
             .map_err(create("command reader"))?;
