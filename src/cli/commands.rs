@@ -564,13 +564,13 @@ fn remote_ros2(a: &RemoteArgs, scene: &Scene, model: &Model) -> Result<()> {
     let path = scene.urdf_path();
     let urdf =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let domain = teletwin::ros2::domain_from_env()?;
-    let scope = teletwin::ros2::discovery_from_env();
+    let graph = teletwin::ros2::Graph::from_env()?;
     let topics = teletwin::ros2::Topics::default();
     live::stop_on_ctrl_c()?;
     println!(
-        "remote: the twin as a ROS 2 robot on domain {domain} ({}) for {} s: /{} and /{} published, commands on /{} ({} joints: {})",
-        match scope {
+        "remote: the twin as a ROS 2 robot on domain {} ({}) for {} s: /{} and /{} published, commands on /{} ({} joints: {})",
+        graph.domain,
+        match graph.discovery {
             teletwin::ros2::Discovery::Localhost => "discovered on this machine only",
             teletwin::ros2::Discovery::Subnet => "discovered on the interfaces' networks",
         },
@@ -585,10 +585,10 @@ fn remote_ros2(a: &RemoteArgs, scene: &Scene, model: &Model) -> Result<()> {
         scene,
         model,
         urdf,
-        domain,
-        scope,
+        graph,
         &topics,
         a.video.duration,
+        std::time::Instant::now,
     )?;
     println!("{report}");
     Ok(())

@@ -111,6 +111,26 @@ pub enum Discovery {
     Subnet,
 }
 
+/// Which ROS 2 graph a node joins: its DDS domain and how far it may be discovered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Graph {
+    /// The DDS domain (`ROS_DOMAIN_ID`).
+    pub domain: u16,
+    /// Where it may be discovered.
+    pub discovery: Discovery,
+}
+
+impl Graph {
+    /// The graph the environment names, as ROS 2 reads it ([`domain_from_env`],
+    /// [`discovery_from_env`]).
+    pub fn from_env() -> Result<Self, Ros2Error> {
+        Ok(Graph {
+            domain: domain_from_env()?,
+            discovery: discovery_from_env(),
+        })
+    }
+}
+
 /// The discovery range `ROS_AUTOMATIC_DISCOVERY_RANGE` names, as ROS 2 (Iron and later) reads
 /// it: `SUBNET` opens it to the interfaces' networks; anything else, or nothing, keeps it on this
 /// machine (teletwin's default, since DDS without SROS2 authenticates no one).
@@ -207,18 +227,18 @@ fn publisher<M: ros2_client::Message>(
 }
 
 impl RobotNode {
-    /// A node `name` on `domain`, discovered within `scope`, with `topics`, for a robot whose URDF text is `urdf` and that
+    /// A node `name` on `graph` with `topics`, for a robot whose URDF text is `urdf` and that
     /// has `servoed` position-commanded joints. Publishes the description at once.
     pub fn new(
         name: &str,
-        domain: u16,
-        scope: Discovery,
+        graph: Graph,
         topics: &Topics,
         urdf: String,
         servoed: usize,
     ) -> Result<Self, Ros2Error> {
-        let mut participant = ros2_client::dds::rustdds::DomainParticipantBuilder::new(domain);
-        if scope == Discovery::Localhost {
+        let mut participant =
+            ros2_client::dds::rustdds::DomainParticipantBuilder::new(graph.domain);
+        if graph.discovery == Discovery::Localhost {
             // Announce and multicast on the loopback interface only, as ROS 2's
             // ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST does.
             participant = participant.with_only_networks([std::net::Ipv4Addr::LOCALHOST]);

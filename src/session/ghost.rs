@@ -130,6 +130,17 @@ pub struct Divergence {
     pub grasp_agrees: bool,
 }
 
+impl Divergence {
+    /// The disagreement the operator's trust rule reads ([`crate::human::trust`]).
+    pub fn disagreement(&self) -> crate::human::trust::Disagreement {
+        crate::human::trust::Disagreement {
+            grasp_agrees: self.grasp_agrees,
+            object_mm: self.object_mm,
+            arm_deg: self.arm_deg,
+        }
+    }
+}
+
 /// The operator-side twin (see the module docs).
 pub struct Ghost {
     twin: Twin,

@@ -3,11 +3,12 @@
 //! its URDF on `/robot_description`, and position commands taken from a forward position
 //! controller's topic ([`crate::ros2::RobotNode`]). Any ROS 2 node can watch it or drive it.
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
+use super::clock::{Clock, WallClock};
 use super::live::stopped;
 use super::SessionError;
-use crate::ros2::{Discovery, RobotNode, Topics};
+use crate::ros2::{Graph, RobotNode, Topics};
 use crate::sim::{Model, Scene, Twin};
 
 /// Joint states a second.
@@ -56,48 +57,36 @@ fn joint_names(scene: &Scene) -> Vec<String> {
     names
 }
 
-/// Run the twin of `scene` as a ROS 2 robot on `domain`, discovered within `scope`, for `seconds` (or until Ctrl-C), its URDF
-/// text `urdf` published as its description.
+/// Run the twin of `scene` as a ROS 2 robot on `graph` for `seconds` (or until Ctrl-C), its URDF
+/// text `urdf` published as its description; its clock starts at `start()`, once the twin and
+/// the node are made (as [`super::live::run_remote`]'s does).
 pub fn run_ros2_robot(
     scene: &Scene,
     model: &Model,
     urdf: String,
-    domain: u16,
-    scope: Discovery,
+    graph: Graph,
     topics: &Topics,
     seconds: f64,
+    start: impl FnOnce() -> Instant,
 ) -> Result<Ros2Report, SessionError> {
     let mut twin = Twin::new(scene, model)?;
-    let mut node = RobotNode::new(
-        "teletwin_twin",
-        domain,
-        scope,
-        topics,
-        urdf,
-        scene.arm.joints.len(),
-    )?;
+    let mut node = RobotNode::new("teletwin_twin", graph, topics, urdf, scene.arm.joints.len())?;
     let names = joint_names(scene);
-    let dt = crate::sim::physics::DT;
-    let start = Instant::now();
-    let (mut next_state, mut skipped, mut commands, mut ticks) = (0.0, 0u64, 0u64, 0u64);
+    let mut clock = WallClock::from(start());
+    let (mut next_state, mut commands) = (0.0, 0u64);
     let (mut q, mut v) = (Vec::new(), Vec::new());
     loop {
-        let now = start.elapsed().as_secs_f64();
-        if now >= seconds || stopped() {
+        // One physics step per tick; ticks the loop fell behind on are skipped by the clock
+        // (and counted), so a stall never makes the twin race after it.
+        let t = clock.tick();
+        if t >= seconds || stopped() {
             break;
         }
         if let Some(c) = node.take_command() {
             twin.set_arm_targets(&c);
             commands += 1;
         }
-        // One physics step per tick of the wall clock; ticks the loop fell behind on are skipped
-        // and counted (as the live remote does), so a stall never makes the twin race after it.
-        let due = (now / dt).floor() as u64;
-        if due > ticks {
-            twin.step();
-            skipped += due - ticks - 1;
-            ticks = due;
-        }
+        twin.step();
         if twin.time() + 1e-9 >= next_state {
             next_state += 1.0 / JOINT_STATE_HZ;
             q.clear();
@@ -114,16 +103,12 @@ pub fn run_ros2_robot(
             let (p, r) = (o.translation.vector, o.rotation);
             node.publish_object_pose(twin.time(), [p.x, p.y, p.z], [r.i, r.j, r.k, r.w]);
         }
-        let next = start + Duration::from_secs_f64((ticks + 1) as f64 * dt);
-        if let Some(wait) = next.checked_duration_since(Instant::now()) {
-            std::thread::sleep(wait);
-        }
     }
     Ok(Ros2Report {
-        seconds: start.elapsed().as_secs_f64(),
+        seconds: clock.now(),
         published: node.published(),
         commands,
         refused: node.refused().iter().map(|(r, n)| (r.name(), *n)).collect(),
-        ticks_skipped: skipped,
+        ticks_skipped: clock.skipped(),
     })
 }

@@ -32,7 +32,7 @@ use super::{Event, SessionError};
 use crate::haptics::guard::{GuardConfig, InputGuard};
 use crate::haptics::{clamp_force, DeviceState, HapticDevice, TraceWriter};
 use crate::human::operator::{OperatorConfig, ScriptedOperator, Shown};
-use crate::human::trust::{trusts_ghost, Disagreement};
+use crate::human::trust::trusts_ghost;
 use crate::net::transport::Transport;
 use crate::sim::{Model, Scene};
 use crate::vr::{VrFrame, VrView};
@@ -229,11 +229,11 @@ impl<T: Transport> Station<T> {
         let shown = self.site.step(t, sound.as_ref())?;
         let mut vr = None;
         if let Some(g) = self.site.ghost() {
-            let trust = trusts_ghost(g.divergence().last().map(|d| Disagreement {
-                grasp_agrees: d.grasp_agrees,
-                object_mm: d.object_mm,
-                arm_deg: d.arm_deg,
-            }));
+            let trust = trusts_ghost(
+                g.divergence()
+                    .last()
+                    .map(super::ghost::Divergence::disagreement),
+            );
             if trust != self.trusting_ghost {
                 self.trusting_ghost = trust;
                 self.events.push((t, Event::GhostTrusted(trust)));

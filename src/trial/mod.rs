@@ -232,7 +232,7 @@ fn ghost_trust(
     divergence: &[crate::session::ghost::Divergence],
     rtt_ms: &[f64],
 ) -> (u64, u64) {
-    use crate::human::trust::{trusts_ghost, Disagreement};
+    use crate::human::trust::trusts_ghost;
     let rtt = crate::stats::quantile(rtt_ms, 0.5) * 1e-3;
     let rtt = if rtt.is_finite() { rtt } else { 0.0 };
     let (mut trusting, mut fallbacks, mut wrong) = (true, 0, 0);
@@ -244,13 +244,7 @@ fn ghost_trust(
             }
             Event::Buttons(_) if trusting => {
                 let seen = divergence.iter().find(|d| d.t >= t + rtt);
-                let contradicted = seen.is_some_and(|d| {
-                    !trusts_ghost(Some(Disagreement {
-                        grasp_agrees: d.grasp_agrees,
-                        object_mm: d.object_mm,
-                        arm_deg: d.arm_deg,
-                    }))
-                });
+                let contradicted = seen.is_some_and(|d| !trusts_ghost(Some(d.disagreement())));
                 wrong += u64::from(contradicted);
             }
             _ => {}

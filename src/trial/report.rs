@@ -208,6 +208,17 @@ pub fn label(display: Display, filter: &str) -> String {
     }
 }
 
+/// The distinct values of `items`, in the order they first appear.
+fn first_seen<T: PartialEq>(items: impl IntoIterator<Item = T>) -> Vec<T> {
+    let mut seen = Vec::new();
+    for x in items {
+        if !seen.contains(&x) {
+            seen.push(x);
+        }
+    }
+    seen
+}
+
 impl SweepRow {
     /// The row's name in tables ([`label`]).
     pub fn label(&self) -> String {
@@ -225,19 +236,9 @@ pub fn summarize(
     latencies_ms: &[f64],
 ) -> Vec<SweepRow> {
     // One block per reality, in the order the records first name them; each its own baseline.
-    let mut realities: Vec<&str> = Vec::new();
-    for r in records {
-        if !realities.contains(&r.reality.as_str()) {
-            realities.push(&r.reality);
-        }
-    }
     let mut rows = Vec::new();
-    for reality in realities {
-        let block: Vec<TrialRecord> = records
-            .iter()
-            .filter(|r| r.reality == reality)
-            .cloned()
-            .collect();
+    for reality in first_seen(records.iter().map(|r| r.reality.as_str())) {
+        let block: Vec<&TrialRecord> = records.iter().filter(|r| r.reality == reality).collect();
         rows.extend(summarize_block(reality, &block, filters, latencies_ms));
     }
     rows
@@ -246,7 +247,7 @@ pub fn summarize(
 /// [`summarize`] for the records of one reality.
 fn summarize_block(
     reality: &str,
-    records: &[TrialRecord],
+    records: &[&TrialRecord],
     filters: &[String],
     latencies_ms: &[f64],
 ) -> Vec<SweepRow> {
@@ -400,12 +401,7 @@ pub fn markdown_table(rows: &[SweepRow]) -> String {
 /// Table 4, the predictor's compute time per trial and per frame. Then what else happened:
 /// drops, knock-overs, frames lost, measured round trip and glass-to-glass latency.
 pub fn thesis_tables(rows: &[SweepRow]) -> String {
-    let mut realities: Vec<&str> = Vec::new();
-    for r in rows {
-        if !realities.contains(&r.reality.as_str()) {
-            realities.push(&r.reality);
-        }
-    }
+    let realities = first_seen(rows.iter().map(|r| r.reality.as_str()));
     if realities.len() <= 1 && realities.first().is_none_or(|r| *r == NO_REALITY) {
         return tables_of_block(rows);
     }
@@ -763,12 +759,7 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, ReportError> {
         }
     }
     latencies.sort_by(f64::total_cmp);
-    let mut realities: Vec<String> = Vec::new();
-    for r in &records {
-        if !realities.contains(&r.reality) {
-            realities.push(r.reality.clone());
-        }
-    }
+    let realities: Vec<String> = first_seen(records.iter().map(|r| r.reality.clone()));
     // The sweep's own order (reality, display, predictor, latency, seed), so that sums come out
     // the same.
     let pos = |f: &str| filters.iter().position(|x| x == f).unwrap_or(usize::MAX);
