@@ -2,7 +2,9 @@
 //! independent DDS implementation, through its Python binding (`scripts/setup_cyclonedds.sh`
 //! puts it in `target/cyclonedds-venv`), with the ROS 2 topic and type names: the joint states
 //! carry the URDF's joint names, the description is the URDF, a Cyclone publisher's commands move
-//! the twin, and malformed commands are refused and counted.
+//! the twin, and malformed commands are refused and counted; and `teletwin operator --ros2`
+//! driving a Cyclone "robot" (first-order servos, a JPEG camera) through its controllers'
+//! topics, with what the robot sends wrong refused and counted.
 
 mod common;
 
@@ -18,6 +20,14 @@ fn python() -> Command {
     );
     Command::new(venv)
 }
+
+/// Cyclone discovering on this machine only, as ROS 2's ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+/// sets it up (loopback, unicast to the well-known ports of this host), as teletwin does by
+/// default.
+const LOCALHOST: &str = "<CycloneDDS><Domain id=\"any\"><General><Interfaces>\
+    <NetworkInterface address=\"127.0.0.1\"/></Interfaces><AllowMulticast>false</AllowMulticast>\
+    </General><Discovery><ParticipantIndex>auto</ParticipantIndex><Peers>\
+    <Peer address=\"127.0.0.1\"/></Peers></Discovery></Domain></CycloneDDS>";
 
 #[test]
 fn cyclone_dds_reads_the_twin_and_drives_it_over_ros2() {
@@ -38,15 +48,8 @@ fn cyclone_dds_reads_the_twin_and_drives_it_over_ros2() {
         .iter()
         .map(|q| format!("{}", q + 0.15))
         .collect();
-    // Both ends discovered on this machine only: teletwin by default, Cyclone as ROS 2's
-    // ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST sets it up (loopback, unicast to the well-known
-    // ports of this host).
-    let localhost = "<CycloneDDS><Domain id=\"any\"><General><Interfaces>\
-        <NetworkInterface address=\"127.0.0.1\"/></Interfaces><AllowMulticast>false</AllowMulticast>\
-        </General><Discovery><ParticipantIndex>auto</ParticipantIndex><Peers>\
-        <Peer address=\"127.0.0.1\"/></Peers></Discovery></Domain></CycloneDDS>";
     let peer = python()
-        .env("CYCLONEDDS_URI", localhost)
+        .env("CYCLONEDDS_URI", LOCALHOST)
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/ros2_peer.py"))
         .args([&domain, &targets.join(","), "100"])
         .output()
@@ -103,4 +106,119 @@ fn cyclone_dds_reads_the_twin_and_drives_it_over_ros2() {
         "{report}"
     );
     assert!(report.contains("commands applied"), "{report}");
+}
+
+/// The remote's line about the ROS 2 robot in a session's report.
+fn robot_line(report: &str) -> &str {
+    report
+        .lines()
+        .find(|l| l.starts_with("remote: ROS 2 robot:"))
+        .unwrap_or_else(|| panic!("no ROS 2 robot line in\n{report}"))
+}
+
+#[test]
+fn teletwin_operator_drives_a_cyclone_robot_over_ros2_and_counts_what_it_sends_wrong() {
+    let (scene, _) = common::default_scene();
+    let dir = tempfile::tempdir().unwrap();
+    // The robot's camera: a picture of one colour, at the video's size, and one too small.
+    let colour = [30u8, 160, 220, 255];
+    let (w, h) = (scene.camera.width, scene.camera.height);
+    let frame = dir.path().join("frame.jpg");
+    let small = dir.path().join("small.jpg");
+    let jpeg = |w, h| {
+        teletwin::media::jpeg::encode(&teletwin::media::Image::filled(w, h, colour), 90).unwrap()
+    };
+    std::fs::write(&frame, jpeg(w, h)).unwrap();
+    std::fs::write(&small, jpeg(w / 2, h / 2)).unwrap();
+    let domain = (200 + std::process::id() % 30).to_string();
+    let home: Vec<String> = scene.arm.home_rad.iter().map(|q| q.to_string()).collect();
+    let robot = python()
+        .env("CYCLONEDDS_URI", LOCALHOST)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/ros2_robot.py"))
+        .args([
+            domain.as_str(),
+            "16",
+            &scene.arm.joints.join(","),
+            &scene.arm.gripper_joint,
+            &home.join(","),
+        ])
+        .args([&frame, &small])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let shown = dir.path().join("shown.png");
+    let operator = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "operator",
+            "--ros2",
+            "--latency-ms",
+            "200",
+            "--duration",
+            "10",
+        ])
+        .arg("--save-frame")
+        .arg(&shown)
+        .env("ROS_DOMAIN_ID", &domain)
+        .output()
+        .unwrap();
+    let robot = robot.wait_with_output().unwrap();
+    let report = String::from_utf8_lossy(&operator.stdout).to_string();
+    let said = String::from_utf8_lossy(&robot.stdout).to_string();
+    assert!(
+        operator.status.success(),
+        "{report}{}",
+        String::from_utf8_lossy(&operator.stderr)
+    );
+    assert!(
+        robot.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&robot.stderr)
+    );
+    let seen: serde_json::Value = serde_json::from_str(said.trim()).unwrap();
+    // The robot took the station's commands, one value a servoed joint, and they moved the arm
+    // (the scripted operator reaching for the object); the gripper got open or closed values.
+    assert!(seen["commands"].as_u64().unwrap() > 100, "{said}\n{report}");
+    assert_eq!(seen["bad_lengths"], 0, "{said}");
+    let span: Vec<f64> = serde_json::from_value(seen["span"].clone()).unwrap();
+    assert!(span.iter().any(|s| *s > 0.05), "{span:?}");
+    let gripper: Vec<f64> = serde_json::from_value(seen["gripper"].clone()).unwrap();
+    let (open, closed) = (scene.arm.gripper_open_m, scene.arm.gripper_closed_m);
+    assert!(!gripper.is_empty(), "{said}");
+    assert!(
+        gripper.iter().all(|g| *g == open || *g == closed),
+        "{gripper:?}"
+    );
+    // The operator showed frames, and they came from the robot's camera (its colour), through
+    // the HEVC link with the 200 ms round trip.
+    let line = robot_line(&report);
+    let shown_frames: u64 = report
+        .split(" frames shown")
+        .next()
+        .and_then(|s| s.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{report}"));
+    assert!(shown_frames > 120, "{report}");
+    let img = image::open(&shown).unwrap().to_rgba8();
+    let p = img.get_pixel(img.width() / 2, img.height() / 2).0;
+    assert!(
+        p.iter()
+            .zip(colour)
+            .take(3)
+            .all(|(a, b)| a.abs_diff(b) < 12),
+        "{p:?} is not the camera's {colour:?}"
+    );
+    // Each bad input the robot sent once was refused and counted, and its silence noticed.
+    for problem in [
+        "unknown joint 1",
+        "length 1",
+        "not finite 1",
+        "image encoding 1",
+        "image size 1",
+        "silent 1",
+    ] {
+        assert!(line.contains(problem), "{problem}: {line}");
+    }
+    assert!(!line.contains("never reported"), "{line}");
 }

@@ -320,10 +320,71 @@ pub(crate) struct RemoteArgs {
     /// Be a ROS 2 robot instead of a datagram site: publish `/joint_states` and
     /// `/robot_description`, take position commands on `/forward_position_controller/commands`
     /// (`std_msgs/msg/Float64MultiArray`), on the domain `ROS_DOMAIN_ID` names (default 0).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "robot")]
     pub(crate) ros2: bool,
+    /// The arm the site drives: `twin` (its own) or `ros2` (an arm on the ROS 2 graph, through
+    /// its controllers' topics; the link to the operator unchanged).
+    #[arg(long, value_enum, default_value_t = RobotArg::Twin)]
+    pub(crate) robot: RobotArg,
+    #[command(flatten)]
+    pub(crate) ros2_topics: Ros2Args,
     #[command(flatten)]
     pub(crate) video: VideoArgs,
+}
+
+/// Which arm the remote site drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub(crate) enum RobotArg {
+    /// Its own twin.
+    Twin,
+    /// An arm on the ROS 2 graph.
+    Ros2,
+}
+
+/// The ROS 2 names of a robot's topics (the domain is `ROS_DOMAIN_ID`'s; discovery stays on
+/// this machine unless `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`).
+#[derive(Args, Clone, Debug)]
+pub(crate) struct Ros2Args {
+    /// The namespace of the robot's topics.
+    #[arg(long, default_value = "/")]
+    pub(crate) ros2_namespace: String,
+    /// The arm's forward position controller: commands on `<controller>/commands`, one value a
+    /// servoed joint in the scene's order.
+    #[arg(long, default_value = "forward_position_controller")]
+    pub(crate) ros2_controller: String,
+    /// The gripper's position controller: one value on `<controller>/commands`.
+    #[arg(long, default_value = "gripper_controller")]
+    pub(crate) ros2_gripper_controller: String,
+    /// The joint state topic.
+    #[arg(long, default_value = "joint_states")]
+    pub(crate) ros2_joint_states: String,
+    /// The camera: raw frames on this topic, JPEG on `<topic>/compressed`.
+    #[arg(long, default_value = "camera/image_raw")]
+    pub(crate) ros2_camera: String,
+    /// The contact signal (`std_msgs/msg/Bool`).
+    #[arg(long, default_value = "contact")]
+    pub(crate) ros2_contact: String,
+    /// The object's pose (`geometry_msgs/msg/PoseStamped`).
+    #[arg(long, default_value = "object_pose")]
+    pub(crate) ros2_object_pose: String,
+}
+
+impl Ros2Args {
+    /// The topics these names give.
+    pub(crate) fn topics(&self) -> teletwin::ros2::Topics {
+        let commands = |c: &str| format!("{}/commands", c.trim_end_matches('/'));
+        teletwin::ros2::Topics {
+            namespace: self.ros2_namespace.clone(),
+            joint_states: self.ros2_joint_states.clone(),
+            commands: commands(&self.ros2_controller),
+            gripper_commands: commands(&self.ros2_gripper_controller),
+            camera: format!("{}/compressed", self.ros2_camera.trim_end_matches('/')),
+            camera_raw: self.ros2_camera.clone(),
+            contact: self.ros2_contact.clone(),
+            object_pose: self.ros2_object_pose.clone(),
+            ..Default::default()
+        }
+    }
 }
 
 #[derive(Args, Clone)]
@@ -375,6 +436,13 @@ pub(crate) struct OperatorArgs {
     /// Write the last displayed frame here (PNG).
     #[arg(long)]
     pub(crate) save_frame: Option<PathBuf>,
+    /// Drive an arm on the ROS 2 graph instead of a remote site at --connect: the remote site
+    /// runs in this process beside the station, the emulated link (`--latency-ms`) between
+    /// them, and speaks ROS 2 to the robot (as `teletwin run --robot ros2`).
+    #[arg(long)]
+    pub(crate) ros2: bool,
+    #[command(flatten)]
+    pub(crate) ros2_topics: Ros2Args,
     #[command(flatten)]
     pub(crate) side: OperatorSide,
     #[command(flatten)]
@@ -522,6 +590,11 @@ pub(crate) struct RunArgs {
     /// Rerun: samples of the twin and the hand per second.
     #[arg(long, default_value_t = 100.0)]
     pub(crate) rerun_rate_hz: f64,
+    /// The arm the remote site drives: `twin` (its own) or `ros2` (an arm on the ROS 2 graph).
+    #[arg(long, value_enum, default_value_t = RobotArg::Twin)]
+    pub(crate) robot: RobotArg,
+    #[command(flatten)]
+    pub(crate) ros2_topics: Ros2Args,
     #[command(flatten)]
     pub(crate) side: OperatorSide,
     #[command(flatten)]

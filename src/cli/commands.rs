@@ -11,6 +11,7 @@ use teletwin::filters::{self, PredictorConfig};
 use teletwin::net::handshake::Keying;
 use teletwin::net::transport::{NetemConfig, UdpTransport};
 use teletwin::session::live::{self, Outputs};
+use teletwin::session::robot::RobotSpec;
 use teletwin::session::station::{OperatorDevice, StationOptions, StationParts};
 use teletwin::session::{OperatorSiteConfig, RemoteSiteConfig};
 use teletwin::sim::reality::Reality;
@@ -565,19 +566,19 @@ fn remote_ros2(a: &RemoteArgs, scene: &Scene, model: &Model) -> Result<()> {
     let urdf =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let graph = teletwin::ros2::Graph::from_env()?;
-    let topics = teletwin::ros2::Topics::default();
+    let topics = a.ros2_topics.topics();
     live::stop_on_ctrl_c()?;
     println!(
-        "remote: the twin as a ROS 2 robot on domain {} ({}) for {} s: /{} and /{} published, commands on /{} ({} joints: {})",
+        "remote: the twin as a ROS 2 robot on domain {} ({}) for {} s: {} and {} published, commands on {} ({} joints: {})",
         graph.domain,
         match graph.discovery {
             teletwin::ros2::Discovery::Localhost => "discovered on this machine only",
             teletwin::ros2::Discovery::Subnet => "discovered on the interfaces' networks",
         },
         a.video.duration,
-        topics.joint_states,
-        topics.robot_description,
-        topics.commands,
+        topics.full(&topics.joint_states),
+        topics.full(&topics.robot_description),
+        topics.full(&topics.commands),
         scene.arm.joints.len(),
         scene.arm.joints.join(", ")
     );
@@ -681,12 +682,40 @@ fn station_parts(
     Ok((parts, server))
 }
 
+/// The arm the remote site drives, as `--robot` names it; a ROS 2 robot is its own reality,
+/// so `--reality` is refused with it.
+fn robot_spec(robot: RobotArg, topics: &Ros2Args, video: &VideoArgs) -> Result<RobotSpec> {
+    Ok(match robot {
+        RobotArg::Twin => RobotSpec::Twin,
+        RobotArg::Ros2 => {
+            if Reality::named(&video.reality)?.1 != Reality::default() {
+                bail!("--reality perturbs the remote's twin; a ROS 2 robot is not one (leave --reality out)");
+            }
+            let graph = teletwin::ros2::Graph::from_env()?;
+            let topics = topics.topics();
+            println!(
+                "remote: driving the ROS 2 robot on domain {}: commands on {} and {}, joint states from {}, camera {}",
+                graph.domain,
+                topics.full(&topics.commands),
+                topics.full(&topics.gripper_commands),
+                topics.full(&topics.joint_states),
+                topics.full(&topics.camera),
+            );
+            RobotSpec::Ros2 {
+                graph,
+                topics: Box::new(topics),
+            }
+        }
+    })
+}
+
 pub(crate) fn remote(a: RemoteArgs) -> Result<()> {
     let (scene, model, mut config) = video_setup(&a.video)?;
     let scene = remote_reality(&a.video, &scene, &mut config)?;
     if a.ros2 {
         return remote_ros2(&a, &scene, &model);
     }
+    let robot = robot_spec(a.robot, &a.ros2_topics, &a.video)?;
     let key = Keying::PreShared(teletwin::net::key::session_key(&a.key_file, true)?);
     let transport = UdpTransport::listen(&a.listen)?;
     live::stop_on_ctrl_c()?;
@@ -703,6 +732,7 @@ pub(crate) fn remote(a: RemoteArgs) -> Result<()> {
         &config,
         transport,
         &key,
+        &robot,
         save,
         secs,
         std::time::Instant::now,
@@ -720,6 +750,25 @@ pub(crate) fn operator(a: OperatorArgs) -> Result<()> {
         Some(OperatorAction::Fit(f)) => return operator_fit(f),
         Some(OperatorAction::Check(c)) => return operator_check(c),
         None => {}
+    }
+    if a.ros2 {
+        // The remote site beside the station, over the emulated link, driving the ROS 2 robot.
+        return session(RunArgs {
+            jitter_ms: 0.0,
+            loss: 0.0,
+            burst: 1.0,
+            rate_kbps: 0.0,
+            save_video: None,
+            save_frame: a.save_frame,
+            record: None,
+            rerun: None,
+            rrd: None,
+            rerun_rate_hz: 100.0,
+            robot: RobotArg::Ros2,
+            ros2_topics: a.ros2_topics,
+            side: a.side,
+            video: a.video,
+        });
     }
     let (scene, model, _) = video_setup(&a.video)?;
     let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
@@ -769,6 +818,7 @@ pub(crate) fn session(a: RunArgs) -> Result<()> {
     let (scene, model, mut remote) = video_setup(&a.video)?;
     let remote_scene = remote_reality(&a.video, &scene, &mut remote)?;
     let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
+    let robot = robot_spec(a.robot, &a.ros2_topics, &a.video)?;
     let lossy = lossy_link(a.jitter_ms, a.loss, a.burst)?;
     let link = |seed: u64| NetemConfig {
         delay_ms: a.side.latency_ms / 2.0,
@@ -820,13 +870,16 @@ pub(crate) fn session(a: RunArgs) -> Result<()> {
             .as_ref()
             .map(|t| Box::new(OperatorProbe::new(t)) as _),
     };
+    // The remote's probe logs the twin; a ROS 2 robot's side is in the report.
     let remote_probe = telemetry
         .as_ref()
+        .filter(|_| robot == RobotSpec::Twin)
         .map(|t| Box::new(RemoteProbe::new(t)) as _);
     let save = a.save_video.as_deref();
     let (r, o) = live::run_session(
         &remote_scene,
         &model,
+        &robot,
         &remote,
         &config,
         device,

@@ -18,6 +18,9 @@ pub enum JpegError {
         /// OpenCV's error.
         source: opencv::Error,
     },
+    /// Bytes that are not an image OpenCV reads.
+    #[error("{0} bytes are not a JPEG or PNG image")]
+    Undecodable(usize),
     /// A frame that is not RGBA of its stated size.
     #[error("frame of {0}×{1} with {2} bytes is not RGBA")]
     Frame(u32, u32, usize),
@@ -55,6 +58,26 @@ pub fn encode(image: &Image, quality: i32) -> Result<Vec<u8>, JpegError> {
     Ok(out.to_vec())
 }
 
+/// A JPEG (or PNG: whatever OpenCV's `imdecode` reads) as an RGBA image.
+pub fn decode(bytes: &[u8]) -> Result<Image, JpegError> {
+    let m = imgcodecs::imdecode(&Vector::from_slice(bytes), imgcodecs::IMREAD_COLOR)
+        .map_err(cv("JPEG decoding"))?;
+    if m.empty() {
+        return Err(JpegError::Undecodable(bytes.len()));
+    }
+    let mut rgba = Mat::default();
+    imgproc::cvt_color(&m, &mut rgba, imgproc::COLOR_BGR2RGBA, 0).map_err(cv("BGR → RGBA"))?;
+    let data = rgba
+        .data_bytes()
+        .map_err(cv("reading the pixels"))?
+        .to_vec();
+    Ok(Image {
+        width: rgba.cols() as u32,
+        height: rgba.rows() as u32,
+        data,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -73,5 +96,22 @@ mod tests {
         let mut img = Image::filled(8, 8, [0, 0, 0, 255]);
         img.data.pop();
         assert!(matches!(encode(&img, 80), Err(JpegError::Frame(8, 8, 255))));
+    }
+
+    #[test]
+    fn a_jpeg_decodes_back_to_its_size_and_colour_and_garbage_is_refused() {
+        let img = Image::filled(32, 16, [200, 40, 10, 255]);
+        let back = decode(&encode(&img, 95).unwrap()).unwrap();
+        assert_eq!(
+            (back.width, back.height, back.data.len()),
+            (32, 16, 32 * 16 * 4)
+        );
+        let p = back.pixel(5, 5).unwrap();
+        assert!(
+            p[0].abs_diff(200) < 8 && p[1].abs_diff(40) < 8 && p[2].abs_diff(10) < 8,
+            "{p:?}"
+        );
+        assert!(decode(b"not an image").is_err());
+        assert!(decode(&[]).is_err());
     }
 }

@@ -6,7 +6,8 @@
 //! [`RobotNode`] is the twin as a ROS 2 robot: it publishes `/joint_states` (every arm and
 //! gripper joint by its URDF name, best effort, keep last, as sensor data goes) and
 //! `/robot_description` (the URDF text, reliable and transient local, as robot_state_publisher
-//! does, so a late subscriber still gets it), and takes position commands on a ros2_control
+//! does, so a late subscriber still gets it), the object's pose and a contact signal
+//! (`/contact`, `std_msgs/msg/Bool`, when it changes), and takes position commands on a ros2_control
 //! forward position controller's topic (`/forward_position_controller/commands`,
 //! `std_msgs/msg/Float64MultiArray`, one value per servoed joint in the scene's order). A
 //! command of the wrong length or with a value that is not finite is refused and counted, never
@@ -16,6 +17,7 @@
 //! the arm. Keep the domain on this machine (`ROS_DOMAIN_ID`, and a network the graph does not
 //! leave), or use the datagram link, which is authenticated.
 
+pub mod client;
 pub mod msg;
 
 use std::collections::BTreeMap;
@@ -65,6 +67,32 @@ pub struct Topics {
     pub commands: String,
     /// The pick object's pose it publishes (in the world frame).
     pub object_pose: String,
+    /// The gripper's position commands (a forward position controller of its own, one value:
+    /// the gripper joint's position).
+    pub gripper_commands: String,
+    /// The camera's JPEG frames (`sensor_msgs/msg/CompressedImage`).
+    pub camera: String,
+    /// The camera's uncompressed frames (`sensor_msgs/msg/Image`, rgb8 / bgr8 / rgba8 / bgra8).
+    pub camera_raw: String,
+    /// A contact signal (`std_msgs/msg/Bool`: true while the hand touches something), read when
+    /// the robot has one.
+    pub contact: String,
+}
+
+impl Topics {
+    /// The full ROS 2 name of the topic `name` (one of these) in the namespace.
+    pub fn full(&self, name: &str) -> String {
+        join(&self.namespace, name)
+    }
+}
+
+/// `name` (relative, may hold slashes) in `namespace`.
+fn join(namespace: &str, name: &str) -> String {
+    format!(
+        "{}/{}",
+        namespace.trim_end_matches('/'),
+        name.trim_start_matches('/')
+    )
 }
 
 impl Default for Topics {
@@ -75,6 +103,10 @@ impl Default for Topics {
             robot_description: "robot_description".into(),
             commands: "forward_position_controller/commands".into(),
             object_pose: "object_pose".into(),
+            gripper_commands: "gripper_controller/commands".into(),
+            camera: "camera/image_raw/compressed".into(),
+            camera_raw: "camera/image_raw".into(),
+            contact: "contact".into(),
         }
     }
 }
@@ -162,8 +194,10 @@ pub struct RobotNode {
     _node: Node,
     joint_states: Publisher<JointState>,
     object_pose: Publisher<PoseStamped>,
+    contact: Publisher<msg::Bool>,
     description: Publisher<StringMsg>,
     commands: Subscription<Float64MultiArray>,
+    gripper_commands: Subscription<Float64MultiArray>,
     urdf: String,
     servoed: usize,
     published: u64,
@@ -171,7 +205,7 @@ pub struct RobotNode {
     refused: BTreeMap<Refused, u64>,
 }
 
-fn create<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> Ros2Error {
+pub(crate) fn create<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> Ros2Error {
     move |e| Ros2Error::Create {
         what,
         message: format!("{e:?}"),
@@ -179,12 +213,8 @@ fn create<E: std::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> Ros2Error
 }
 
 /// The topic `name` (relative, may hold slashes) in `namespace`, as a full ROS 2 name.
-fn topic_name(namespace: &str, name: &str) -> Result<Name, Ros2Error> {
-    let full = format!(
-        "{}/{}",
-        namespace.trim_end_matches('/'),
-        name.trim_start_matches('/')
-    );
+pub(crate) fn topic_name(namespace: &str, name: &str) -> Result<Name, Ros2Error> {
+    let full = join(namespace, name);
     Name::parse(&full).map_err(|e| Ros2Error::Name {
         name: crate::text::excerpt(&full),
         message: format!("{e:?}"),
@@ -192,7 +222,7 @@ fn topic_name(namespace: &str, name: &str) -> Result<Name, Ros2Error> {
 }
 
 /// The topic `name` in `namespace` of type `(package, type)` with `qos`.
-fn topic(
+pub(crate) fn topic(
     node: &mut Node,
     namespace: &str,
     name: &str,
@@ -211,7 +241,7 @@ fn topic(
 }
 
 /// A writer of `M` on the topic `name` (see [`topic`]).
-fn publisher<M: ros2_client::Message>(
+pub(crate) fn publisher<M: ros2_client::Message>(
     node: &mut Node,
     namespace: &str,
     name: &str,
@@ -226,6 +256,85 @@ fn publisher<M: ros2_client::Message>(
         })
 }
 
+/// The quality of service ROS 2 users expect of each kind of topic.
+pub(crate) mod qos {
+    use ros2_client::qos::{Durability, History, WhenFull};
+    use ros2_client::QosProfile;
+
+    /// Sensor data (joint states, images): best effort, keep the last 5.
+    pub fn sensor() -> QosProfile {
+        QosProfile::publisher_default()
+            .reliability_best_effort()
+            .history(History::KeepLast { depth: 5 })
+    }
+
+    /// What a late subscriber must still get (the description): reliable, transient local,
+    /// the last one kept.
+    pub fn latched() -> QosProfile {
+        QosProfile::publisher_default()
+            .reliability_reliable(WhenFull::DEFAULT)
+            .durability(Durability::TransientLocal)
+            .history(History::KeepLast { depth: 1 })
+    }
+
+    /// Commands: reliable, keep the last 10.
+    pub fn reliable() -> QosProfile {
+        QosProfile::publisher_default()
+            .reliability_reliable(WhenFull::DEFAULT)
+            .history(History::KeepLast { depth: 10 })
+    }
+}
+
+/// A DDS participant on `graph` and a node `name` in `namespace` on it; its spinner (which
+/// keeps the node's view of who is matched, [`ros2_client::Publisher::get_subscription_count`])
+/// runs on a thread of its own until the node is dropped.
+pub(crate) fn open_node(
+    name: &str,
+    graph: Graph,
+    namespace: &str,
+) -> Result<(Context, Node), Ros2Error> {
+    let mut participant = ros2_client::dds::rustdds::DomainParticipantBuilder::new(graph.domain);
+    if graph.discovery == Discovery::Localhost {
+        // Announce and multicast on the loopback interface only, as ROS 2's
+        // ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST does.
+        participant = participant.with_only_networks([std::net::Ipv4Addr::LOCALHOST]);
+    }
+    let participant = participant.build().map_err(create("DDS participant"))?;
+    let context = Context::from_domain_participant(participant).map_err(create("ROS 2 context"))?;
+    let node_name = NodeName::new(namespace, name).map_err(|e| Ros2Error::Name {
+        name: name.to_string(),
+        message: format!("{e:?}"),
+    })?;
+    let mut node = context
+        .new_node(node_name, NodeOptions::new())
+        .map_err(create("node"))?;
+    let spinner = node.spinner().map_err(create("node's spinner"))?;
+    std::thread::Builder::new()
+        .name(format!("ros2-{name}"))
+        .spawn(move || {
+            // Ends when the node is dropped; an error ends only the matching counts.
+            let _ = futures::executor::block_on(spinner.spin());
+        })
+        .map_err(create("node's spinner thread"))?;
+    Ok((context, node))
+}
+
+/// A reader of `M` on the topic `name` (see [`topic`]).
+pub(crate) fn subscription<M: 'static + serde::de::DeserializeOwned>(
+    node: &mut Node,
+    namespace: &str,
+    name: &str,
+    type_name: (&str, &str),
+    qos: &QosProfile,
+) -> Result<Subscription<M>, Ros2Error> {
+    let t = topic(node, namespace, name, type_name, qos)?;
+    node.create_subscription::<M>(&t, Some(qos.clone()))
+        .map_err(|e| Ros2Error::Create {
+            what: "reader",
+            message: format!("{name}: {e:?}"),
+        })
+}
+
 impl RobotNode {
     /// A node `name` on `graph` with `topics`, for a robot whose URDF text is `urdf` and that
     /// has `servoed` position-commanded joints. Publishes the description at once.
@@ -236,33 +345,8 @@ impl RobotNode {
         urdf: String,
         servoed: usize,
     ) -> Result<Self, Ros2Error> {
-        let mut participant =
-            ros2_client::dds::rustdds::DomainParticipantBuilder::new(graph.domain);
-        if graph.discovery == Discovery::Localhost {
-            // Announce and multicast on the loopback interface only, as ROS 2's
-            // ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST does.
-            participant = participant.with_only_networks([std::net::Ipv4Addr::LOCALHOST]);
-        }
-        let participant = participant.build().map_err(create("DDS participant"))?;
-        let context =
-            Context::from_domain_participant(participant).map_err(create("ROS 2 context"))?;
-        let node_name = NodeName::new(&topics.namespace, name).map_err(|e| Ros2Error::Name {
-            name: name.to_string(),
-            message: format!("{e:?}"),
-        })?;
-        let mut node = context
-            .new_node(node_name, NodeOptions::new())
-            .map_err(create("node"))?;
-        let sensor = QosProfile::publisher_default()
-            .reliability_best_effort()
-            .history(ros2_client::qos::History::KeepLast { depth: 5 });
-        let latched = QosProfile::publisher_default()
-            .reliability_reliable(ros2_client::qos::WhenFull::DEFAULT)
-            .durability(ros2_client::qos::Durability::TransientLocal)
-            .history(ros2_client::qos::History::KeepLast { depth: 1 });
-        let reliable = QosProfile::publisher_default()
-            .reliability_reliable(ros2_client::qos::WhenFull::DEFAULT)
-            .history(ros2_client::qos::History::KeepLast { depth: 10 });
+        let (context, mut node) = open_node(name, graph, &topics.namespace)?;
+        let (sensor, latched, reliable) = (qos::sensor(), qos::latched(), qos::reliable());
         let ns = &topics.namespace;
         let joint_states = publisher(
             &mut node,
@@ -278,6 +362,13 @@ impl RobotNode {
             ("geometry_msgs", "PoseStamped"),
             &sensor,
         )?;
+        let contact = publisher(
+            &mut node,
+            ns,
+            &topics.contact,
+            ("std_msgs", "Bool"),
+            &reliable,
+        )?;
         let description = publisher(
             &mut node,
             ns,
@@ -285,23 +376,29 @@ impl RobotNode {
             ("std_msgs", "String"),
             &latched,
         )?;
-        let cmd = topic(
+        let commands = subscription(
             &mut node,
             ns,
             &topics.commands,
             ("std_msgs", "Float64MultiArray"),
             &reliable,
         )?;
-        let commands = node
-            .create_subscription::<Float64MultiArray>(&cmd, Some(reliable))
-            .map_err(create("command reader"))?;
+        let gripper_commands = subscription(
+            &mut node,
+            ns,
+            &topics.gripper_commands,
+            ("std_msgs", "Float64MultiArray"),
+            &reliable,
+        )?;
         let me = RobotNode {
             _context: context,
             _node: node,
             joint_states,
             object_pose,
+            contact,
             description,
             commands,
+            gripper_commands,
             urdf,
             servoed,
             published: 0,
@@ -366,6 +463,11 @@ impl RobotNode {
         });
     }
 
+    /// Publish whether the hand touches something (the contact signal).
+    pub fn publish_contact(&mut self, touching: bool) {
+        let _ = self.contact.publish(msg::Bool { data: touching });
+    }
+
     /// The newest valid command received since the last call, if any: one finite value per
     /// servoed joint. Commands that are not are refused and counted.
     pub fn take_command(&mut self) -> Option<Vec<f64>> {
@@ -386,14 +488,27 @@ impl RobotNode {
         newest
     }
 
+    /// The newest valid gripper command received since the last call, if any: one finite value.
+    pub fn take_gripper_command(&mut self) -> Option<f64> {
+        let mut newest = None;
+        loop {
+            match self.gripper_commands.take() {
+                Ok(Some((m, _))) => match check(&m.data, 1) {
+                    Ok(()) => {
+                        self.accepted += 1;
+                        newest = Some(m.data[0]);
+                    }
+                    Err(r) => *self.refused.entry(r).or_default() += 1,
+                },
+                Ok(None) => break,
+                Err(_) => *self.refused.entry(Refused::Malformed).or_default() += 1,
+            }
+        }
+        newest
+    }
+
     fn check(&self, data: &[f64]) -> Result<(), Refused> {
-        if data.len() != self.servoed {
-            return Err(Refused::Length);
-        }
-        if data.iter().any(|v| !v.is_finite()) {
-            return Err(Refused::NotFinite);
-        }
-        Ok(())
+        check(data, self.servoed)
     }
 
     /// Joint state messages published.
@@ -410,4 +525,15 @@ impl RobotNode {
     pub fn refused(&self) -> &BTreeMap<Refused, u64> {
         &self.refused
     }
+}
+
+/// A position command: `n` values, each finite.
+fn check(data: &[f64], n: usize) -> Result<(), Refused> {
+    if data.len() != n {
+        return Err(Refused::Length);
+    }
+    if data.iter().any(|v| !v.is_finite()) {
+        return Err(Refused::NotFinite);
+    }
+    Ok(())
 }

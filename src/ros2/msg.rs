@@ -1,6 +1,7 @@
 //! The ROS 2 messages teletwin speaks, as ROS 2 lays them out in CDR (field order and types of
 //! the `.msg` definitions): `builtin_interfaces/Time`, `std_msgs/Header`, `std_msgs/String`,
-//! `std_msgs/Float64MultiArray` (with its layout), `sensor_msgs/JointState`.
+//! `std_msgs/Float64MultiArray` (with its layout), `std_msgs/Bool`, `sensor_msgs/JointState`,
+//! `sensor_msgs/CompressedImage`, `sensor_msgs/Image`, `geometry_msgs/PoseStamped`.
 
 use ros2_client::Message;
 use serde::{Deserialize, Serialize};
@@ -138,6 +139,46 @@ pub struct JointState {
     pub effort: Vec<f64>,
 }
 impl Message for JointState {}
+
+/// `std_msgs/msg/Bool`: a contact signal, for one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Bool {
+    /// The value.
+    pub data: bool,
+}
+impl Message for Bool {}
+
+/// `sensor_msgs/msg/CompressedImage`: a camera's frame as JPEG or PNG.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct CompressedImage {
+    /// Stamp and the camera's frame.
+    pub header: Header,
+    /// `jpeg` or `png` (image_transport writes e.g. `rgb8; jpeg compressed bgr8`).
+    pub format: String,
+    /// The compressed bytes.
+    pub data: Vec<u8>,
+}
+impl Message for CompressedImage {}
+
+/// `sensor_msgs/msg/Image`: a camera's frame, uncompressed.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Image {
+    /// Stamp and the camera's frame.
+    pub header: Header,
+    /// Rows.
+    pub height: u32,
+    /// Columns.
+    pub width: u32,
+    /// Pixel encoding (`rgb8`, `bgr8`, `rgba8`, `bgra8`, `mono8`, ...).
+    pub encoding: String,
+    /// Whether multi-byte values are big-endian.
+    pub is_bigendian: u8,
+    /// Bytes a row.
+    pub step: u32,
+    /// The pixels, `step × height` bytes.
+    pub data: Vec<u8>,
+}
+impl Message for Image {}
 
 #[cfg(test)]
 mod tests {

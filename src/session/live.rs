@@ -14,6 +14,7 @@ use std::time::Instant;
 use super::clock::{Clock, WallClock};
 use super::operator::{OperatorSite, OperatorSiteConfig};
 use super::remote::{RemoteSite, RemoteSiteConfig};
+use super::robot::{Robot, RobotSpec, Ros2Robot};
 use super::station::{OperatorDevice, Recording, Station, StationParts};
 use super::{Event, RemoteObserver, SessionError, StationObserver};
 use crate::haptics::servo::Served;
@@ -119,6 +120,8 @@ pub struct RemoteReport {
     pub skipped_ticks: u64,
     /// The graphics adapter.
     pub adapter: String,
+    /// With a robot it reaches (ROS 2): what the link to it counted.
+    pub robot: Option<super::robot::RobotCounts>,
 }
 
 impl std::fmt::Display for RemoteReport {
@@ -145,12 +148,15 @@ impl std::fmt::Display for RemoteReport {
                 self.operator_silences
             )?;
         }
+        if let Some(r) = &self.robot {
+            write!(f, "\nremote: ROS 2 robot: {r}")?;
+        }
         kernel_line(f, "remote", self.kernel)
     }
 }
 
-fn remote_report<T: Transport>(
-    site: &RemoteSite<T>,
+fn remote_report<T: Transport, R: Robot>(
+    site: &RemoteSite<T, R>,
     seconds: f64,
     skipped: u64,
     operator_silences: u64,
@@ -180,6 +186,7 @@ fn remote_report<T: Transport>(
         reported_loss: s.reported_loss,
         skipped_ticks: skipped,
         adapter: site.adapter().unwrap_or("none (state mode)").to_string(),
+        robot: site.robot().counts(),
     }
 }
 
@@ -330,9 +337,10 @@ impl std::fmt::Display for OperatorReport {
     }
 }
 
-/// Run the remote site on `transport` in real time for `seconds`; the clock starts at what
-/// `start` returns, called once the site is built (building the renderer and encoder takes a
-/// while). `observer` looks at the site after every step.
+/// Run the remote site on `transport` in real time for `seconds`, driving the arm `robot`
+/// names; the clock starts at what `start` returns, called once the site is built (building
+/// the renderer and encoder takes a while). `observer` looks at the site after every step
+/// (the twin's only: it is not called for a robot the site reaches).
 #[allow(clippy::too_many_arguments)]
 pub fn run_remote<T: Transport>(
     scene: &Scene,
@@ -340,12 +348,35 @@ pub fn run_remote<T: Transport>(
     config: &RemoteSiteConfig,
     transport: T,
     keying: &Keying,
+    robot: &RobotSpec,
     save_video: Option<&Path>,
     seconds: f64,
     start: impl FnOnce() -> Instant,
-    mut observer: Option<Box<dyn RemoteObserver<T> + Send + '_>>,
+    observer: Option<Box<dyn RemoteObserver<T> + Send + '_>>,
 ) -> Result<RemoteReport, SessionError> {
-    let site = RemoteSite::new(scene, model, config, transport, keying).and_then(|mut site| {
+    match robot {
+        RobotSpec::Twin => {
+            let site = RemoteSite::new(scene, model, config, transport, keying);
+            run_remote_site(site, save_video, seconds, start, observer)
+        }
+        RobotSpec::Ros2 { graph, topics } => {
+            let site = Ros2Robot::new(scene, model, *graph, topics).and_then(|robot| {
+                RemoteSite::with_robot(scene, model, config, transport, keying, robot)
+            });
+            run_remote_site(site, save_video, seconds, start, None)
+        }
+    }
+}
+
+/// [`run_remote`] once the site is built (or failed to be).
+fn run_remote_site<T: Transport, R: Robot>(
+    site: Result<RemoteSite<T, R>, SessionError>,
+    save_video: Option<&Path>,
+    seconds: f64,
+    start: impl FnOnce() -> Instant,
+    mut observer: Option<Box<dyn RemoteObserver<T, R> + Send + '_>>,
+) -> Result<RemoteReport, SessionError> {
+    let site = site.and_then(|mut site| {
         if let Some(p) = save_video {
             site.save_video(p)?;
         }
@@ -543,11 +574,14 @@ fn divergence<T: Transport>(
 }
 
 /// Run both sites in one process, on two threads, over an emulated link, in real time: a live
-/// session (`teletwin run`). `remote_observer` looks at the remote site from its thread.
+/// session (`teletwin run`; with a ROS 2 robot as `robot`, `teletwin operator --ros2`: the
+/// remote site beside the station, the emulated link between them, the robot on the graph).
+/// `remote_observer` looks at the remote site from its thread (the twin's only).
 #[allow(clippy::too_many_arguments)]
 pub fn run_session(
     scene: &Scene,
     model: &Model,
+    robot: &RobotSpec,
     remote: &RemoteSiteConfig,
     operator: &OperatorSiteConfig,
     device: OperatorDevice,
@@ -577,6 +611,7 @@ pub fn run_session(
                 remote,
                 remote_end,
                 &keying,
+                robot,
                 save_video,
                 seconds,
                 clock,

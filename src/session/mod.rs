@@ -22,6 +22,7 @@ pub mod ghost;
 pub mod live;
 pub mod operator;
 pub mod remote;
+pub mod robot;
 pub mod ros2;
 pub mod station;
 
@@ -44,6 +45,7 @@ pub use operator::{
     Displayed, HorizonSource, OperatorSite, OperatorSiteConfig, OperatorStats, VideoCounts,
 };
 pub use remote::{EncodedFrame, FecMode, RemoteSite, RemoteSiteConfig, RemoteStats};
+pub use robot::{Robot, Ros2Robot};
 pub use station::{Station, StationOptions, StationParts, Tick};
 
 /// Errors of a session: its sites, its station and its loops. Each keeps its cause.
@@ -246,9 +248,9 @@ impl std::fmt::Display for Event {
 pub type ObserverError = Box<dyn std::error::Error + Send + Sync>;
 
 /// Watches the remote site: called after each of its steps.
-pub trait RemoteObserver<T: Transport> {
+pub trait RemoteObserver<T: Transport, R: Robot = crate::sim::Twin> {
     /// Look at the site after its step at loop time `t`.
-    fn remote(&mut self, t: f64, site: &RemoteSite<T>) -> Result<(), ObserverError>;
+    fn remote(&mut self, t: f64, site: &RemoteSite<T, R>) -> Result<(), ObserverError>;
 }
 
 /// Watches the operator station: called after each of its ticks, and for each event.

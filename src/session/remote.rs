@@ -17,9 +17,10 @@
 use std::io::Write;
 
 use super::clock::Stopwatch;
+use super::robot::Robot;
 use super::SessionError;
 use crate::media::codec::{CodecConfig, Encoder};
-use crate::media::render::{Poses, Renderer};
+use crate::media::render::Renderer;
 use crate::media::source::VideoSource;
 use crate::media::Image;
 use crate::net::handshake::{Keying, Link, Opened, Role};
@@ -107,12 +108,13 @@ struct VideoOut {
     encoder: Encoder,
 }
 
-/// The remote site (see the module docs).
-pub struct RemoteSite<T: Transport> {
+/// The remote site (see the module docs): the link to the operator over `T`, and the arm it
+/// drives, its own twin by default ([`Robot`]).
+pub struct RemoteSite<T: Transport, R: Robot = Twin> {
     model: Model,
     /// The hand → arm mapping (joint or Cartesian) and the operator's view of the arm.
     drive: crate::sim::drive::Drive,
-    twin: Twin,
+    robot: R,
     video: Option<VideoOut>,
     transport: T,
     link: Link,
@@ -139,6 +141,8 @@ pub struct RemoteSite<T: Transport> {
     last_heard: Option<f64>,
     /// The arm's targets with the joint offsets added.
     offset_targets: Vec<f64>,
+    /// The newest picture from the robot's own camera, sent instead of a rendering.
+    camera: Option<Image>,
 }
 
 /// Seal `payload` under `header` and send it at `t`, counted (before a session, nothing is
@@ -172,14 +176,42 @@ pub struct EncodedFrame {
     pub keyframe: bool,
 }
 
-impl<T: Transport> RemoteSite<T> {
-    /// A remote site for `scene` talking through `transport`, keyed by `keying`.
+impl<T: Transport> RemoteSite<T, Twin> {
+    /// A remote site for `scene` talking through `transport`, keyed by `keying`, driving its
+    /// own twin.
     pub fn new(
         scene: &Scene,
         model: &Model,
         config: &RemoteSiteConfig,
         transport: T,
         keying: &Keying,
+    ) -> Result<Self, SessionError> {
+        let twin = Twin::new(scene, model)?;
+        Self::with_robot(scene, model, config, transport, keying, twin)
+    }
+
+    /// The twin.
+    pub fn twin(&self) -> &Twin {
+        &self.robot
+    }
+
+    /// Push the twin's object with an impulse (N·s): a disturbance no model on the operator's
+    /// side foresees (trials' `--push`).
+    pub fn push_object(&mut self, impulse_ns: [f64; 3]) {
+        self.robot.push_object(impulse_ns);
+    }
+}
+
+impl<T: Transport, R: Robot> RemoteSite<T, R> {
+    /// A remote site for `scene` talking through `transport`, keyed by `keying`, driving
+    /// `robot`.
+    pub fn with_robot(
+        scene: &Scene,
+        model: &Model,
+        config: &RemoteSiteConfig,
+        transport: T,
+        keying: &Keying,
+        robot: R,
     ) -> Result<Self, SessionError> {
         if !(config.fps > 0.0 && config.fps <= 240.0 && config.feedback_hz > 0.0) {
             return Err(crate::text::Invalid::new(
@@ -215,7 +247,7 @@ impl<T: Transport> RemoteSite<T> {
         Ok(RemoteSite {
             model: model.clone(),
             drive: crate::sim::drive::Drive::new(scene, model)?,
-            twin: Twin::new(scene, model)?,
+            robot,
             video,
             transport,
             link: Link::new(keying, Role::Remote).map_err(SessionError::Random)?,
@@ -238,6 +270,7 @@ impl<T: Transport> RemoteSite<T> {
             stopwatch: Stopwatch::Real,
             last_heard: None,
             offset_targets: Vec::new(),
+            camera: None,
         })
     }
 
@@ -279,15 +312,15 @@ impl<T: Transport> RemoteSite<T> {
         Ok(())
     }
 
-    /// The twin.
-    pub fn twin(&self) -> &Twin {
-        &self.twin
+    /// The arm it drives.
+    pub fn robot(&self) -> &R {
+        &self.robot
     }
 
-    /// The twin's arm in the operator's view (the three coordinates the state datagrams carry;
+    /// The arm's in the operator's view (the three coordinates the state datagrams carry;
     /// [`crate::sim::drive`]).
     pub fn view(&self) -> [f64; 3] {
-        let mut q = self.twin.arm_q();
+        let mut q = self.robot.arm_q();
         for (qi, o) in q.iter_mut().zip(&self.config.joint_offsets_rad) {
             // What the encoders read.
             *qi -= o;
@@ -298,12 +331,6 @@ impl<T: Transport> RemoteSite<T> {
     /// The hand → arm mapping.
     pub fn drive(&self) -> &crate::sim::drive::Drive {
         &self.drive
-    }
-
-    /// Push the twin's object with an impulse (N·s): a disturbance no model on the operator's
-    /// side foresees (trials' `--push`).
-    pub fn push_object(&mut self, impulse_ns: [f64; 3]) {
-        self.twin.push_object(impulse_ns);
     }
 
     /// Keep each frame's rendered picture before encoding ([`RemoteSite::last_rendered`]), for
@@ -423,7 +450,7 @@ impl<T: Transport> RemoteSite<T> {
                         let targets = self.drive.targets_turned(&c.joints, &c.gimbal);
                         let offsets = &self.config.joint_offsets_rad;
                         if offsets.is_empty() {
-                            self.twin.set_arm_targets(targets);
+                            self.robot.set_arm_targets(targets);
                         } else {
                             // Where the joints really go: off by their calibration.
                             self.offset_targets.clear();
@@ -433,13 +460,13 @@ impl<T: Transport> RemoteSite<T> {
                                     .zip(offsets.iter().chain(std::iter::repeat(&0.0)))
                                     .map(|(t, o)| t + o),
                             );
-                            self.twin.set_arm_targets(&self.offset_targets);
+                            self.robot.set_arm_targets(&self.offset_targets);
                         }
-                        self.twin.set_gripper_closed(c.buttons & 1 == 1);
+                        self.robot.set_gripper_closed(c.buttons & 1 == 1);
                         self.applied_operator_t = c.operator_t;
                         // Applied from the next step on: the state after that step is the first
                         // this control has acted on.
-                        self.applied_sim_t = self.twin.time();
+                        self.applied_sim_t = self.robot.time();
                         self.stats.controls += 1;
                     }
                 }
@@ -475,7 +502,7 @@ impl<T: Transport> RemoteSite<T> {
                 _ => {}
             }
         }
-        self.twin.step();
+        self.robot.step();
         if t + 1e-9 >= self.next_frame {
             self.next_frame += 1.0 / self.config.fps;
             if self.link.established() {
@@ -486,9 +513,9 @@ impl<T: Transport> RemoteSite<T> {
         if t + 1e-9 >= self.next_feedback {
             self.next_feedback += 1.0 / self.config.feedback_hz;
             let fb = Feedback {
-                touching: self.twin.touching(),
-                force_n: self.twin.finger_forces(),
-                grasped: self.twin.grasped(),
+                touching: self.robot.touching(),
+                force_n: self.robot.finger_forces(),
+                grasped: self.robot.grasped(),
                 echo_operator_t: self.applied_operator_t,
             };
             self.send(t, Header::new(Kind::Feedback), &fb.encode())?;
@@ -497,20 +524,20 @@ impl<T: Transport> RemoteSite<T> {
     }
 
     fn send_frame(&mut self, t: f64) -> Result<(), SessionError> {
-        let o = self.twin.object_pose().translation.vector;
+        let o = self.robot.object_position();
         let state = StateFrame {
             arm_q: self.view(),
-            gripper_q: self.twin.gripper_state().q,
-            grasped: self.twin.grasped(),
-            object_m: [o.x, o.y, o.z],
+            gripper_q: self.robot.gripper_q(),
+            grasped: self.robot.grasped(),
+            object_m: o,
             applied_operator_t: self.applied_operator_t,
-            since_applied_s: (self.twin.time() - self.applied_sim_t).max(0.0),
+            since_applied_s: (self.robot.time() - self.applied_sim_t).max(0.0),
         };
         let frame_id = self.frame_id;
         self.frame_id = self.frame_id.wrapping_add(1);
         let mut h = Header::new(Kind::State);
-        h.sim_time = self.twin.time();
-        h.state_id = self.twin.steps();
+        h.sim_time = self.robot.time();
+        h.state_id = self.robot.steps();
         h.frame_id = frame_id;
         let Some(v) = &mut self.video else {
             self.stats.frames += 1;
@@ -523,12 +550,25 @@ impl<T: Transport> RemoteSite<T> {
                 v.renderer.set_background(img);
             }
         }
-        let image = v.renderer.render(&Poses::of(&self.twin, &self.model))?;
+        let (width, height) = (v.encoder.config().width, v.encoder.config().height);
+        if let Some(picture) = self.robot.take_camera(width, height) {
+            self.camera = Some(picture);
+        }
+        // The robot's own camera once it has given a picture (the newest, again if none came
+        // since), else the model drawn at the robot's pose.
+        let rendering;
+        let image = match &self.camera {
+            Some(picture) => picture,
+            None => {
+                rendering = v.renderer.render(&self.robot.poses(&self.model))?;
+                &rendering
+            }
+        };
         let rendered = lap.secs();
-        let au = v.encoder.encode(&image)?;
+        let au = v.encoder.encode(image)?;
         let spent = lap.secs();
         if self.keep_rendered {
-            self.last_rendered = Some(image);
+            self.last_rendered = Some(image.clone());
         }
         self.stats.render_ms.push(rendered * 1e3);
         self.stats.encode_ms.push((spent - rendered) * 1e3);

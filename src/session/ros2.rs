@@ -1,6 +1,6 @@
 //! The twin as a ROS 2 robot (`teletwin remote --ros2`): the remote's twin stepped at 1 kHz in
 //! real time, its joints published on `/joint_states` at 100 Hz with stamps from the twin's clock,
-//! its URDF on `/robot_description`, and position commands taken from a forward position
+//! its object's pose and contact signal with them, its URDF on `/robot_description`, and position commands taken from a forward position
 //! controller's topic ([`crate::ros2::RobotNode`]). Any ROS 2 node can watch it or drive it.
 
 use std::time::Instant;
@@ -75,6 +75,7 @@ pub fn run_ros2_robot(
     let mut clock = WallClock::from(start());
     let (mut next_state, mut commands) = (0.0, 0u64);
     let (mut q, mut v) = (Vec::new(), Vec::new());
+    let mut touching = None;
     loop {
         // One physics step per tick; ticks the loop fell behind on are skipped by the clock
         // (and counted), so a stall never makes the twin race after it.
@@ -84,6 +85,14 @@ pub fn run_ros2_robot(
         }
         if let Some(c) = node.take_command() {
             twin.set_arm_targets(&c);
+            commands += 1;
+        }
+        if let Some(g) = node.take_gripper_command() {
+            // The twin's gripper is open or closed: whichever the command is nearer.
+            let arm = &scene.arm;
+            twin.set_gripper_closed(
+                (g - arm.gripper_closed_m).abs() < (g - arm.gripper_open_m).abs(),
+            );
             commands += 1;
         }
         twin.step();
@@ -102,6 +111,12 @@ pub fn run_ros2_robot(
             let o = twin.object_pose();
             let (p, r) = (o.translation.vector, o.rotation);
             node.publish_object_pose(twin.time(), [p.x, p.y, p.z], [r.i, r.j, r.k, r.w]);
+            // The contact signal, when it changes (reliable: no change is lost).
+            let now = twin.touching().iter().any(|t| *t);
+            if touching != Some(now) {
+                touching = Some(now);
+                node.publish_contact(now);
+            }
         }
     }
     Ok(Ros2Report {
