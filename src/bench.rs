@@ -877,3 +877,118 @@ pub fn loss(
         keyframes: r.keyframes,
     })
 }
+
+/// What `teletwin bench ros2` measured: teletwin's twin as a ROS 2 robot and a ROS 2 client in
+/// one process, over DDS on loopback.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Ros2Bench {
+    /// From publishing a position command to receiving the joint state published on the tick
+    /// that applied it, ms.
+    pub round_trip_ms: Percentiles,
+    /// Commands whose joint state did not come within a second.
+    pub lost: usize,
+}
+
+impl std::fmt::Display for Ros2Bench {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "| measure | n | median (ms) | p95 (ms) | max (ms) |\n|---|---:|---:|---:|---:|"
+        )?;
+        let p = &self.round_trip_ms;
+        writeln!(
+            f,
+            "| command → joint state (round trip) | {} | {:.3} | {:.3} | {:.3} |",
+            p.n, p.median, p.p95, p.max
+        )?;
+        write!(f, "\n{} commands unanswered within 1 s", self.lost)
+    }
+}
+
+/// Measure the ROS 2 link: the twin of `scene` as a ROS 2 robot ([`crate::session::ros2`]) on
+/// one thread, a [`crate::ros2::client::RobotClient`] on this one, on `graph` (kept on this
+/// machine), `n` commands, each sent just after a periodic joint state so that the next state to
+/// arrive is the one that answers it.
+pub fn ros2(
+    scene: &Scene,
+    model: &Model,
+    urdf: String,
+    graph: crate::ros2::Graph,
+    n: usize,
+) -> Result<Ros2Bench, BenchError> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    let topics = crate::ros2::Topics::default();
+    let stop = AtomicBool::new(false);
+    let started = std::sync::OnceLock::new();
+    let mut client = crate::ros2::client::RobotClient::new(
+        "teletwin_bench",
+        graph,
+        &topics,
+        &scene.arm.joints,
+        &scene.arm.gripper_joint,
+    )
+    .map_err(SessionError::from)?;
+    std::thread::scope(|s| {
+        let robot = s.spawn(|| {
+            crate::session::ros2::run_ros2_robot(
+                scene,
+                model,
+                urdf,
+                graph,
+                &topics,
+                3600.0,
+                &stop,
+                || *started.get_or_init(Instant::now),
+            )
+        });
+        let measured = measure_ros2(scene, &mut client, n);
+        stop.store(true, Ordering::SeqCst);
+        let robot = robot
+            .join()
+            .map_err(|_| SessionError::Panicked("the ROS 2 robot"))?;
+        robot?;
+        measured
+    })
+}
+
+/// [`ros2`]'s measuring loop, once the robot's clock started.
+fn measure_ros2(
+    scene: &Scene,
+    client: &mut crate::ros2::client::RobotClient,
+    n: usize,
+) -> Result<Ros2Bench, BenchError> {
+    let spin = |client: &mut crate::ros2::client::RobotClient, within: f64| {
+        let (from, seen) = (Instant::now(), client.states());
+        while client.states() == seen && from.elapsed().as_secs_f64() < within {
+            client.poll();
+            std::hint::spin_loop();
+        }
+        (client.states() > seen).then(Instant::now)
+    };
+    // Discovery: the first joint state heard.
+    if spin(client, 10.0).is_none() {
+        return Err(BenchError::HeldBack("no joint state from the twin in 10 s"));
+    }
+    let (mut round_trip, mut lost) = (Vec::new(), 0);
+    let gripper = scene.arm.gripper_open_m;
+    for k in 0..n {
+        // Just after a periodic state, so the next one is the command's.
+        if spin(client, 1.0).is_none() {
+            lost += 1;
+            continue;
+        }
+        let wiggle = if k % 2 == 0 { 0.01 } else { -0.01 };
+        let targets: Vec<f64> = scene.arm.home_rad.iter().map(|q| q + wiggle).collect();
+        let sent = Instant::now();
+        client.command(&targets, gripper);
+        match spin(client, 1.0) {
+            Some(back) => round_trip.push(back.duration_since(sent).as_secs_f64() * 1e3),
+            None => lost += 1,
+        }
+    }
+    Ok(Ros2Bench {
+        round_trip_ms: Percentiles::of(&round_trip),
+        lost,
+    })
+}

@@ -1,7 +1,8 @@
 //! teletwin's twin as a ROS 2 robot (`teletwin remote --ros2`) against Eclipse Cyclone DDS, an
 //! independent DDS implementation, through its Python binding (`scripts/setup_cyclonedds.sh`
 //! puts it in `target/cyclonedds-venv`), with the ROS 2 topic and type names: the joint states
-//! carry the URDF's joint names, the description is the URDF, a Cyclone publisher's commands move
+//! carry the URDF's joint names, the camera's frames are JPEGs of its size with its
+//! calibration, the description is the URDF, a Cyclone publisher's commands move
 //! the twin, and malformed commands are refused and counted; and `teletwin operator --ros2`
 //! driving a Cyclone "robot" (first-order servos, a JPEG camera) through its controllers'
 //! topics, with what the robot sends wrong refused and counted.
@@ -96,6 +97,19 @@ fn cyclone_dds_reads_the_twin_and_drives_it_over_ros2() {
     assert!(
         (object["norm"].as_f64().unwrap() - 1.0).abs() < 1e-6,
         "{said}"
+    );
+    // The camera: JPEG frames of the scene's camera size (read from their start-of-frame
+    // marker, complete to the end-of-image marker), with a pinhole calibration of that size.
+    let (w, h) = (scene.camera.width, scene.camera.height);
+    assert_eq!(seen["image"]["format"], "jpeg", "{said}");
+    assert_eq!(seen["image"]["size"], serde_json::json!([w, h]), "{said}");
+    assert_eq!(seen["image"]["ends"], true, "{said}");
+    assert_eq!(seen["info"]["size"], serde_json::json!([w, h]), "{said}");
+    let k: Vec<f64> = serde_json::from_value(seen["info"]["k"].clone()).unwrap();
+    let f = 0.5 * h as f64 / (0.5 * scene.camera.fov_y_deg.to_radians()).tan();
+    assert!(
+        (k[0] - f).abs() < 1e-6 && (k[2] - w as f64 / 2.0).abs() < 1e-9,
+        "{k:?}"
     );
     // The commands moved the twin to the targets.
     assert_eq!(seen["reached"], true, "{said}\n{report}");

@@ -171,6 +171,9 @@ pub(crate) enum BenchWhat {
     /// cube, under the former and the scene's solver settings, and the carried cube's creep
     /// (build with `--features physics-profile` for rapier's stage timers).
     Physics,
+    /// The ROS 2 link: command → joint state round trips through teletwin's twin as a ROS 2
+    /// robot, over DDS on this machine (`--frames` commands).
+    Ros2,
 }
 
 #[derive(Parser)]
@@ -380,6 +383,14 @@ impl Ros2Args {
             gripper_commands: commands(&self.ros2_gripper_controller),
             camera: format!("{}/compressed", self.ros2_camera.trim_end_matches('/')),
             camera_raw: self.ros2_camera.clone(),
+            camera_info: format!(
+                "{}/camera_info",
+                self.ros2_camera
+                    .trim_end_matches('/')
+                    .rsplit_once('/')
+                    .map(|(dir, _)| dir)
+                    .unwrap_or("camera")
+            ),
             contact: self.ros2_contact.clone(),
             object_pose: self.ros2_object_pose.clone(),
             ..Default::default()

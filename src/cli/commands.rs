@@ -589,6 +589,7 @@ fn remote_ros2(a: &RemoteArgs, scene: &Scene, model: &Model) -> Result<()> {
         graph,
         &topics,
         a.video.duration,
+        &live::STOP,
         std::time::Instant::now,
     )?;
     println!("{report}");
@@ -917,6 +918,21 @@ pub(crate) fn bench(a: BenchArgs) -> Result<()> {
     let setup = || video_setup(&a.video);
     match a.what {
         BenchWhat::Physics => bench_physics(&a)?,
+        BenchWhat::Ros2 => {
+            let (scene, model) = load_scene(&a.video.scene)?;
+            let path = scene.urdf_path();
+            let urdf = std::fs::read_to_string(&path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            let graph = teletwin::ros2::Graph {
+                discovery: teletwin::ros2::Discovery::Localhost,
+                ..teletwin::ros2::Graph::from_env()?
+            };
+            println!(
+                "the twin as a ROS 2 robot and a client in one process, DDS on loopback, domain {}\n",
+                graph.domain
+            );
+            println!("{}", benches::ros2(&scene, &model, urdf, graph, a.frames)?);
+        }
         BenchWhat::Video => {
             let (scene, model, remote) = setup()?;
             let Some(codec) = remote.video else {

@@ -74,6 +74,8 @@ pub struct Topics {
     pub camera: String,
     /// The camera's uncompressed frames (`sensor_msgs/msg/Image`, rgb8 / bgr8 / rgba8 / bgra8).
     pub camera_raw: String,
+    /// The camera's calibration (`sensor_msgs/msg/CameraInfo`).
+    pub camera_info: String,
     /// A contact signal (`std_msgs/msg/Bool`: true while the hand touches something), read when
     /// the robot has one.
     pub contact: String,
@@ -106,6 +108,7 @@ impl Default for Topics {
             gripper_commands: "gripper_controller/commands".into(),
             camera: "camera/image_raw/compressed".into(),
             camera_raw: "camera/image_raw".into(),
+            camera_info: "camera/camera_info".into(),
             contact: "contact".into(),
         }
     }
@@ -191,7 +194,7 @@ pub fn domain_from_env() -> Result<u16, Ros2Error> {
 pub struct RobotNode {
     // Kept alive: dropping them ends the node and its participant.
     _context: Context,
-    _node: Node,
+    node: Node,
     joint_states: Publisher<JointState>,
     object_pose: Publisher<PoseStamped>,
     contact: Publisher<msg::Bool>,
@@ -254,6 +257,33 @@ pub(crate) fn publisher<M: ros2_client::Message>(
             what: "writer",
             message: format!("{name}: {e:?}"),
         })
+}
+
+/// A camera on the graph: its JPEG frames and, with each, its calibration.
+pub struct CameraOut {
+    image: Publisher<msg::CompressedImage>,
+    info: Publisher<msg::CameraInfo>,
+    calibration: msg::CameraInfo,
+}
+
+impl CameraOut {
+    /// Publish the JPEG `jpeg` taken at `t` seconds, and the calibration stamped the same.
+    /// Whether it was written.
+    pub fn publish(&mut self, t: f64, jpeg: Vec<u8>) -> bool {
+        let header = Header {
+            stamp: Time::from_secs(t),
+            frame_id: self.calibration.header.frame_id.clone(),
+        };
+        self.calibration.header.stamp = header.stamp;
+        let _ = self.info.publish(self.calibration.clone());
+        self.image
+            .publish(msg::CompressedImage {
+                header,
+                format: "jpeg".into(),
+                data: jpeg,
+            })
+            .is_ok()
+    }
 }
 
 /// The quality of service ROS 2 users expect of each kind of topic.
@@ -392,7 +422,7 @@ impl RobotNode {
         )?;
         let me = RobotNode {
             _context: context,
-            _node: node,
+            node,
             joint_states,
             object_pose,
             contact,
@@ -461,6 +491,34 @@ impl RobotNode {
                 },
             },
         });
+    }
+
+    /// Writers of the camera's JPEG frames and its calibration, to hand to the thread that
+    /// renders them.
+    pub fn camera(
+        &mut self,
+        topics: &Topics,
+        info: msg::CameraInfo,
+    ) -> Result<CameraOut, Ros2Error> {
+        let ns = &topics.namespace;
+        let sensor = qos::sensor();
+        Ok(CameraOut {
+            image: publisher(
+                &mut self.node,
+                ns,
+                &topics.camera,
+                ("sensor_msgs", "CompressedImage"),
+                &sensor,
+            )?,
+            info: publisher(
+                &mut self.node,
+                ns,
+                &topics.camera_info,
+                ("sensor_msgs", "CameraInfo"),
+                &sensor,
+            )?,
+            calibration: info,
+        })
     }
 
     /// Publish whether the hand touches something (the contact signal).

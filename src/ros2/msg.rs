@@ -180,6 +180,74 @@ pub struct Image {
 }
 impl Message for Image {}
 
+/// `sensor_msgs/msg/RegionOfInterest`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct RegionOfInterest {
+    /// Left edge, pixels.
+    pub x_offset: u32,
+    /// Top edge, pixels.
+    pub y_offset: u32,
+    /// Height (0: the whole image).
+    pub height: u32,
+    /// Width (0: the whole image).
+    pub width: u32,
+    /// Whether to rectify the region.
+    pub do_rectify: bool,
+}
+
+/// `sensor_msgs/msg/CameraInfo`: a pinhole camera's calibration (`k`, `p` row-major).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct CameraInfo {
+    /// Stamp and the camera's optical frame.
+    pub header: Header,
+    /// Rows.
+    pub height: u32,
+    /// Columns.
+    pub width: u32,
+    /// `plumb_bob` and the like (empty: no distortion given).
+    pub distortion_model: String,
+    /// Distortion coefficients.
+    pub d: Vec<f64>,
+    /// Intrinsic matrix (3×3).
+    pub k: [f64; 9],
+    /// Rectification (3×3).
+    pub r: [f64; 9],
+    /// Projection (3×4).
+    pub p: [f64; 12],
+    /// Binning, horizontal.
+    pub binning_x: u32,
+    /// Binning, vertical.
+    pub binning_y: u32,
+    /// The region of interest.
+    pub roi: RegionOfInterest,
+}
+impl Message for CameraInfo {}
+
+impl CameraInfo {
+    /// An ideal pinhole camera of `width` × `height` pixels and vertical field of view
+    /// `fov_y_deg`, square pixels, the principal point in the middle, no distortion.
+    pub fn pinhole(width: u32, height: u32, fov_y_deg: f64, frame_id: &str) -> Self {
+        let f = 0.5 * height as f64 / (0.5 * fov_y_deg.to_radians()).tan();
+        let (cx, cy) = (0.5 * width as f64, 0.5 * height as f64);
+        CameraInfo {
+            header: Header {
+                stamp: Time::default(),
+                frame_id: frame_id.into(),
+            },
+            height,
+            width,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            binning_x: 0,
+            binning_y: 0,
+            roi: RegionOfInterest::default(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -191,5 +259,17 @@ mod tests {
         assert!((t.secs() - 12.25).abs() < 1e-9);
         assert_eq!(Time::from_secs(f64::NAN), Time::default());
         assert_eq!(Time::from_secs(-3.0), Time::default());
+    }
+
+    #[test]
+    fn a_pinhole_camera_has_its_focal_length_from_the_field_of_view() {
+        // 90° vertically over 480 rows: f = 240 px.
+        let c = CameraInfo::pinhole(640, 480, 90.0, "camera");
+        assert!((c.k[0] - 240.0).abs() < 1e-9 && (c.k[4] - 240.0).abs() < 1e-9);
+        assert_eq!((c.k[2], c.k[5], c.k[8]), (320.0, 240.0, 1.0));
+        assert_eq!(
+            (c.p[0], c.p[2], c.p[6], c.p[10]),
+            (c.k[0], 320.0, 240.0, 1.0)
+        );
     }
 }

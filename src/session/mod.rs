@@ -85,6 +85,9 @@ pub enum SessionError {
     /// The VR stage failed.
     #[error("the VR stage")]
     Vr(#[from] VrError),
+    /// A JPEG could not be made.
+    #[error(transparent)]
+    Jpeg(#[from] crate::media::jpeg::JpegError),
     /// The VR page's server failed.
     #[error(transparent)]
     Server(#[from] ServerError),

@@ -1,7 +1,8 @@
 """A ROS 2 peer on Eclipse Cyclone DDS, an independent DDS implementation, for tests/ros2.rs.
 
 It speaks to `teletwin remote --ros2` with the ROS 2 names (topics under rt/, types
-pkg::msg::dds_::Name_): reads /joint_states and the latched /robot_description, sends a command
+pkg::msg::dds_::Name_): reads /joint_states, the object's pose, the camera's JPEG frames and
+calibration, and the latched /robot_description, sends a command
 of the wrong length and one with a NaN, then drives the arm to the targets given, and prints
 what it saw as one JSON line.
 
@@ -20,7 +21,30 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
-from ros2_types import Float64MultiArray, JointState, MultiArrayLayout, PoseStamped, String
+from ros2_types import (
+    CameraInfo,
+    CompressedImage,
+    Float64MultiArray,
+    JointState,
+    MultiArrayLayout,
+    PoseStamped,
+    String,
+)
+
+
+def jpeg_size(data):
+    """A JPEG's (width, height) from its start-of-frame marker, or None."""
+    if data[:2] != b"\xff\xd8":
+        return None
+    i = 2
+    while i + 4 <= len(data):
+        if data[i] != 0xFF:
+            return None
+        marker, length = data[i + 1], int.from_bytes(data[i + 2 : i + 4], "big")
+        if marker in (0xC0, 0xC1, 0xC2):
+            return int.from_bytes(data[i + 7 : i + 9], "big"), int.from_bytes(data[i + 5 : i + 7], "big")
+        i += 2 + length
+    return None
 
 
 def main():
@@ -38,6 +62,10 @@ def main():
     states = DataReader(dp, Topic(dp, "rt/joint_states", JointState), qos=sensor)
     description = DataReader(dp, Topic(dp, "rt/robot_description", String), qos=latched)
     objects = DataReader(dp, Topic(dp, "rt/object_pose", PoseStamped), qos=sensor)
+    images = DataReader(
+        dp, Topic(dp, "rt/camera/image_raw/compressed", CompressedImage), qos=sensor
+    )
+    infos = DataReader(dp, Topic(dp, "rt/camera/camera_info", CameraInfo), qos=sensor)
     commands = DataWriter(
         dp, Topic(dp, "rt/forward_position_controller/commands", Float64MultiArray), qos=reliable
     )
@@ -59,6 +87,15 @@ def main():
             p, q = o.pose.position, o.pose.orientation
             out["object"] = {"frame": o.header.frame_id, "position": [p.x, p.y, p.z],
                              "norm": (q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w) ** 0.5}
+        time.sleep(0.02)
+    out["image"], out["info"] = None, None
+    while (out["image"] is None or out["info"] is None) and time.time() < deadline:
+        for m in images.take(N=10):
+            data = bytes(m.data)
+            out["image"] = {"format": m.format, "size": jpeg_size(data),
+                            "ends": data[-2:] == b"\xff\xd9", "frame": m.header.frame_id}
+        for m in infos.take(N=10):
+            out["info"] = {"size": [m.width, m.height], "k": list(m.k), "frame": m.header.frame_id}
         time.sleep(0.02)
     while out["description"] is None and time.time() < deadline:
         for d in description.take(N=1):
