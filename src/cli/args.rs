@@ -344,55 +344,70 @@ pub(crate) enum RobotArg {
     Ros2,
 }
 
-/// The ROS 2 names of a robot's topics (the domain is `ROS_DOMAIN_ID`'s; discovery stays on
-/// this machine unless `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`).
+/// The ROS 2 names of a robot's topics: each flag overrides the scene's `[ros2]` table, which
+/// overrides ROS 2's usual name (shown). The domain is `ROS_DOMAIN_ID`'s; discovery stays on
+/// this machine unless `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`.
 #[derive(Args, Clone, Debug)]
 pub(crate) struct Ros2Args {
-    /// The namespace of the robot's topics.
-    #[arg(long, default_value = "/")]
-    pub(crate) ros2_namespace: String,
+    /// The namespace of the robot's topics [default: /].
+    #[arg(long)]
+    pub(crate) ros2_namespace: Option<String>,
     /// The arm's forward position controller: commands on `<controller>/commands`, one value a
-    /// servoed joint in the scene's order.
-    #[arg(long, default_value = "forward_position_controller")]
-    pub(crate) ros2_controller: String,
-    /// The gripper's position controller: one value on `<controller>/commands`.
-    #[arg(long, default_value = "gripper_controller")]
-    pub(crate) ros2_gripper_controller: String,
-    /// The joint state topic.
-    #[arg(long, default_value = "joint_states")]
-    pub(crate) ros2_joint_states: String,
-    /// The camera: raw frames on this topic, JPEG on `<topic>/compressed`.
-    #[arg(long, default_value = "camera/image_raw")]
-    pub(crate) ros2_camera: String,
-    /// The contact signal (`std_msgs/msg/Bool`).
-    #[arg(long, default_value = "contact")]
-    pub(crate) ros2_contact: String,
-    /// The object's pose (`geometry_msgs/msg/PoseStamped`).
-    #[arg(long, default_value = "object_pose")]
-    pub(crate) ros2_object_pose: String,
+    /// servoed joint in the scene's order [default: forward_position_controller].
+    #[arg(long)]
+    pub(crate) ros2_controller: Option<String>,
+    /// The gripper's position controller: one value on `<controller>/commands` [default:
+    /// gripper_controller].
+    #[arg(long)]
+    pub(crate) ros2_gripper_controller: Option<String>,
+    /// The joint state topic [default: joint_states].
+    #[arg(long)]
+    pub(crate) ros2_joint_states: Option<String>,
+    /// The camera: raw frames on this topic, JPEG on `<topic>/compressed`, the calibration on
+    /// `camera_info` beside it [default: camera/image_raw].
+    #[arg(long)]
+    pub(crate) ros2_camera: Option<String>,
+    /// The contact signal (`std_msgs/msg/Bool`) [default: contact].
+    #[arg(long)]
+    pub(crate) ros2_contact: Option<String>,
+    /// The object's pose (`geometry_msgs/msg/PoseStamped`) [default: object_pose].
+    #[arg(long)]
+    pub(crate) ros2_object_pose: Option<String>,
 }
 
 impl Ros2Args {
-    /// The topics these names give.
-    pub(crate) fn topics(&self) -> teletwin::ros2::Topics {
-        let commands = |c: &str| format!("{}/commands", c.trim_end_matches('/'));
+    /// The topics: these flags over the scene's `[ros2]` names over ROS 2's usual ones.
+    pub(crate) fn topics(&self, scene: &teletwin::sim::scene::Ros2Names) -> teletwin::ros2::Topics {
+        let pick = |flag: &Option<String>, table: &Option<String>, usual: &str| {
+            flag.clone()
+                .or_else(|| table.clone())
+                .unwrap_or_else(|| usual.to_string())
+        };
+        let commands = |c: String| format!("{}/commands", c.trim_end_matches('/'));
+        let camera = pick(&self.ros2_camera, &scene.camera, "camera/image_raw");
+        let camera = camera.trim_end_matches('/').to_string();
+        let dir = camera.rsplit_once('/').map(|(d, _)| d.to_string());
         teletwin::ros2::Topics {
-            namespace: self.ros2_namespace.clone(),
-            joint_states: self.ros2_joint_states.clone(),
-            commands: commands(&self.ros2_controller),
-            gripper_commands: commands(&self.ros2_gripper_controller),
-            camera: format!("{}/compressed", self.ros2_camera.trim_end_matches('/')),
-            camera_raw: self.ros2_camera.clone(),
-            camera_info: format!(
-                "{}/camera_info",
-                self.ros2_camera
-                    .trim_end_matches('/')
-                    .rsplit_once('/')
-                    .map(|(dir, _)| dir)
-                    .unwrap_or("camera")
-            ),
-            contact: self.ros2_contact.clone(),
-            object_pose: self.ros2_object_pose.clone(),
+            namespace: pick(&self.ros2_namespace, &scene.namespace, "/"),
+            joint_states: pick(&self.ros2_joint_states, &scene.joint_states, "joint_states"),
+            commands: commands(pick(
+                &self.ros2_controller,
+                &scene.controller,
+                "forward_position_controller",
+            )),
+            gripper_commands: commands(pick(
+                &self.ros2_gripper_controller,
+                &scene.gripper_controller,
+                "gripper_controller",
+            )),
+            camera: format!("{camera}/compressed"),
+            camera_info: match dir {
+                Some(d) => format!("{d}/camera_info"),
+                None => "camera_info".into(),
+            },
+            camera_raw: camera,
+            contact: pick(&self.ros2_contact, &scene.contact, "contact"),
+            object_pose: pick(&self.ros2_object_pose, &scene.object_pose, "object_pose"),
             ..Default::default()
         }
     }
@@ -831,4 +846,41 @@ pub(crate) struct TrainArgs {
     /// predictor configuration).
     #[arg(long)]
     pub(crate) out: PathBuf,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ros2_flag_overrides_the_scenes_name_which_overrides_the_usual_one() {
+        let cli = Cli::try_parse_from([
+            "teletwin",
+            "remote",
+            "--robot",
+            "ros2",
+            "--ros2-controller",
+            "arm_controller",
+        ])
+        .unwrap();
+        let Command::Remote(a) = cli.command else {
+            panic!("not remote")
+        };
+        let scene = teletwin::sim::scene::Ros2Names {
+            controller: Some("scene_controller".into()),
+            camera: Some("wrist/color/image_raw".into()),
+            namespace: Some("/panda".into()),
+            ..Default::default()
+        };
+        let t = a.ros2_topics.topics(&scene);
+        assert_eq!(t.commands, "arm_controller/commands");
+        assert_eq!(t.namespace, "/panda");
+        assert_eq!(t.camera, "wrist/color/image_raw/compressed");
+        assert_eq!(t.camera_info, "wrist/color/camera_info");
+        assert_eq!(t.full(&t.joint_states), "/panda/joint_states");
+        let usual = a.ros2_topics.topics(&Default::default());
+        assert_eq!(usual.gripper_commands, "gripper_controller/commands");
+        assert_eq!(usual.camera_info, "camera/camera_info");
+        assert_eq!(usual.full(&usual.commands), "/arm_controller/commands");
+    }
 }

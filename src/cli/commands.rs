@@ -566,7 +566,7 @@ fn remote_ros2(a: &RemoteArgs, scene: &Scene, model: &Model) -> Result<()> {
     let urdf =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let graph = teletwin::ros2::Graph::from_env()?;
-    let topics = a.ros2_topics.topics();
+    let topics = a.ros2_topics.topics(&scene.ros2);
     live::stop_on_ctrl_c()?;
     println!(
         "remote: the twin as a ROS 2 robot on domain {} ({}) for {} s: {} and {} published, commands on {} ({} joints: {})",
@@ -685,7 +685,12 @@ fn station_parts(
 
 /// The arm the remote site drives, as `--robot` names it; a ROS 2 robot is its own reality,
 /// so `--reality` is refused with it.
-fn robot_spec(robot: RobotArg, topics: &Ros2Args, video: &VideoArgs) -> Result<RobotSpec> {
+fn robot_spec(
+    robot: RobotArg,
+    topics: &Ros2Args,
+    video: &VideoArgs,
+    scene: &Scene,
+) -> Result<RobotSpec> {
     Ok(match robot {
         RobotArg::Twin => RobotSpec::Twin,
         RobotArg::Ros2 => {
@@ -693,7 +698,7 @@ fn robot_spec(robot: RobotArg, topics: &Ros2Args, video: &VideoArgs) -> Result<R
                 bail!("--reality perturbs the remote's twin; a ROS 2 robot is not one (leave --reality out)");
             }
             let graph = teletwin::ros2::Graph::from_env()?;
-            let topics = topics.topics();
+            let topics = topics.topics(&scene.ros2);
             println!(
                 "remote: driving the ROS 2 robot on domain {}: commands on {} and {}, joint states from {}, camera {}",
                 graph.domain,
@@ -716,7 +721,7 @@ pub(crate) fn remote(a: RemoteArgs) -> Result<()> {
     if a.ros2 {
         return remote_ros2(&a, &scene, &model);
     }
-    let robot = robot_spec(a.robot, &a.ros2_topics, &a.video)?;
+    let robot = robot_spec(a.robot, &a.ros2_topics, &a.video, &scene)?;
     let key = Keying::PreShared(teletwin::net::key::session_key(&a.key_file, true)?);
     let transport = UdpTransport::listen(&a.listen)?;
     live::stop_on_ctrl_c()?;
@@ -819,7 +824,7 @@ pub(crate) fn session(a: RunArgs) -> Result<()> {
     let (scene, model, mut remote) = video_setup(&a.video)?;
     let remote_scene = remote_reality(&a.video, &scene, &mut remote)?;
     let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
-    let robot = robot_spec(a.robot, &a.ros2_topics, &a.video)?;
+    let robot = robot_spec(a.robot, &a.ros2_topics, &a.video, &scene)?;
     let lossy = lossy_link(a.jitter_ms, a.loss, a.burst)?;
     let link = |seed: u64| NetemConfig {
         delay_ms: a.side.latency_ms / 2.0,

@@ -398,9 +398,33 @@ pub struct Scene {
     /// Physics engine settings (default: see [`Physics`]).
     #[serde(default)]
     pub physics: Physics,
+    /// The ROS 2 names of the arm's topics, when it is a ROS 2 robot (each left out: ROS 2's
+    /// usual name; a command-line flag overrides it).
+    #[serde(default)]
+    pub ros2: Ros2Names,
     /// Folder of the scene file, for relative paths (not read from the file).
     #[serde(skip)]
     pub dir: PathBuf,
+}
+
+/// The `[ros2]` table: what a ROS 2 arm's topics are called (see `teletwin remote --help`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Names {
+    /// The namespace of the robot's topics.
+    pub namespace: Option<String>,
+    /// The arm's forward position controller (commands on `<controller>/commands`).
+    pub controller: Option<String>,
+    /// The gripper's position controller.
+    pub gripper_controller: Option<String>,
+    /// The joint state topic.
+    pub joint_states: Option<String>,
+    /// The camera's raw topic (JPEG on `<topic>/compressed`).
+    pub camera: Option<String>,
+    /// The contact signal's topic.
+    pub contact: Option<String>,
+    /// The object pose's topic.
+    pub object_pose: Option<String>,
 }
 
 impl Scene {
@@ -754,6 +778,23 @@ mod tests {
                 }
             ]
         );
+    }
+
+    #[test]
+    fn a_ros2_table_names_the_topics_and_refuses_a_misspelt_key() {
+        let s = Scene::parse_str(&default_scene(), "s.toml").unwrap();
+        assert_eq!(s.ros2, Ros2Names::default());
+        let text = format!(
+            "{}\n[ros2]\nnamespace = \"/arm1\"\ncontroller = \"arm_controller\"\n",
+            default_scene()
+        );
+        let s = Scene::parse_str(&text, "s.toml").unwrap();
+        assert_eq!(s.ros2.namespace.as_deref(), Some("/arm1"));
+        assert_eq!(s.ros2.controller.as_deref(), Some("arm_controller"));
+        let e = Scene::parse_str(&format!("{text}controler = \"x\"\n"), "s.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`ros2") && e.contains("controler"), "{e}");
     }
 
     #[test]
