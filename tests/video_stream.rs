@@ -267,6 +267,23 @@ fn the_stream_recovers_after_a_200_ms_blackout() {
 
 #[test]
 fn frames_and_control_round_trip_over_udp_between_threads() {
+    udp_round_trip(false);
+}
+
+/// The live loops' video: drawn and encoded on a thread of its own while the physics steps on;
+/// the frames still arrive in order and decode, and each is sent once it is ready.
+#[test]
+fn pipelined_frames_round_trip_over_udp_between_threads() {
+    let (remote, shown) = udp_round_trip(true);
+    assert!(remote.frames >= 30, "{remote:?}");
+    // Every frame the video thread finished was sent, with the time it took.
+    assert!(remote.render_ms.len() as u64 >= remote.frames, "{remote:?}");
+    in_order(&shown);
+}
+
+/// Both sites in real time over UDP until 30 frames were shown and 30 controls applied; the
+/// remote's stats and the frames shown (display time, frame id).
+fn udp_round_trip(pipelined: bool) -> (teletwin::session::RemoteStats, Vec<(f64, u32)>) {
     use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
     use std::sync::Arc;
     let (scene, model) = scene();
@@ -284,23 +301,33 @@ fn frames_and_control_round_trip_over_udp_between_threads() {
         let (scene, model) = (scene.clone(), model.clone());
         let (stop, applied) = (stop.clone(), applied.clone());
         move || {
-            let mut remote = small_remote(&scene, &model, remote_sock, true, &KEY);
+            let config = RemoteSiteConfig {
+                pipelined,
+                ..small(true)
+            };
+            let mut remote = RemoteSite::new(&scene, &model, &config, remote_sock, &KEY).unwrap();
             pace(start, |t| {
                 remote.step(t).unwrap();
                 applied.store(remote.stats().controls, Ordering::Release);
                 !stop.load(Ordering::Acquire)
             });
-            remote.stats().controls
+            remote.stats().clone()
         }
     });
     let mut op = OperatorSite::new(&OperatorSiteConfig::default(), op_sock, &KEY).unwrap();
+    let mut shown = Vec::new();
     pace(start, |t| {
         let h = hand(&scene, t);
-        op.step(t, Some(&h)).unwrap();
+        if op.step(t, Some(&h)).unwrap() {
+            let d = op.latest().unwrap();
+            assert!(d.image.is_some());
+            shown.push((d.shown_at, d.frame_id));
+        }
         op.stats().shown < WANTED || applied.load(Ordering::Acquire) < WANTED
     });
     stop.store(true, Ordering::Release);
-    let controls = remote.join().unwrap();
+    let remote_stats = remote.join().unwrap();
+    let controls = remote_stats.controls;
     let s = op.stats();
     println!(
         "{} shown, {controls} controls applied in {:.1} s, rtt {:?}",
@@ -311,6 +338,7 @@ fn frames_and_control_round_trip_over_udp_between_threads() {
     assert!(s.shown >= WANTED, "{}", s.shown);
     assert!(controls >= WANTED, "{controls}");
     assert!(!s.rtt_ms.is_empty());
+    (remote_stats, shown)
 }
 
 /// Call `f` at every millisecond of wall time since `start` until it returns false (at most

@@ -301,6 +301,10 @@ pub(crate) struct VideoArgs {
     /// --reality-seed; the remote side only).
     #[arg(long, default_value = "none")]
     pub(crate) reality: String,
+    /// Live sessions: draw and encode each frame on the physics tick, as the trials do, instead
+    /// of on the video's own thread (for comparison: the physics then waits for each frame).
+    #[arg(long)]
+    pub(crate) video_on_tick: bool,
     /// The seed the --reality perturbation is drawn with.
     #[arg(long, default_value_t = 1)]
     pub(crate) reality_seed: u64,

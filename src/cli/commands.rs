@@ -717,6 +717,7 @@ fn robot_spec(
 
 pub(crate) fn remote(a: RemoteArgs) -> Result<()> {
     let (scene, model, mut config) = video_setup(&a.video)?;
+    config.pipelined = !a.video.video_on_tick;
     let scene = remote_reality(&a.video, &scene, &mut config)?;
     if a.ros2 {
         return remote_ros2(&a, &scene, &model);
@@ -822,6 +823,7 @@ fn failed_if_silent(report: &live::OperatorReport) -> Result<()> {
 
 pub(crate) fn session(a: RunArgs) -> Result<()> {
     let (scene, model, mut remote) = video_setup(&a.video)?;
+    remote.pipelined = !a.video.video_on_tick;
     let remote_scene = remote_reality(&a.video, &scene, &mut remote)?;
     let (config, device) = operator_setup(&a.side, &a.video, &scene, &model)?;
     let robot = robot_spec(a.robot, &a.ros2_topics, &a.video, &scene)?;

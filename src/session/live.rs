@@ -118,6 +118,10 @@ pub struct RemoteReport {
     pub reported_loss: f64,
     /// Ticks skipped because the loop fell behind.
     pub skipped_ticks: u64,
+    /// Frames not taken because the last was still being drawn or encoded (pipelined video).
+    pub frames_not_taken: u64,
+    /// Frames taken late, when the video thread finished the last (pipelined video).
+    pub frames_late: u64,
     /// The graphics adapter.
     pub adapter: String,
     /// With a robot it reaches (ROS 2): what the link to it counted.
@@ -146,6 +150,13 @@ impl std::fmt::Display for RemoteReport {
                 f,
                 "\nremote: the operator fell silent {} times",
                 self.operator_silences
+            )?;
+        }
+        if self.frames_not_taken + self.frames_late > 0 {
+            write!(
+                f,
+                "\nremote: the video thread was still busy with the last frame: {} frames taken late, {} not taken",
+                self.frames_late, self.frames_not_taken
             )?;
         }
         if let Some(r) = &self.robot {
@@ -185,6 +196,8 @@ fn remote_report<T: Transport, R: Robot>(
         retransmitted: s.retransmitted,
         reported_loss: s.reported_loss,
         skipped_ticks: skipped,
+        frames_not_taken: s.frames_not_taken,
+        frames_late: s.frames_late,
         adapter: site.adapter().unwrap_or("none (state mode)").to_string(),
         robot: site.robot().counts(),
     }
@@ -390,6 +403,7 @@ fn run_remote_site<T: Transport, R: Robot>(
     let mut silent = None;
     let mut silences = 0;
     let mut sessions_seen = 0;
+    let (mut skipped_said, mut next_skip_report) = (0, 0.0);
     loop {
         let t = clock.tick();
         if t > seconds || stopped() {
@@ -413,6 +427,16 @@ fn run_remote_site<T: Transport, R: Robot>(
         }
         if let Some(o) = &mut observer {
             o.remote(t, &site).map_err(SessionError::Observer)?;
+        }
+        // The twin fell behind real time: said when it happens (once a second at most), not
+        // only in the report.
+        if clock.skipped() > skipped_said && t >= next_skip_report {
+            eprintln!(
+                "remote: error: {} physics ticks skipped by {t:.1} s (the loop fell behind real time)",
+                clock.skipped()
+            );
+            skipped_said = clock.skipped();
+            next_skip_report = t + 1.0;
         }
     }
     site.finish()?;

@@ -21,6 +21,7 @@ pub mod clock;
 pub mod ghost;
 pub mod live;
 pub mod operator;
+pub mod pipeline;
 pub mod remote;
 pub mod robot;
 pub mod ros2;

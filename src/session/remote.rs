@@ -17,6 +17,7 @@
 use std::io::Write;
 
 use super::clock::Stopwatch;
+use super::pipeline::{Done, Job, Picture, VideoWorker};
 use super::robot::Robot;
 use super::SessionError;
 use crate::media::codec::{CodecConfig, Encoder};
@@ -51,6 +52,11 @@ pub struct RemoteSiteConfig {
     /// from the target the control gives, and the angles the remote reports do not show it (a
     /// real arm's encoder offset; [`crate::sim::reality`]).
     pub joint_offsets_rad: Vec<f64>,
+    /// Draw and encode each frame on a thread of its own while the physics goes on stepping,
+    /// and send it when it is ready ([`super::pipeline`]; the live loops' choice). Off (the
+    /// default), the frame is drawn and encoded on its tick, as the trials need: the same seed
+    /// then gives the same run.
+    pub pipelined: bool,
 }
 
 impl Default for RemoteSiteConfig {
@@ -62,6 +68,7 @@ impl Default for RemoteSiteConfig {
             charge_compute: true,
             fec: FecMode::default(),
             joint_offsets_rad: Vec::new(),
+            pipelined: false,
         }
     }
 }
@@ -101,6 +108,10 @@ pub struct RemoteStats {
     pub reported_loss: f64,
     /// The loss estimate the repair is sized by, and its mean burst.
     pub loss_estimate: (f64, f64),
+    /// Frames not taken because the last was still being drawn or encoded (pipelined video).
+    pub frames_not_taken: u64,
+    /// Frames taken late, when the video thread finished the last (pipelined video).
+    pub frames_late: u64,
 }
 
 struct VideoOut {
@@ -116,6 +127,12 @@ pub struct RemoteSite<T: Transport, R: Robot = Twin> {
     drive: crate::sim::drive::Drive,
     robot: R,
     video: Option<VideoOut>,
+    /// The video on its own thread, when pipelined (then `video` is None).
+    worker: Option<VideoWorker>,
+    /// A keyframe asked for, for the next frame the worker takes.
+    keyframe_pending: bool,
+    /// A frame's turn came while the worker was busy: it is taken when the worker is done.
+    frame_owed: bool,
     transport: T,
     link: Link,
     config: RemoteSiteConfig,
@@ -231,7 +248,8 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
             )
             .into());
         }
-        let (video, source) = match &config.video {
+        let (video, source, worker) = match &config.video {
+            Some(c) if config.pipelined => (None, None, Some(VideoWorker::spawn(scene, model, c)?)),
             Some(c) => {
                 let mut renderer = Renderer::new(scene, model, c.width, c.height)?;
                 let source = VideoSource::open(&scene.background_source())?;
@@ -240,15 +258,18 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
                     renderer,
                     encoder: Encoder::new(c)?,
                 };
-                (Some(video), Some(source))
+                (Some(video), Some(source), None)
             }
-            None => (None, None),
+            None => (None, None, None),
         };
         Ok(RemoteSite {
             model: model.clone(),
             drive: crate::sim::drive::Drive::new(scene, model)?,
             robot,
             video,
+            worker,
+            keyframe_pending: false,
+            frame_owed: false,
             transport,
             link: Link::new(keying, Role::Remote).map_err(SessionError::Random)?,
             config: config.clone(),
@@ -351,7 +372,11 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
 
     /// The renderer's adapter, if rendering.
     pub fn adapter(&self) -> Option<&str> {
-        self.video.as_ref().map(|v| v.renderer.adapter())
+        match (&self.video, &self.worker) {
+            (Some(v), _) => Some(v.renderer.adapter()),
+            (None, Some(w)) => Some(w.adapter()),
+            (None, None) => None,
+        }
     }
 
     /// What it has done.
@@ -421,9 +446,7 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
                         // A new operator: its clock and its decoder start afresh.
                         self.applied_operator_t = 0.0;
                         self.newest_control = None;
-                        if let Some(v) = &mut self.video {
-                            v.encoder.request_keyframe();
-                        }
+                        self.request_keyframe();
                     }
                     (header, payload)
                 }
@@ -472,9 +495,7 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
                 }
                 Kind::KeyframeRequest => {
                     self.stats.keyframe_requests += 1;
-                    if let Some(v) = &mut self.video {
-                        v.encoder.request_keyframe();
-                    }
+                    self.request_keyframe();
                 }
                 Kind::Nack => {
                     if let Ok(n) = Nack::decode(&payload) {
@@ -503,6 +524,21 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
             }
         }
         self.robot.step();
+        // A frame the video thread finished leaves now; a frame whose turn came while it was
+        // busy is taken now, late, rather than not at all.
+        if let Some(done) = self
+            .worker
+            .as_mut()
+            .map(|w| w.poll())
+            .transpose()?
+            .flatten()
+        {
+            self.send_encoded(t, done)?;
+            if std::mem::take(&mut self.frame_owed) && self.link.established() {
+                self.stats.frames_late += 1;
+                self.send_frame(t)?;
+            }
+        }
         if t + 1e-9 >= self.next_frame {
             self.next_frame += 1.0 / self.config.fps;
             if self.link.established() {
@@ -523,7 +559,23 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
         Ok(())
     }
 
+    fn request_keyframe(&mut self) {
+        match &mut self.video {
+            Some(v) => v.encoder.request_keyframe(),
+            None => self.keyframe_pending = true,
+        }
+    }
+
     fn send_frame(&mut self, t: f64) -> Result<(), SessionError> {
+        if self.worker.as_ref().is_some_and(|w| w.busy()) {
+            // The last frame is still being drawn or encoded: this one is taken when it is
+            // done; a second turn meanwhile is not taken at all (and gets no number, so the
+            // operator sees no gap).
+            if std::mem::replace(&mut self.frame_owed, true) {
+                self.stats.frames_not_taken += 1;
+            }
+            return Ok(());
+        }
         let o = self.robot.object_position();
         let state = StateFrame {
             arm_q: self.view(),
@@ -539,6 +591,23 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
         h.sim_time = self.robot.time();
         h.state_id = self.robot.steps();
         h.frame_id = frame_id;
+        if let (Some(w), Some(c)) = (&mut self.worker, &self.config.video) {
+            if let Some(picture) = self.robot.take_camera(c.width, c.height) {
+                self.camera = Some(picture);
+            }
+            let picture = match &self.camera {
+                Some(p) => Picture::Camera(p.clone()),
+                None => Picture::Draw(self.robot.poses(&self.model)),
+            };
+            let keyframe = std::mem::take(&mut self.keyframe_pending);
+            w.submit(Job {
+                header: h,
+                state,
+                picture,
+                keyframe,
+            })?;
+            return Ok(());
+        }
         let Some(v) = &mut self.video else {
             self.stats.frames += 1;
             return self.send(t, h, &state.encode());
@@ -570,15 +639,36 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
         if self.keep_rendered {
             self.last_rendered = Some(image.clone());
         }
-        self.stats.render_ms.push(rendered * 1e3);
-        self.stats.encode_ms.push((spent - rendered) * 1e3);
         // The frame leaves when it is ready.
         let t_out = if self.config.charge_compute {
             t + spent
         } else {
             t
         };
-        // The state goes first, so it is there when the frame completes.
+        self.send_encoded(
+            t_out,
+            Done {
+                header: h,
+                state,
+                au,
+                render_ms: rendered * 1e3,
+                encode_ms: (spent - rendered) * 1e3,
+            },
+        )
+    }
+
+    /// Send a frame drawn and encoded (its state first, so that it is there when the frame
+    /// completes) at `t_out`.
+    fn send_encoded(&mut self, t_out: f64, done: Done) -> Result<(), SessionError> {
+        let Done {
+            header: h,
+            state,
+            au,
+            render_ms,
+            encode_ms,
+        } = done;
+        self.stats.render_ms.push(render_ms);
+        self.stats.encode_ms.push(encode_ms);
         self.send(t_out, h, &state.encode())?;
         let Some(au) = au else { return Ok(()) };
         if let Some((path, out)) = &mut self.save {
@@ -592,7 +682,7 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
         self.stats.keyframes += au.keyframe as u64;
         self.stats.video_bytes += au.data.len() as u64;
         let mut base = Header::new(Kind::Video);
-        base.frame_id = frame_id;
+        base.frame_id = h.frame_id;
         base.sim_time = h.sim_time;
         base.state_id = h.state_id;
         let (link, transport, buf, stats) = (
@@ -608,7 +698,7 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
         self.stats.repair_bytes += sent.repair_bytes as u64;
         // Kept (moved, not copied) as the newest frame sent, for whoever logs the stream.
         self.last_encoded = Some(EncodedFrame {
-            frame_id,
+            frame_id: h.frame_id,
             t: t_out,
             data: au.data,
             keyframe: au.keyframe,

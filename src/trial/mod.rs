@@ -437,6 +437,8 @@ fn trial_loop(
                 Some(_) => perturbation.joint_offsets_rad.clone(),
                 None => Vec::new(),
             },
+            // On the tick: the same seed gives the same trial.
+            pipelined: false,
         },
         remote_end,
         &Keying::Session(key),
