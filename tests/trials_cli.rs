@@ -170,7 +170,8 @@ fn shards_merge_into_the_whole_sweep() {
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("more than one shard"));
+    let said = String::from_utf8_lossy(&o.stderr);
+    assert!(said.contains("shard 0 of 3 is given twice"), "{said}");
 }
 
 #[test]

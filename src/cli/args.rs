@@ -697,8 +697,25 @@ pub(crate) struct TrialsArgs {
     #[arg(long, value_enum, default_value_t = Frames::State)]
     pub(crate) video: Frames,
     /// Run only shard I of N (e.g. 0/8) of the sweep; `teletwin trials merge` joins them.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "slurm")]
     pub(crate) shard: Option<String>,
+    /// Submit the sweep to Slurm as N shards (one job array) and a merge job that runs when all
+    /// succeeded, writing under --out; prints the job ids (`teletwin trials status OUT`,
+    /// `teletwin trials resume OUT` afterwards).
+    #[arg(long, value_name = "N", requires = "out")]
+    pub(crate) slurm: Option<usize>,
+    /// With --slurm: sbatch's --partition.
+    #[arg(long, requires = "slurm")]
+    pub(crate) partition: Option<String>,
+    /// With --slurm: sbatch's --account.
+    #[arg(long, requires = "slurm")]
+    pub(crate) account: Option<String>,
+    /// With --slurm: sbatch's --time for each shard and the merge (e.g. 00:30:00).
+    #[arg(long, requires = "slurm")]
+    pub(crate) time: Option<String>,
+    /// With --slurm: CPUs per shard (its trials run on as many threads).
+    #[arg(long, requires = "slurm")]
+    pub(crate) cpus_per_task: Option<usize>,
     /// Where the prediction horizon comes from.
     #[arg(long, value_enum, default_value_t = Horizon::Latency)]
     pub(crate) horizon: Horizon,
@@ -717,6 +734,17 @@ pub(crate) struct TrialsArgs {
 pub(crate) enum TrialsAction {
     /// Merge the shards' output folders (their trials.json) into one sweep's files.
     Merge(MergeArgs),
+    /// Where each shard of a sweep submitted with --slurm stands: done, queued or failed.
+    Status(SweepDirArgs),
+    /// Submit again, alone, the shards of a --slurm sweep that failed or were pre-empted, and a
+    /// merge job for the sweep.
+    Resume(SweepDirArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct SweepDirArgs {
+    /// The sweep's --out folder.
+    pub(crate) dir: PathBuf,
 }
 
 #[derive(Args)]

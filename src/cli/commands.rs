@@ -38,7 +38,77 @@ fn load_config(path: Option<&Path>) -> Result<PredictorConfig> {
     Ok(PredictorConfig::from_toml(&text, &p.display().to_string())?)
 }
 
+/// The command line after the program name, without the flags named (and their values, as
+/// `--flag value` or `--flag=value`).
+fn args_without(flags: &[&str]) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        if flags.contains(&a.as_str()) {
+            args.next();
+        } else if !flags.iter().any(|f| a.starts_with(&format!("{f}="))) {
+            out.push(a);
+        }
+    }
+    out
+}
+
+/// `teletwin trials --slurm N`: the sweep as a job array and a merge job.
+fn trials_slurm(a: &TrialsArgs, shards: usize, out: &Path) -> Result<()> {
+    let args = args_without(&[
+        "--slurm",
+        "--out",
+        "--partition",
+        "--account",
+        "--time",
+        "--cpus-per-task",
+    ]);
+    let options = trial::slurm::SlurmOptions {
+        partition: a.partition.clone(),
+        account: a.account.clone(),
+        time: a.time.clone(),
+        cpus_per_task: a.cpus_per_task,
+    };
+    let exe = std::env::current_exe().context("finding the teletwin executable")?;
+    let cwd = std::env::current_dir().context("the working folder")?;
+    let s = trial::slurm::submit(&exe, args, shards, out, &cwd, options)?;
+    println!(
+        "submitted {} shards as job array {} and the merge as job {} (runs when every shard succeeded)
+         shards write to {}/shards/, logs to {}/slurm/; `teletwin trials status {}` shows where they stand,          `teletwin trials resume {}` submits failed ones again",
+        s.shards.len(), s.array, s.merge, out.display(), out.display(), out.display(), out.display()
+    );
+    Ok(())
+}
+
 pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
+    match &a.action {
+        Some(TrialsAction::Status(d)) => {
+            let states = trial::slurm::status(&d.dir)?;
+            let done = states
+                .iter()
+                .filter(|(_, s)| matches!(s, trial::slurm::ShardState::Done { .. }))
+                .count();
+            for (i, s) in &states {
+                println!("shard {i}: {s}");
+            }
+            println!("{done} of {} shards done", states.len());
+            return Ok(());
+        }
+        Some(TrialsAction::Resume(d)) => {
+            match trial::slurm::resume(&d.dir)? {
+                Some(s) => println!(
+                    "submitted shards {:?} again as job array {}, and the merge as job {}",
+                    s.shards, s.array, s.merge
+                ),
+                None => println!("no shard failed: nothing to submit"),
+            }
+            return Ok(());
+        }
+        _ => {}
+    }
+    if let (Some(n), Some(out)) = (a.slurm, &a.out) {
+        return trials_slurm(&a, n, out);
+    }
     if let Some(TrialsAction::Merge(m)) = &a.action {
         let merged = trial::report::merge(&m.dirs)?;
         println!(
@@ -127,6 +197,16 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         trial::report::write_sweep(out, &rows, &records, a.repeats)?;
         for run in all.iter().filter(|r| r.seed == a.seed) {
             trial::report::write_angles(out, run)?;
+        }
+        if let Some((shard, of)) = shard {
+            // Last: the mark says the shard's folder is whole.
+            let mark = trial::report::ShardMark {
+                shard,
+                of,
+                sweep: trial::sweep::sweep_id(&base, &spec),
+                trials: records.len(),
+            };
+            trial::report::write_shard_mark(out, &mark)?;
         }
         println!("\nwrote {}", out.display());
     }

@@ -19,6 +19,7 @@
 
 pub mod bench;
 pub mod report;
+pub mod slurm;
 pub mod sweep;
 pub mod thesis;
 pub mod validity;

@@ -45,6 +45,42 @@ pub enum ReportError {
     /// A plot could not be drawn.
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),
+    /// A shard of the sweep is not among those to merge, or did not finish.
+    #[error("shard {shard} of {of} is missing{}: it did not finish (or its folder was not given); run it again (`teletwin trials resume`) before merging", dir.as_ref().map(|d| format!(" ({})", d.display())).unwrap_or_default())]
+    MissingShard {
+        /// Its index.
+        shard: usize,
+        /// Shards in the sweep.
+        of: usize,
+        /// Where it was looked for, if it was given.
+        dir: Option<PathBuf>,
+    },
+    /// A shard is given twice.
+    #[error("shard {shard} of {of} is given twice: {} and {}", first.display(), second.display())]
+    DuplicateShard {
+        /// Its index.
+        shard: usize,
+        /// Shards in the sweep.
+        of: usize,
+        /// One folder holding it.
+        first: PathBuf,
+        /// The other.
+        second: PathBuf,
+    },
+    /// Shards of different sweeps (or of different splits of one).
+    #[error("{} is shard {shard} of {of} of another sweep than {} ({other_of} shards)", dir.display(), first.display())]
+    OtherSweep {
+        /// The folder that does not belong.
+        dir: PathBuf,
+        /// Its index.
+        shard: usize,
+        /// Its sweep's shard count.
+        of: usize,
+        /// The first shard's folder.
+        first: PathBuf,
+        /// The first shard's count.
+        other_of: usize,
+    },
     /// Shards to merge hold the same trial twice.
     #[error("trial {filter} at {latency_ms} ms with seed {seed} is in more than one shard")]
     Duplicate {
@@ -723,9 +759,109 @@ pub struct Merged {
     pub repeats: usize,
 }
 
-/// Read the shards' `trials.json` in `dirs` and merge them into one sweep; a trial in two shards
-/// is an error.
+/// What a shard's folder says of it once it finished (`shard.json`, written after its other
+/// files): which shard of how many, of which sweep, and how many trials it ran.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ShardMark {
+    /// Its index.
+    pub shard: usize,
+    /// Shards in the sweep.
+    pub of: usize,
+    /// The sweep's fingerprint ([`super::sweep::sweep_id`]): shards of one sweep share it.
+    pub sweep: String,
+    /// Trials it ran.
+    pub trials: usize,
+}
+
+/// The file a finished shard's folder holds.
+pub const SHARD_MARK: &str = "shard.json";
+
+/// Mark `out` as shard `mark` finished (call after [`write_sweep`]).
+pub fn write_shard_mark(out: &Path, mark: &ShardMark) -> Result<(), ReportError> {
+    let p = out.join(SHARD_MARK);
+    let text = serde_json::to_string_pretty(mark).map_err(|source| ReportError::Json {
+        path: p.clone(),
+        source,
+    })?;
+    std::fs::write(&p, text).map_err(io_err(&p))
+}
+
+/// The mark of the shard in `dir`, if it finished (None: not a finished shard).
+pub fn read_shard_mark(dir: &Path) -> Result<Option<ShardMark>, ReportError> {
+    let p = dir.join(SHARD_MARK);
+    match std::fs::read_to_string(&p) {
+        Ok(text) => serde_json::from_str(&text)
+            .map(Some)
+            .map_err(|source| ReportError::Json { path: p, source }),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(source) => Err(ReportError::Io { path: p, source }),
+    }
+}
+
+/// Check that `dirs` are every shard of one sweep, each once: a folder that holds no finished
+/// shard, a shard given twice, one of another sweep, or one missing is an error that names it.
+/// Folders none of which is marked (sweeps run without `--shard`, or shards from before shards
+/// were marked) are taken as they are.
+fn check_shards(dirs: &[PathBuf]) -> Result<(), ReportError> {
+    let mut marks: Vec<(PathBuf, ShardMark)> = Vec::new();
+    let mut unmarked = Vec::new();
+    for d in dirs {
+        match read_shard_mark(d)? {
+            Some(m) => marks.push((d.clone(), m)),
+            None => unmarked.push(d),
+        }
+    }
+    if let (Some((_, m)), Some(d)) = (marks.first(), unmarked.first()) {
+        // Among marked shards, one without its mark did not finish.
+        return Err(ReportError::MissingShard {
+            shard: shard_index(d).unwrap_or(usize::MAX),
+            of: m.of,
+            dir: Some(d.to_path_buf()),
+        });
+    }
+    let Some((first_dir, first)) = marks.first().cloned() else {
+        return Ok(());
+    };
+    let mut at: Vec<Option<PathBuf>> = vec![None; first.of];
+    for (d, m) in &marks {
+        if m.of != first.of || m.sweep != first.sweep || m.shard >= m.of {
+            return Err(ReportError::OtherSweep {
+                dir: d.clone(),
+                shard: m.shard,
+                of: m.of,
+                first: first_dir,
+                other_of: first.of,
+            });
+        }
+        if let Some(prev) = at[m.shard].replace(d.clone()) {
+            return Err(ReportError::DuplicateShard {
+                shard: m.shard,
+                of: m.of,
+                first: prev,
+                second: d.clone(),
+            });
+        }
+    }
+    if let Some(missing) = at.iter().position(Option::is_none) {
+        return Err(ReportError::MissingShard {
+            shard: missing,
+            of: first.of,
+            dir: None,
+        });
+    }
+    Ok(())
+}
+
+/// The index in a shard folder's name (`shard-3` → 3), if it has one.
+fn shard_index(dir: &Path) -> Option<usize> {
+    let name = dir.file_name()?.to_str()?;
+    name.rsplit('-').next()?.parse().ok()
+}
+
+/// Read the shards' `trials.json` in `dirs` and merge them into one sweep. The shards must be
+/// all of one sweep's, each once ([`ShardMark`]); a trial in two shards is an error.
 pub fn merge(dirs: &[PathBuf]) -> Result<Merged, ReportError> {
+    check_shards(dirs)?;
     let mut records: Vec<TrialRecord> = Vec::new();
     for d in dirs {
         let p = d.join("trials.json");

@@ -133,3 +133,19 @@ pub fn sweep(
     let rows = summarize(&records, filters, latencies_ms);
     Ok((rows, all))
 }
+
+/// The fingerprint of the sweep `spec` runs with `base` (SHA-256 of their settings, hex): the
+/// same for every shard of one sweep, whatever the shard, the thread count or the progress
+/// display, and different for any other sweep.
+pub fn sweep_id(base: &TrialConfig, spec: &SweepSpec) -> String {
+    use sha2::Digest;
+    let whole = SweepSpec {
+        shard: None,
+        threads: 0,
+        progress: false,
+        rrd_dir: None,
+        ..spec.clone()
+    };
+    let digest = sha2::Sha256::digest(format!("{base:?}\n{whole:?}").as_bytes());
+    digest.iter().map(|b| format!("{b:02x}")).collect()
+}
