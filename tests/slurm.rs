@@ -1,21 +1,22 @@
 //! The trial sweep on a real Slurm cluster: Debian's slurmctld and slurmd with munge
-//! (`scripts/setup.sh` installs them), a one-node cluster configured and started here in a
-//! temporary folder (its own ports, state, spool and munge socket; stopped at the end by the
-//! process ids it started). The sweep is submitted with `teletwin trials --slurm`, one shard is
+//! (`scripts/setup.sh` installs them), a one-node cluster configured and started in a temporary
+//! folder by `scripts/slurm_local.sh` (its own ports, state, spool and munge socket; stopped at
+//! the end by the process ids it recorded). The sweep is submitted with `teletwin trials --slurm`, one shard is
 //! cancelled while it runs (`scancel`, as a pre-emption would), the merge refuses the sweep
 //! without it, `teletwin trials resume` runs it again alone, and the merged summary is the
 //! one-machine sweep's.
 
-mod common;
-
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-/// A one-node Slurm cluster of this test's own.
+/// A one-node Slurm cluster of this test's own (`scripts/slurm_local.sh`).
 struct Cluster {
     dir: tempfile::TempDir,
-    daemons: Vec<(&'static str, Child)>,
+}
+
+fn script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/slurm_local.sh")
 }
 
 impl Cluster {
@@ -30,180 +31,42 @@ impl Cluster {
         c
     }
 
-    /// What the daemons logged, for a failure's message.
-    fn logs(&self) -> String {
-        ["slurmctld.log", "slurmd.log", "munged.log"]
-            .iter()
-            .map(|f| {
-                let text = std::fs::read_to_string(self.dir.path().join(f)).unwrap_or_default();
-                let tail: Vec<&str> = text.lines().rev().take(15).collect();
-                format!(
-                    "--- {f}\n{}",
-                    tail.into_iter().rev().collect::<Vec<_>>().join("\n")
-                )
-            })
-            .collect::<Vec<_>>()
-            .join("\n")
-    }
-
     fn start() -> Cluster {
-        for daemon in ["munged", "slurmctld", "slurmd", "sbatch"] {
-            let found = Command::new("sh")
-                .args([
-                    "-c",
-                    &format!("command -v {daemon} || test -x /usr/sbin/{daemon}"),
-                ])
-                .output()
-                .unwrap();
-            assert!(
-                found.status.success(),
-                "{daemon} is not installed: run `bash scripts/setup.sh` (scripts/test.sh does; \
-                 it installs Debian's slurmctld, slurmd, slurm-client and munge)"
-            );
-        }
-        let dir = tempfile::tempdir().unwrap();
-        let d = dir.path().to_path_buf();
-        let mut cluster = Cluster {
-            dir,
-            daemons: Vec::new(),
+        let cluster = Cluster {
+            dir: tempfile::tempdir().unwrap(),
         };
-        // munge: a key of our own, its socket in our folder.
-        let munge = d.join("munge");
-        std::fs::create_dir(&munge).unwrap();
-        set_mode(&munge, 0o711);
-        let key = munge.join("munge.key");
-        let bytes: Vec<u8> = (0..1024u32)
-            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8 ^ std::process::id() as u8)
-            .collect();
-        std::fs::write(&key, bytes).unwrap();
-        set_mode(&key, 0o400);
-        let socket = munge.join("munge.socket");
-        let munged = Command::new(sbin("munged"))
-            .arg("--foreground")
-            .arg("--force")
-            .arg(format!("--socket={}", socket.display()))
-            .arg(format!("--key-file={}", key.display()))
-            .arg(format!("--pid-file={}", munge.join("munged.pid").display()))
-            .arg(format!("--log-file={}", d.join("munged.log").display()))
-            .arg(format!(
-                "--seed-file={}",
-                munge.join("munged.seed").display()
-            ))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("starting munged");
-        cluster.daemons.push(("munged", munged));
-        wait_for("munged's socket", Duration::from_secs(20), || {
-            socket.exists()
-        });
-        // Slurm: this host as the one node, on two free ports, everything under our folder.
-        let host = String::from_utf8(Command::new("hostname").arg("-s").output().unwrap().stdout)
-            .unwrap()
-            .trim()
-            .to_string();
-        let user = String::from_utf8(Command::new("id").arg("-un").output().unwrap().stdout)
-            .unwrap()
-            .trim()
-            .to_string();
-        let cpus = cpus();
-        let (ctld_port, d_port) = (common::free_tcp_port(), common::free_tcp_port());
-        for sub in ["state", "spool"] {
-            std::fs::create_dir(d.join(sub)).unwrap();
-        }
-        let conf = format!(
-            "ClusterName=teletwin-test\n\
-             SlurmctldHost={host}(127.0.0.1)\n\
-             SlurmctldPort={ctld_port}\n\
-             SlurmdPort={d_port}\n\
-             SlurmUser={user}\n\
-             SlurmdUser={user}\n\
-             AuthType=auth/munge\n\
-             CredType=cred/munge\n\
-             AuthInfo=socket={socket}\n\
-             StateSaveLocation={d}/state\n\
-             SlurmdSpoolDir={d}/spool\n\
-             SlurmctldPidFile={d}/slurmctld.pid\n\
-             SlurmdPidFile={d}/slurmd.pid\n\
-             SlurmctldLogFile={d}/slurmctld.log\n\
-             SlurmdLogFile={d}/slurmd.log\n\
-             ProctrackType=proctrack/linuxproc\n\
-             TaskPlugin=task/none\n\
-             SwitchType=switch/none\n\
-             MpiDefault=none\n\
-             JobCompType=jobcomp/none\n\
-             JobAcctGatherType=jobacct_gather/none\n\
-             AccountingStorageType=accounting_storage/none\n\
-             SelectType=select/cons_tres\n\
-             SelectTypeParameters=CR_CPU\n\
-             SchedulerType=sched/backfill\n\
-             ReturnToService=2\n\
-             MinJobAge=600\n\
-             NodeName={host} NodeAddr=127.0.0.1 CPUs={cpus} State=UNKNOWN\n\
-             PartitionName=test Nodes=ALL Default=YES MaxTime=INFINITE State=UP\n",
-            socket = socket.display(),
-            d = d.display(),
+        let o = Command::new("bash")
+            .arg(script())
+            .arg("start")
+            .arg(cluster.dir.path())
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "the one-node Slurm cluster did not start: {}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
         );
-        std::fs::write(cluster.conf(), conf).unwrap();
-        for daemon in ["slurmctld", "slurmd"] {
-            let child = Command::new(sbin(daemon))
-                .arg("-D")
-                .arg("-f")
-                .arg(cluster.conf())
-                .env("SLURM_CONF", cluster.conf())
-                .stdout(Stdio::null())
-                .stderr(Stdio::null())
-                .spawn()
-                .unwrap_or_else(|e| panic!("starting {daemon}: {e}"));
-            cluster.daemons.push((daemon, child));
-            if daemon == "slurmctld" {
-                // slurmd registers with a running controller.
-                wait_for_ok(&cluster, "slurmctld to answer", || {
-                    cluster.command("sinfo").arg("--noheader").output().ok()
-                });
-            }
-        }
-        wait_for_ok(&cluster, "the node to be idle", || {
-            let o = cluster
-                .command("sinfo")
-                .args(["--noheader", "--format=%T"])
-                .output()
-                .ok()?;
-            String::from_utf8_lossy(&o.stdout)
-                .trim()
-                .starts_with("idle")
-                .then_some(o)
-        });
         cluster
     }
 }
 
 impl Drop for Cluster {
     fn drop(&mut self) {
-        // Our jobs first, then the daemons we started, by their ids, the last started first.
+        // Our jobs first, then the daemons the script started (by the ids it recorded).
         let _ = self
             .command("scancel")
-            .arg("--full")
             .arg(format!("--user={}", whoami()))
             .status();
-        for (_, child) in self.daemons.iter_mut().rev() {
-            let _ = Command::new("kill")
-                .arg("-TERM")
-                .arg(child.id().to_string())
-                .status();
-            let waited = Instant::now();
-            while child.try_wait().ok().flatten().is_none()
-                && waited.elapsed() < Duration::from_secs(10)
-            {
-                std::thread::sleep(Duration::from_millis(50));
-            }
-            let _ = child.kill();
-            let _ = child.wait();
-        }
+        let _ = Command::new("bash")
+            .arg(script())
+            .arg("stop")
+            .arg(self.dir.path())
+            .status();
     }
 }
 
-/// The node's CPUs (as the cluster is configured with).
+/// The node's CPUs (as the script configures it with).
 fn cpus() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
@@ -215,46 +78,11 @@ fn whoami() -> String {
         .to_string()
 }
 
-/// A daemon's path: on the PATH, or in /usr/sbin (where Debian puts them).
-fn sbin(name: &str) -> PathBuf {
-    let sbin = Path::new("/usr/sbin").join(name);
-    if sbin.exists() {
-        sbin
-    } else {
-        PathBuf::from(name)
-    }
-}
-
-fn set_mode(p: &Path, mode: u32) {
-    use std::os::unix::fs::PermissionsExt;
-    std::fs::set_permissions(p, std::fs::Permissions::from_mode(mode)).unwrap();
-}
-
 fn wait_for(what: &str, within: Duration, mut done: impl FnMut() -> bool) {
     let t = Instant::now();
     while !done() {
         assert!(t.elapsed() < within, "{what}: not within {within:?}");
         std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-/// Wait for `done` to give a successful command's output; the cluster's logs if it never does.
-fn wait_for_ok(
-    cluster: &Cluster,
-    what: &str,
-    mut done: impl FnMut() -> Option<std::process::Output>,
-) {
-    let t = Instant::now();
-    loop {
-        if done().is_some_and(|o| o.status.success()) {
-            return;
-        }
-        assert!(
-            t.elapsed() < Duration::from_secs(60),
-            "the cluster did not start: {what}\n{}",
-            cluster.logs()
-        );
-        std::thread::sleep(Duration::from_millis(100));
     }
 }
 
