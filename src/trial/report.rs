@@ -915,3 +915,34 @@ pub fn merge(dirs: &[PathBuf]) -> Result<Merged, ReportError> {
         repeats,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    /// A merged sweep is the whole sweep bit for bit only if every number of the shards'
+    /// `trials.json` reads back exactly (serde_json's default float parser is off by an ulp on
+    /// some numbers; its `float_roundtrip` parser is not).
+    #[test]
+    fn numbers_read_back_from_a_sweeps_json_are_the_numbers_written() {
+        let mut rng = crate::rng::SplitMix::new(7);
+        let values: Vec<f64> = (0..20_000)
+            .map(|i| {
+                let scale = 10f64.powi((i % 12) as i32 - 3);
+                rng.uniform() * scale
+            })
+            .chain([12894.217955015973, 54.24576337827502, 1953.5704164008866])
+            .collect();
+        let text = serde_json::to_string(&values).unwrap();
+        let back: Vec<f64> = serde_json::from_str(&text).unwrap();
+        let wrong = values
+            .iter()
+            .zip(&back)
+            .filter(|(a, b)| a.to_bits() != b.to_bits())
+            .count();
+        assert_eq!(
+            wrong,
+            0,
+            "{wrong} of {} numbers read back otherwise",
+            values.len()
+        );
+    }
+}
