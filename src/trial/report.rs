@@ -926,7 +926,7 @@ mod tests {
         let mut rng = crate::rng::SplitMix::new(7);
         let values: Vec<f64> = (0..20_000)
             .map(|i| {
-                let scale = 10f64.powi((i % 12) as i32 - 3);
+                let scale = 10f64.powi(i % 12 - 3);
                 rng.uniform() * scale
             })
             .chain([12894.217955015973, 54.24576337827502, 1953.5704164008866])
