@@ -236,3 +236,58 @@ fn teletwin_operator_drives_a_cyclone_robot_over_ros2_and_counts_what_it_sends_w
     }
     assert!(!line.contains("never reported"), "{line}");
 }
+
+/// `teletwin trials --ros2`: the same sweep with the twin as a ROS 2 robot, driven over DDS in
+/// real time, places the cube as the virtual-clock sweep does, in about the same time.
+#[test]
+fn a_short_trial_sweep_runs_over_ros2_with_the_twin_as_the_robot() {
+    let dir = tempfile::tempdir().unwrap();
+    let domain = (140 + std::process::id() % 40).to_string();
+    let sweep = |extra: &[&str], out: &Path| {
+        let o = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args([
+                "trials",
+                "--latency-ms",
+                "0,400",
+                "--filter",
+                "hold",
+                "--repeats",
+                "1",
+            ])
+            .args(extra)
+            .arg("--out")
+            .arg(out)
+            .env("ROS_DOMAIN_ID", &domain)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let rows: Vec<serde_json::Value> =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        rows
+    };
+    let virtual_clock = sweep(&[], &dir.path().join("virtual"));
+    let over_ros2 = sweep(&["--ros2"], &dir.path().join("ros2"));
+    assert_eq!(over_ros2.len(), 2);
+    for (v, r) in virtual_clock.iter().zip(&over_ros2) {
+        assert_eq!(r["successes"], 1, "{r}");
+        let (tv, tr) = (
+            v["completion_ms_mean"].as_f64().unwrap(),
+            r["completion_ms_mean"].as_f64().unwrap(),
+        );
+        // The wall clock and DDS add jitter, not a different task: within 10 %.
+        assert!(
+            (tr - tv).abs() < 0.1 * tv,
+            "over ROS 2 {tr} ms, virtual {tv} ms"
+        );
+    }
+    // Latency costs time over ROS 2 too.
+    let t = |i: usize| over_ros2[i]["completion_ms_mean"].as_f64().unwrap();
+    assert!(t(1) > t(0), "{} vs {}", t(1), t(0));
+}

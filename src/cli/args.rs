@@ -719,6 +719,10 @@ pub(crate) struct TrialsArgs {
     /// Where the prediction horizon comes from.
     #[arg(long, value_enum, default_value_t = Horizon::Latency)]
     pub(crate) horizon: Horizon,
+    /// Run each trial with the twin as a ROS 2 robot (on the domain `ROS_DOMAIN_ID` names, on
+    /// this machine), the remote site driving it over DDS: in real time, one trial after another.
+    #[arg(long)]
+    pub(crate) ros2: bool,
     /// The scripted operator model.
     #[command(flatten)]
     pub(crate) model: OperatorModelArgs,

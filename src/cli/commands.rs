@@ -178,7 +178,20 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
         progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
         rrd_dir: a.rrd.clone(),
     };
-    let (rows, all) = trial::sweep(&scene, &model, &base, &spec)?;
+    let (rows, all) = if a.ros2 {
+        let graph = teletwin::ros2::Graph {
+            discovery: teletwin::ros2::Discovery::Localhost,
+            ..teletwin::ros2::Graph::from_env()?
+        };
+        println!(
+            "over ROS 2: the twin as a ROS 2 robot on domain {}, driven over DDS, in real time\n",
+            graph.domain
+        );
+        let topics = teletwin::ros2::Topics::default();
+        trial::sweep::sweep_ros2(&scene, &model, &base, &spec, graph, &topics)?
+    } else {
+        trial::sweep(&scene, &model, &base, &spec)?
+    };
     let mode = match video {
         VideoMode::State => "state mode: the displayed state crosses the emulated link as datagrams, without pixels",
         VideoMode::Full => "full mode: every frame rendered, HEVC-encoded, carried, decoded and made into the VR view",
@@ -203,7 +216,7 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
             let mark = trial::report::ShardMark {
                 shard,
                 of,
-                sweep: trial::sweep::sweep_id(&base, &spec),
+                sweep: trial::sweep::sweep_id(&base, &spec) + if a.ros2 { "+ros2" } else { "" },
                 trials: records.len(),
             };
             trial::report::write_shard_mark(out, &mark)?;

@@ -211,12 +211,6 @@ impl<T: Transport> RemoteSite<T, Twin> {
     pub fn twin(&self) -> &Twin {
         &self.robot
     }
-
-    /// Push the twin's object with an impulse (N·s): a disturbance no model on the operator's
-    /// side foresees (trials' `--push`).
-    pub fn push_object(&mut self, impulse_ns: [f64; 3]) {
-        self.robot.push_object(impulse_ns);
-    }
 }
 
 impl<T: Transport, R: Robot> RemoteSite<T, R> {
@@ -336,6 +330,12 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
     /// The arm it drives.
     pub fn robot(&self) -> &R {
         &self.robot
+    }
+
+    /// Push the robot's object with an impulse (N·s): a disturbance no model on the operator's
+    /// side foresees (trials' `--push`); false where the robot cannot be pushed.
+    pub fn push_object(&mut self, impulse_ns: [f64; 3]) -> bool {
+        self.robot.push_object(impulse_ns)
     }
 
     /// The arm's in the operator's view (the three coordinates the state datagrams carry;

@@ -14,6 +14,7 @@ use crate::media::render::Poses;
 use crate::media::Image;
 use crate::ros2::client::{CameraFrame, Problem, RobotClient};
 use crate::ros2::{Graph, Topics};
+use crate::sim::physics::ContactEvent;
 use crate::sim::{Model, Scene, Twin};
 
 /// One tick's length, seconds (the remote's loop runs at 1 kHz).
@@ -54,6 +55,24 @@ pub trait Robot {
     /// What the link to a robot it reaches counted (None for the twin).
     fn counts(&self) -> Option<RobotCounts> {
         None
+    }
+    /// The object's pose in the world (by default its centre, upright).
+    fn object_pose(&self) -> Isometry3<f64> {
+        let [x, y, z] = self.object_position();
+        Isometry3::translation(x, y, z)
+    }
+    /// The grasps gained (true) and lost (false) so far, at the robot's time.
+    fn grasp_events(&self) -> &[(f64, bool)] {
+        &[]
+    }
+    /// The fingers' contacts started and ended so far (none where the robot does not say).
+    fn contact_events(&self) -> &[ContactEvent] {
+        &[]
+    }
+    /// Push the object with an impulse (N·s), a disturbance no model foresees; false where the
+    /// robot cannot be pushed (a real one).
+    fn push_object(&mut self, _impulse_ns: [f64; 3]) -> bool {
+        false
     }
 }
 
@@ -147,6 +166,19 @@ impl Robot for Twin {
     fn poses(&self, model: &Model) -> Poses {
         Poses::of(self, model)
     }
+    fn object_pose(&self) -> Isometry3<f64> {
+        Twin::object_pose(self)
+    }
+    fn grasp_events(&self) -> &[(f64, bool)] {
+        Twin::grasp_events(self)
+    }
+    fn contact_events(&self) -> &[ContactEvent] {
+        Twin::events(self)
+    }
+    fn push_object(&mut self, impulse_ns: [f64; 3]) -> bool {
+        Twin::push_object(self, impulse_ns);
+        true
+    }
 }
 
 /// How long a ROS 2 robot may publish no joint state before it counts as silent, seconds.
@@ -174,6 +206,7 @@ pub struct Ros2Robot {
     steps: u64,
     heard: (u64, f64),
     silent: bool,
+    grasps: Vec<(f64, bool)>,
 }
 
 impl Ros2Robot {
@@ -219,7 +252,40 @@ impl Ros2Robot {
             steps: 0,
             heard: (0, 0.0),
             silent: false,
+            grasps: Vec::new(),
         })
+    }
+
+    /// The object's pose as the robot published it, or where the scene starts it.
+    fn object(&self) -> Isometry3<f64> {
+        match self.client.object() {
+            Some(o) => {
+                let [x, y, z, w] = o.orientation;
+                Isometry3::from_parts(
+                    Translation3::from(o.position),
+                    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
+                )
+            }
+            None => Isometry3::translation(
+                self.object_start[0],
+                self.object_start[1],
+                self.object_start[2],
+            ),
+        }
+    }
+
+    /// Wait (at most `within` seconds) until the robot has reported every joint; whether it has.
+    pub fn wait_until_heard(&mut self, within: f64) -> bool {
+        let from = std::time::Instant::now();
+        while from.elapsed().as_secs_f64() < within {
+            self.client.poll();
+            if let Some(q) = self.client.joints().complete() {
+                self.q = q;
+                return true;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+        false
     }
 
     /// The ROS 2 side: what was sent, heard and wrong.
@@ -324,6 +390,10 @@ impl Robot for Ros2Robot {
             self.silent = true;
             self.client.count(Problem::Silent);
         }
+        let held = self.grasped();
+        if self.grasps.last().map_or(held, |g| g.1 != held) {
+            self.grasps.push((now, held));
+        }
     }
 
     fn time(&self) -> f64 {
@@ -361,6 +431,14 @@ impl Robot for Ros2Robot {
             .unwrap_or(self.object_start)
     }
 
+    fn object_pose(&self) -> Isometry3<f64> {
+        self.object()
+    }
+
+    fn grasp_events(&self) -> &[(f64, bool)] {
+        &self.grasps
+    }
+
     fn poses(&self, model: &Model) -> Poses {
         let mut q = vec![0.0; model.joints.len()];
         for (&j, v) in self.model_joints.iter().zip(&self.q) {
@@ -368,20 +446,7 @@ impl Robot for Ros2Robot {
                 *slot = *v;
             }
         }
-        let object = match self.client.object() {
-            Some(o) => {
-                let [x, y, z, w] = o.orientation;
-                Isometry3::from_parts(
-                    Translation3::from(o.position),
-                    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
-                )
-            }
-            None => Isometry3::translation(
-                self.object_start[0],
-                self.object_start[1],
-                self.object_start[2],
-            ),
-        };
+        let object = self.object();
         Poses {
             links: self
                 .model

@@ -33,16 +33,16 @@ use crate::human::operator::OperatorConfig;
 use crate::media::codec::CodecConfig;
 use crate::net::handshake::Keying;
 use crate::net::transport::{emulated_pair, Emulated, NetemConfig, TransportError};
-use crate::session::clock::{Clock, VirtualClock};
+use crate::session::clock::{Clock, VirtualClock, WallClock};
 use crate::session::ghost::Display;
 use crate::session::operator::Recovery;
 use crate::session::station::{OperatorDevice, StationOptions, StationParts};
 use crate::session::{
     Event, FecMode, HorizonSource, OperatorSite, OperatorSiteConfig, RemoteObserver, RemoteSite,
-    RemoteSiteConfig, SessionError, Station, StationObserver,
+    RemoteSiteConfig, Robot, Ros2Robot, SessionError, Station, StationObserver,
 };
 use crate::sim::reality::Reality;
-use crate::sim::{Model, Scene};
+use crate::sim::{Model, Scene, Twin};
 use crate::stats::mean_finite;
 use crate::telemetry::{OperatorProbe, RemoteProbe, Sink, Telemetry, TelemetryConfig};
 
@@ -68,6 +68,15 @@ pub enum TrialError {
     /// A trial's worker thread panicked.
     #[error("a trial's worker thread panicked")]
     Panicked,
+    /// The URDF text a ROS 2 trial's twin publishes could not be read.
+    #[error("reading {path}")]
+    Urdf {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
     /// The validity check could not run.
     #[error("the operator check: {0}")]
     Check(String),
@@ -329,12 +338,123 @@ pub fn run_trial(
     model: &Model,
     cfg: &TrialConfig,
 ) -> Result<TrialResult, TrialError> {
-    let (mut clock, mut remote, mut station) = trial_loop(scene, model, cfg)?;
+    let (clock, remote, station) = trial_loop(scene, model, cfg)?;
     let telemetry = trial_telemetry(scene, model, cfg)?;
-    let mut probes = telemetry
-        .as_ref()
-        .map(|t| (RemoteProbe::new(t), OperatorProbe::new(t)));
+    let probes = std::cell::RefCell::new(
+        telemetry
+            .as_ref()
+            .map(|t| (RemoteProbe::new(t), OperatorProbe::new(t))),
+    );
     let observed = |e| TrialError::Session(SessionError::Observer(e));
+    let result = run_loop(
+        scene,
+        cfg,
+        clock,
+        remote,
+        station,
+        |t, station, tick| match &mut *probes.borrow_mut() {
+            Some((_, p)) => p.station(t, station, tick).map_err(observed),
+            None => Ok(()),
+        },
+        |t, remote| match &mut *probes.borrow_mut() {
+            Some((p, _)) => p.remote(t, remote).map_err(observed),
+            None => Ok(()),
+        },
+    )?;
+    if let Some(tel) = &telemetry {
+        for (t, e) in &result.events {
+            tel.event(*t, &e.to_string())?;
+        }
+        tel.finish()?;
+    }
+    Ok(result)
+}
+
+/// One trial with the twin as a ROS 2 robot (`teletwin trials --ros2`): the twin (the remote's
+/// scene, as `cfg.reality` draws it) runs on a thread of its own as a ROS 2 node on `graph`
+/// ([`crate::session::ros2::run_ros2_robot`]), the remote site drives it through `topics`
+/// ([`crate::session::Ros2Robot`]), and the trial runs on the wall clock, since a DDS graph keeps
+/// no virtual time: the same seed gives about, not exactly, the same trial.
+pub fn run_ros2_trial(
+    scene: &Scene,
+    model: &Model,
+    cfg: &TrialConfig,
+    graph: crate::ros2::Graph,
+    topics: &crate::ros2::Topics,
+) -> Result<TrialResult, TrialError> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let path = scene.urdf_path();
+    let urdf =
+        std::fs::read_to_string(&path).map_err(|source| TrialError::Urdf { path, source })?;
+    let perturbation = cfg.reality.draw(cfg.operator.seed, scene.arm.joints.len());
+    let remote_scene = perturbation.apply(scene);
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        let node = s.spawn(|| {
+            crate::session::ros2::run_ros2_robot(
+                &remote_scene,
+                model,
+                urdf,
+                graph,
+                topics,
+                cfg.timeout_s + 60.0,
+                &stop,
+                std::time::Instant::now,
+            )
+        });
+        let result = (|| {
+            let mut robot = Ros2Robot::new(scene, model, graph, topics)?;
+            if !robot.wait_until_heard(ROS2_DISCOVERY_S) {
+                return Err(TrialError::Session(SessionError::Config(
+                    crate::text::Invalid::new(
+                        "the ROS 2 robot",
+                        format!("published no joint state within {ROS2_DISCOVERY_S} s"),
+                    ),
+                )));
+            }
+            let (remote, station) = trial_sites(
+                (scene, &remote_scene),
+                model,
+                cfg,
+                robot,
+                true,
+                &perturbation,
+            )?;
+            let clock = WallClock::from(std::time::Instant::now());
+            run_loop(
+                scene,
+                cfg,
+                clock,
+                remote,
+                station,
+                |_, _, _| Ok(()),
+                |_, _| Ok(()),
+            )
+        })();
+        stop.store(true, Ordering::SeqCst);
+        let node = node
+            .join()
+            .map_err(|_| TrialError::Session(SessionError::Panicked("the ROS 2 twin")))?;
+        node?;
+        result
+    })
+}
+
+/// How long a ROS 2 trial waits for the robot's first joint states (discovery), seconds.
+pub const ROS2_DISCOVERY_S: f64 = 10.0;
+
+/// The trial's loop on `clock` until the task is done (and, with the ghost, the remote has
+/// settled) or the timeout; `on_station` and `on_remote` look at the sites after each tick.
+#[allow(clippy::too_many_arguments)]
+fn run_loop<C: Clock, R: Robot>(
+    scene: &Scene,
+    cfg: &TrialConfig,
+    mut clock: C,
+    mut remote: RemoteSite<Emulated, R>,
+    mut station: Station<Emulated>,
+    mut on_station: impl FnMut(f64, &Station<Emulated>, &crate::session::Tick) -> Result<(), TrialError>,
+    mut on_remote: impl FnMut(f64, &RemoteSite<Emulated, R>) -> Result<(), TrialError>,
+) -> Result<TrialResult, TrialError> {
     let mut log = TrialLog::new();
     let mut done = None;
     let mut push = cfg.push;
@@ -351,18 +471,14 @@ pub fn run_trial(
         // The operator station: hand → guard → operator site → display → VR → force.
         let tick = station.tick(t)?;
         log.station(t, &station, &tick, &view);
-        if let Some((_, p)) = &mut probes {
-            p.station(t, &station, &tick).map_err(observed)?;
-        }
+        on_station(t, &station, &tick)?;
         // The remote site: apply control, step the twin, send state, video and feedback.
         remote.step(t)?;
-        if let Some(p) = push.filter(|p| remote.twin().time() >= p.at_s) {
+        if let Some(p) = push.filter(|p| remote.robot().time() >= p.at_s) {
             remote.push_object(p.impulse_ns);
             push = None;
         }
-        if let Some((p, _)) = &mut probes {
-            p.remote(t, &remote).map_err(observed)?;
-        }
+        on_remote(t, &remote)?;
         let done_at = log.remote(t, &remote, &station);
         if done.is_none() && done_at.is_some() {
             done = done_at;
@@ -373,30 +489,55 @@ pub fn run_trial(
         }
     }
     station.finish()?;
-    let twin = remote.twin();
-    let o = twin.object_pose().translation.vector;
+    let robot = remote.robot();
+    let o = robot.object_pose().translation.vector;
     log.events.push((
         clock.now(),
         Event::Finished {
             object_m: [o.x, o.y, o.z],
-            finger_forces_n: twin.finger_forces(),
+            finger_forces_n: robot.finger_forces(),
         },
     ));
-    if let Some(tel) = &telemetry {
-        for (t, e) in &log.events {
-            tel.event(*t, &e.to_string())?;
-        }
-        tel.finish()?;
-    }
     Ok(measure(scene, &station, &remote, log, done))
 }
 
-/// A trial's two sites over the emulated link of its latency, and its clock.
+/// A trial's two sites over the emulated link of its latency, and its virtual clock.
 fn trial_loop(
     scene: &Scene,
     model: &Model,
     cfg: &TrialConfig,
 ) -> Result<(VirtualClock, RemoteSite<Emulated>, Station<Emulated>), TrialError> {
+    let clock = VirtualClock::new();
+    // The remote as it differs from the model the operator's side keeps (none by default: then
+    // the remote's scene is the operator's, untouched).
+    let perturbation = cfg.reality.draw(cfg.operator.seed, scene.arm.joints.len());
+    let perturbed = (!perturbation.is_none()).then(|| perturbation.apply(scene));
+    let remote_scene = perturbed.as_ref().unwrap_or(scene);
+    let twin = Twin::new(remote_scene, model).map_err(SessionError::from)?;
+    let (mut remote, mut station) = trial_sites(
+        (scene, remote_scene),
+        model,
+        cfg,
+        twin,
+        clock.is_real(),
+        &perturbation,
+    )?;
+    station.set_stopwatch(clock.stopwatch());
+    remote.set_stopwatch(clock.stopwatch());
+    Ok((clock, remote, station))
+}
+
+/// A trial's two sites over the emulated link of its latency: the operator's on `scene`, the
+/// remote's on `remote_scene` driving `robot` (with `perturbation`'s joint offsets); `real`: on
+/// the wall clock, compute charged (on a virtual one a seed gives one run).
+fn trial_sites<R: Robot>(
+    (scene, remote_scene): (&Scene, &Scene),
+    model: &Model,
+    cfg: &TrialConfig,
+    robot: R,
+    real: bool,
+    perturbation: &crate::sim::reality::Perturbation,
+) -> Result<(RemoteSite<Emulated, R>, Station<Emulated>), TrialError> {
     let latency = cfg.latency_ms.max(0.0);
     let share = cfg.uplink_share.clamp(0.0, 1.0);
     let seed = cfg.operator.seed;
@@ -419,30 +560,25 @@ fn trial_loop(
         fps: cfg.fps.round().max(1.0) as u32,
         ..cfg.codec.clone()
     };
-    let clock = VirtualClock::new();
-    // The remote as it differs from the model the operator's side keeps (none by default: then
-    // the remote's scene is the operator's, untouched).
-    let perturbation = cfg.reality.draw(seed, scene.arm.joints.len());
-    let perturbed = (!perturbation.is_none()).then(|| perturbation.apply(scene));
-    // A virtual clock: stages are not charged their compute time, so a seed gives one run.
-    let mut remote = RemoteSite::new(
-        perturbed.as_ref().unwrap_or(scene),
+    let remote = RemoteSite::with_robot(
+        remote_scene,
         model,
         &RemoteSiteConfig {
             fps: cfg.fps,
             feedback_hz: cfg.feedback_hz,
             video: full.then_some(codec),
-            charge_compute: clock.is_real(),
+            charge_compute: real,
             fec: cfg.fec,
-            joint_offsets_rad: match perturbed {
-                Some(_) => perturbation.joint_offsets_rad.clone(),
-                None => Vec::new(),
+            joint_offsets_rad: match perturbation.is_none() {
+                true => Vec::new(),
+                false => perturbation.joint_offsets_rad.clone(),
             },
             // On the tick: the same seed gives the same trial.
             pipelined: false,
         },
         remote_end,
         &Keying::Session(key),
+        robot,
     )?;
     let site = OperatorSite::new(
         &OperatorSiteConfig {
@@ -453,7 +589,7 @@ fn trial_loop(
             horizon_source: cfg.horizon_source,
             video: full,
             vibration: cfg.vibration,
-            charge_compute: clock.is_real(),
+            charge_compute: real,
             nack: cfg.nack,
             nack_budget_s: None,
             recovery: cfg.recovery,
@@ -468,10 +604,7 @@ fn trial_loop(
     };
     let parts = StationParts::build(scene, model, &options, full)?;
     let device = OperatorDevice::scripted(scene, model, &cfg.operator)?;
-    let mut station = Station::new(site, device, parts);
-    station.set_stopwatch(clock.stopwatch());
-    remote.set_stopwatch(clock.stopwatch());
-    Ok((clock, remote, station))
+    Ok((remote, Station::new(site, device, parts)))
 }
 
 /// The trial's recording, when it asks for one.
@@ -555,13 +688,13 @@ impl TrialLog {
 
     /// After the remote's step: the operator's new goal, the twin's grasps and contacts as
     /// events. Returns when the scripted operator saw the task done, if it has.
-    fn remote(
+    fn remote<R: Robot>(
         &mut self,
         t: f64,
-        remote: &RemoteSite<Emulated>,
+        remote: &RemoteSite<Emulated, R>,
         station: &Station<Emulated>,
     ) -> Option<f64> {
-        let twin = remote.twin();
+        let twin = remote.robot();
         let (goal, done_at) = station
             .scripted()
             .map_or((0, None), |op| (op.goal_index(), op.done_at()));
@@ -572,7 +705,7 @@ impl TrialLog {
                 Event::Goal {
                     index: goal,
                     arm_q: remote.view(),
-                    gripper_m: twin.gripper_state().q,
+                    gripper_m: twin.gripper_q(),
                 },
             ));
         }
@@ -580,7 +713,7 @@ impl TrialLog {
             self.events.push((*tg, Event::Grasp(*g)));
         }
         self.grasp_seen = twin.grasp_events().len();
-        for c in &twin.events()[self.contacts_seen..] {
+        for c in &twin.contact_events()[self.contacts_seen..] {
             self.events.push((
                 c.t,
                 Event::Contact {
@@ -590,20 +723,20 @@ impl TrialLog {
                 },
             ));
         }
-        self.contacts_seen = twin.events().len();
+        self.contacts_seen = twin.contact_events().len();
         done_at
     }
 }
 
 /// The trial's numbers from where the loop left the sites and what it gathered.
-fn measure(
+fn measure<R: Robot>(
     scene: &Scene,
     station: &Station<Emulated>,
-    remote: &RemoteSite<Emulated>,
+    remote: &RemoteSite<Emulated, R>,
     log: TrialLog,
     done: Option<f64>,
 ) -> TrialResult {
-    let twin = remote.twin();
+    let twin = remote.robot();
     let o = twin.object_pose().translation.vector;
     let events = log.events;
     let tg = &scene.target;

@@ -47,6 +47,41 @@ pub fn sweep(
     base: &TrialConfig,
     spec: &SweepSpec,
 ) -> Result<(Vec<SweepRow>, Vec<TrialRun>), TrialError> {
+    sweep_with(spec, base, |cfg, _| run_trial(scene, model, cfg))
+}
+
+/// [`sweep`] with the twin as a ROS 2 robot on `graph` ([`super::run_ros2_trial`]): the trials
+/// one after another on the wall clock (`spec.threads` is not used: each trial is real time),
+/// each under a namespace of its own (`<namespace>/trial_<index>`), so that no trial meets the
+/// endpoints an earlier one left on the graph.
+pub fn sweep_ros2(
+    scene: &Scene,
+    model: &Model,
+    base: &TrialConfig,
+    spec: &SweepSpec,
+    graph: crate::ros2::Graph,
+    topics: &crate::ros2::Topics,
+) -> Result<(Vec<SweepRow>, Vec<TrialRun>), TrialError> {
+    let one_at_a_time = SweepSpec {
+        threads: 1,
+        ..spec.clone()
+    };
+    sweep_with(&one_at_a_time, base, |cfg, index| {
+        let topics = crate::ros2::Topics {
+            namespace: format!("{}/trial_{index}", topics.namespace.trim_end_matches('/')),
+            ..topics.clone()
+        };
+        super::run_ros2_trial(scene, model, cfg, graph, &topics)
+    })
+}
+
+/// The sweep's loop: every trial's configuration, run by `run` (given it and the trial's index in
+/// the whole sweep) on `spec.threads` threads, and the summary.
+fn sweep_with(
+    spec: &SweepSpec,
+    base: &TrialConfig,
+    run: impl Fn(&TrialConfig, usize) -> Result<TrialResult, TrialError> + Sync,
+) -> Result<(Vec<SweepRow>, Vec<TrialRun>), TrialError> {
     let (filters, latencies_ms, repeats, seed, threads) = (
         &spec.filters,
         &spec.latencies_ms,
@@ -68,7 +103,7 @@ pub fn sweep(
                 for &l in latencies_ms {
                     for r in 0..repeats as u64 {
                         if spec.shard.is_none_or(|(i, n)| index % n.max(1) == i) {
-                            jobs.push((k, d, f.clone(), l, seed + r));
+                            jobs.push((k, d, f.clone(), l, seed + r, index));
                         }
                         index += 1;
                     }
@@ -93,7 +128,7 @@ pub fn sweep(
         for _ in 0..threads.max(1) {
             s.spawn(|| loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let Some((k, d, f, l, sd)) = jobs.get(i) else {
+                let Some((k, d, f, l, sd, index)) = jobs.get(i) else {
                     break;
                 };
                 let (reality_name, reality) = &realities[*k];
@@ -107,7 +142,7 @@ pub fn sweep(
                     let name = super::report::named(reality_name, *d, f);
                     cfg.rrd = Some(crate::telemetry::trial_file(dir, &name, *l, *sd));
                 }
-                let r = run_trial(scene, model, &cfg);
+                let r = run(&cfg, *index);
                 bar.inc(1);
                 if let Ok(mut v) = results.lock() {
                     v[i] = Some(r);
@@ -118,7 +153,7 @@ pub fn sweep(
     bar.finish();
     let results = results.into_inner().map_err(|_| TrialError::Panicked)?;
     let mut all = Vec::with_capacity(jobs.len());
-    for ((k, display, filter, latency_ms, seed), r) in jobs.into_iter().zip(results) {
+    for ((k, display, filter, latency_ms, seed, _), r) in jobs.into_iter().zip(results) {
         let result = r.ok_or(TrialError::Panicked)??;
         all.push(TrialRun {
             reality: realities[k].0.clone(),
