@@ -353,6 +353,9 @@ pub(crate) enum RobotArg {
 /// this machine unless `ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`.
 #[derive(Args, Clone, Debug)]
 pub(crate) struct Ros2Args {
+    /// The DDS domain (0-232) [default: the scene's, else ROS_DOMAIN_ID's, else 0].
+    #[arg(long)]
+    pub(crate) ros2_domain: Option<u16>,
     /// The namespace of the robot's topics [default: /].
     #[arg(long)]
     pub(crate) ros2_namespace: Option<String>,
@@ -380,6 +383,20 @@ pub(crate) struct Ros2Args {
 }
 
 impl Ros2Args {
+    /// The graph: the domain of --ros2-domain, else the scene's, else `ROS_DOMAIN_ID`'s (and the
+    /// discovery range `ROS_AUTOMATIC_DISCOVERY_RANGE` names).
+    pub(crate) fn graph(
+        &self,
+        scene: &teletwin::sim::scene::Ros2Names,
+    ) -> anyhow::Result<teletwin::ros2::Graph> {
+        let env = teletwin::ros2::Graph::from_env()?;
+        let domain = self.ros2_domain.or(scene.domain).unwrap_or(env.domain);
+        if domain > 232 {
+            anyhow::bail!("the ROS 2 domain {domain} is not a domain id (0-232)");
+        }
+        Ok(teletwin::ros2::Graph { domain, ..env })
+    }
+
     /// The topics: these flags over the scene's `[ros2]` names over ROS 2's usual ones.
     pub(crate) fn topics(&self, scene: &teletwin::sim::scene::Ros2Names) -> teletwin::ros2::Topics {
         let pick = |flag: &Option<String>, table: &Option<String>, usual: &str| {
@@ -719,10 +736,12 @@ pub(crate) struct TrialsArgs {
     /// Where the prediction horizon comes from.
     #[arg(long, value_enum, default_value_t = Horizon::Latency)]
     pub(crate) horizon: Horizon,
-    /// Run each trial with the twin as a ROS 2 robot (on the domain `ROS_DOMAIN_ID` names, on
-    /// this machine), the remote site driving it over DDS: in real time, one trial after another.
+    /// Run each trial with the twin as a ROS 2 robot (on this machine), the remote site driving
+    /// it over DDS: in real time, one trial after another.
     #[arg(long)]
     pub(crate) ros2: bool,
+    #[command(flatten)]
+    pub(crate) ros2_topics: Ros2Args,
     /// The scripted operator model.
     #[command(flatten)]
     pub(crate) model: OperatorModelArgs,
@@ -914,6 +933,19 @@ mod tests {
         assert_eq!(t.camera, "wrist/color/image_raw/compressed");
         assert_eq!(t.camera_info, "wrist/color/camera_info");
         assert_eq!(t.full(&t.joint_states), "/panda/joint_states");
+        // The domain: the flag, else the scene's.
+        let env = teletwin::ros2::Graph::from_env().unwrap().domain;
+        assert_eq!(a.ros2_topics.graph(&scene).unwrap().domain, env);
+        let with_domain = teletwin::sim::scene::Ros2Names {
+            domain: Some(42),
+            ..Default::default()
+        };
+        assert_eq!(a.ros2_topics.graph(&with_domain).unwrap().domain, 42);
+        let flagged = Cli::try_parse_from(["teletwin", "remote", "--ros2-domain", "7"]).unwrap();
+        let Command::Remote(f) = flagged.command else {
+            panic!("not remote")
+        };
+        assert_eq!(f.ros2_topics.graph(&with_domain).unwrap().domain, 7);
         let usual = a.ros2_topics.topics(&Default::default());
         assert_eq!(usual.gripper_commands, "gripper_controller/commands");
         assert_eq!(usual.camera_info, "camera/camera_info");

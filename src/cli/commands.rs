@@ -181,13 +181,13 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
     let (rows, all) = if a.ros2 {
         let graph = teletwin::ros2::Graph {
             discovery: teletwin::ros2::Discovery::Localhost,
-            ..teletwin::ros2::Graph::from_env()?
+            ..a.ros2_topics.graph(&scene.ros2)?
         };
         println!(
             "over ROS 2: the twin as a ROS 2 robot on domain {}, driven over DDS, in real time\n",
             graph.domain
         );
-        let topics = teletwin::ros2::Topics::default();
+        let topics = a.ros2_topics.topics(&scene.ros2);
         trial::sweep::sweep_ros2(&scene, &model, &base, &spec, graph, &topics)?
     } else {
         trial::sweep(&scene, &model, &base, &spec)?
@@ -658,7 +658,7 @@ fn remote_ros2(a: &RemoteArgs, scene: &Scene, model: &Model) -> Result<()> {
     let path = scene.urdf_path();
     let urdf =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let graph = teletwin::ros2::Graph::from_env()?;
+    let graph = a.ros2_topics.graph(&scene.ros2)?;
     let topics = a.ros2_topics.topics(&scene.ros2);
     live::stop_on_ctrl_c()?;
     println!(
@@ -790,7 +790,7 @@ fn robot_spec(
             if Reality::named(&video.reality)?.1 != Reality::default() {
                 bail!("--reality perturbs the remote's twin; a ROS 2 robot is not one (leave --reality out)");
             }
-            let graph = teletwin::ros2::Graph::from_env()?;
+            let graph = topics.graph(&scene.ros2)?;
             let topics = topics.topics(&scene.ros2);
             println!(
                 "remote: driving the ROS 2 robot on domain {}: commands on {} and {}, joint states from {}, camera {}",

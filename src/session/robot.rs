@@ -104,6 +104,9 @@ pub struct RobotCounts {
     pub problems: Vec<(&'static str, u64)>,
     /// Servoed or gripper joints the robot never reported.
     pub missing: Vec<String>,
+    /// How much older each camera picture taken was than the newest joint state when it was
+    /// taken (both stamped by the robot), ms: what the image path adds to the state path.
+    pub camera_age_ms: crate::stats::Percentiles,
 }
 
 impl std::fmt::Display for RobotCounts {
@@ -120,6 +123,13 @@ impl std::fmt::Display for RobotCounts {
                 .map(|(k, n)| format!("{k} {n}"))
                 .collect();
             write!(f, "; problems: {}", p.join(", "))?;
+        }
+        if self.camera_age_ms.n > 0 {
+            write!(
+                f,
+                "; camera pictures older than the joint state beside them by a median {:.1} ms (p95 {:.1})",
+                self.camera_age_ms.median, self.camera_age_ms.p95
+            )?;
         }
         if !self.missing.is_empty() {
             write!(f, "; never reported: {}", self.missing.join(", "))?;
@@ -207,6 +217,7 @@ pub struct Ros2Robot {
     heard: (u64, f64),
     silent: bool,
     grasps: Vec<(f64, bool)>,
+    camera_age_ms: Vec<f64>,
 }
 
 impl Ros2Robot {
@@ -253,6 +264,7 @@ impl Ros2Robot {
             heard: (0, 0.0),
             silent: false,
             grasps: Vec::new(),
+            camera_age_ms: Vec::new(),
         })
     }
 
@@ -460,7 +472,17 @@ impl Robot for Ros2Robot {
 
     fn take_camera(&mut self, width: u32, height: u32) -> Option<Image> {
         let frame = self.client.take_frame()?;
-        self.picture(frame, width, height)
+        let stamp = match &frame {
+            CameraFrame::Compressed { stamp, .. } => *stamp,
+            CameraFrame::Raw(m) => m.header.stamp.secs(),
+        };
+        let picture = self.picture(frame, width, height)?;
+        // How much older the picture is than the joint state beside it (both stamped by the
+        // robot's clock): what the image path adds to the state's.
+        if let Some(state) = self.client.joints().stamp {
+            self.camera_age_ms.push((state - stamp) * 1e3);
+        }
+        Some(picture)
     }
 
     fn counts(&self) -> Option<RobotCounts> {
@@ -471,6 +493,7 @@ impl Robot for Ros2Robot {
             frames: c.frames(),
             problems: c.problems().iter().map(|(p, n)| (p.name(), *n)).collect(),
             missing: c.joints().missing().iter().map(|n| n.to_string()).collect(),
+            camera_age_ms: crate::stats::Percentiles::of(&self.camera_age_ms),
         })
     }
 }

@@ -411,6 +411,8 @@ pub struct Scene {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Ros2Names {
+    /// The DDS domain (`ROS_DOMAIN_ID` when left out).
+    pub domain: Option<u16>,
     /// The namespace of the robot's topics.
     pub namespace: Option<String>,
     /// The arm's forward position controller (commands on `<controller>/commands`).
