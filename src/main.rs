@@ -8,12 +8,24 @@ use cli::args::{Cli, Command};
 use cli::commands;
 
 fn main() -> std::process::ExitCode {
+    restore_sigpipe();
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", causes(&e));
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+/// A reader that goes away (`teletwin trials … | head`) ends the program quietly, as it ends any
+/// Unix tool, instead of a panic at the next line printed: Rust starts programs with SIGPIPE
+/// ignored, so `println!` would meet the broken pipe as an error.
+fn restore_sigpipe() {
+    // SAFETY: `signal` with the default disposition, before any thread of ours has started;
+    // no handler runs Rust code.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
 
