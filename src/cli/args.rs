@@ -297,8 +297,8 @@ pub(crate) struct VideoArgs {
     #[arg(long)]
     pub(crate) state_only: bool,
     /// How the remote twin differs from the operator's model: `none`, `mild`, `realistic`,
-    /// `severe`, or a FILE.toml with a `[reality]` table of one's own bounds (drawn with
-    /// --reality-seed; the remote side only).
+    /// `severe`, a FILE.toml with a `[reality]` table of one's own bounds, or `scene` (the
+    /// scene file's own `[reality]` table); drawn with --reality-seed, the remote side only.
     #[arg(long, default_value = "none")]
     pub(crate) reality: String,
     /// Live sessions: draw and encode each frame on the physics tick, as the trials do, instead
@@ -669,8 +669,9 @@ pub(crate) struct TrialsArgs {
     /// How the remote differs from the operator's model, comma-separated presets: `none` (the
     /// thesis: the remote is the model), `mild`, `realistic`, `severe` (the object's mass,
     /// friction and start pose, the joints' calibration and the servos' gains, drawn per seed
-    /// and applied to the remote twin only), or a FILE.toml with a `[reality]` table of one's
-    /// own bounds (named by its stem); the tables get a block per preset.
+    /// and applied to the remote twin only), a FILE.toml with a `[reality]` table of one's own
+    /// bounds (named by its stem), or `scene` (the scene file's own `[reality]` table); the
+    /// tables get a block per preset.
     #[arg(long, default_value = "none", value_delimiter = ',')]
     pub(crate) reality: Vec<String>,
     /// Push the remote twin's object at a sim time: `T:IX,IY,IZ` (seconds; impulse in N·s, world

@@ -164,7 +164,7 @@ pub(crate) fn trials(a: TrialsArgs) -> Result<()> {
     let realities = a
         .reality
         .iter()
-        .map(|spec| Ok(Reality::named(spec)?))
+        .map(|spec| Ok(Reality::named_in(spec, &scene, &a.scene)?))
         .collect::<Result<Vec<_>>>()?;
     let spec = trial::SweepSpec {
         realities,
@@ -692,7 +692,7 @@ fn remote_ros2(a: &RemoteArgs, scene: &Scene, model: &Model) -> Result<()> {
 /// The remote's scene under `--reality` (the scene itself with `none`), its joint offsets set in
 /// `remote`, and what was drawn said.
 fn remote_reality(v: &VideoArgs, scene: &Scene, remote: &mut RemoteSiteConfig) -> Result<Scene> {
-    let (name, reality) = Reality::named(&v.reality)?;
+    let (name, reality) = Reality::named_in(&v.reality, scene, &v.scene)?;
     let p = reality.draw(v.reality_seed, scene.arm.joints.len());
     if p.is_none() {
         return Ok(scene.clone());
@@ -787,7 +787,7 @@ fn robot_spec(
     Ok(match robot {
         RobotArg::Twin => RobotSpec::Twin,
         RobotArg::Ros2 => {
-            if Reality::named(&video.reality)?.1 != Reality::default() {
+            if Reality::named_in(&video.reality, scene, &video.scene)?.1 != Reality::default() {
                 bail!("--reality perturbs the remote's twin; a ROS 2 robot is not one (leave --reality out)");
             }
             let graph = topics.graph(&scene.ros2)?;

@@ -70,6 +70,9 @@ pub enum RealityError {
     },
 }
 
+/// What `--reality` calls the scene's own `[reality]` table.
+pub const SCENE: &str = "scene";
+
 /// The presets' names, as `--reality` takes them.
 pub const PRESETS: [&str; 4] = ["none", "mild", "realistic", "severe"];
 
@@ -129,6 +132,37 @@ impl Reality {
                 ))
             }
         })
+    }
+
+    /// [`Reality::named`], and `scene`: the `[reality]` table of `scene` (its file named in
+    /// errors as `origin`).
+    pub fn named_in(
+        spec: &str,
+        scene: &crate::sim::Scene,
+        origin: &std::path::Path,
+    ) -> Result<(String, Self), RealityError> {
+        if spec.trim() != SCENE {
+            return Self::named(spec);
+        }
+        let parse = |message: String| RealityError::Parse {
+            path: origin.to_path_buf(),
+            message,
+        };
+        let table = scene
+            .reality
+            .clone()
+            .ok_or_else(|| parse("`--reality scene`: the scene has no [reality] table".into()))?;
+        let reality: Reality =
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| {
+                    parse(format!(
+                        "[reality]: {}",
+                        crate::text::bounded(&e.to_string())
+                    ))
+                })?;
+        reality.validate()?;
+        Ok((SCENE.to_string(), reality))
     }
 
     /// A preset by name, or the `[reality]` table of a TOML file (a path ending in `.toml`;
@@ -273,6 +307,44 @@ impl Perturbation {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_scene_names_its_own_reality_and_a_misspelt_bound_is_refused() {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let path = root.join("scenes/pick_place.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let with = |table: &str| {
+            let mut s =
+                crate::sim::Scene::parse_str(&format!("{text}\n{table}"), "s.toml").unwrap();
+            s.dir = root.join("scenes");
+            s
+        };
+        let scene = with("[reality]\nmass_factor = [0.8, 1.2]\njoint_offset_deg = 1.5\n");
+        let (name, r) = Reality::named_in("scene", &scene, &path).unwrap();
+        assert_eq!(name, "scene");
+        assert_eq!((r.mass_factor, r.joint_offset_deg), ([0.8, 1.2], 1.5));
+        // Left out: exact, as in `none`.
+        assert_eq!(r.friction_factor, [1.0, 1.0]);
+        // Other names are presets or files, as before.
+        assert_eq!(Reality::named_in("mild", &scene, &path).unwrap().0, "mild");
+        let e = Reality::named_in("scene", &with("[reality]\nmass_factr = [1, 2]\n"), &path)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("mass_factr"), "{e}");
+        let e = Reality::named_in(
+            "scene",
+            &with("[reality]\nmass_factor = [2.0, 1.0]\n"),
+            &path,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("reality.mass_factor"), "{e}");
+        let plain = crate::sim::Scene::parse_str(&text, "s.toml").unwrap();
+        let e = Reality::named_in("scene", &plain, &path)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("has no [reality] table"), "{e}");
+    }
 
     #[test]
     fn presets_are_valid_none_changes_nothing_and_bad_bounds_are_named() {

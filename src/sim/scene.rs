@@ -398,6 +398,11 @@ pub struct Scene {
     /// Physics engine settings (default: see [`Physics`]).
     #[serde(default)]
     pub physics: Physics,
+    /// How the remote differs from this scene's model (`[reality]`, the bounds of
+    /// [`crate::sim::reality::Reality`]), chosen with `--reality scene`; read and checked by
+    /// [`crate::sim::reality::Reality::named_in`].
+    #[serde(default)]
+    pub reality: Option<toml::Table>,
     /// The ROS 2 names of the arm's topics, when it is a ROS 2 robot (each left out: ROS 2's
     /// usual name; a command-line flag overrides it).
     #[serde(default)]
