@@ -227,6 +227,16 @@ fn malformed_urdfs_name_the_link_or_joint() {
     );
     let e = Model::parse_str("<robot name=\"x\"><link name=\"a\"></robot>").unwrap_err();
     assert!(matches!(e, UrdfError::Parse { .. }), "{e}");
+    // A xacro file is named as one, with what to do, instead of a missing root link.
+    let xacro = "<robot name=\"arm\" xmlns:xacro=\"http://www.ros.org/wiki/xacro\">\
+        <xacro:include filename=\"arm.xacro\"/><xacro:arm prefix=\"\"/></robot>";
+    let e = Model::parse_str(xacro).unwrap_err();
+    assert!(matches!(e, UrdfError::Xacro { .. }), "{e}");
+    assert!(e.to_string().contains("expand it first"), "{e}");
+    assert!(e.to_string().contains("`<xacro:`"), "{e}");
+    // A macro in a comment is no macro.
+    let commented = format!("<!-- <xacro:arm/> -->{}", urdf(&link("a")));
+    Model::parse_str(&commented).unwrap();
 }
 
 #[test]

@@ -77,6 +77,14 @@ pub enum UrdfError {
         /// A joint on the cycle.
         joint: String,
     },
+    /// A xacro file (ROS's macro language over URDF), which must be expanded first.
+    #[error("{origin} is a xacro file (it uses `{marker}`), not a URDF: expand it first, e.g. `xacro {origin} > robot.urdf` (ROS's xacro, or `pip install xacro`), and give teletwin the .urdf")]
+    Xacro {
+        /// The file.
+        origin: String,
+        /// What gave it away.
+        marker: String,
+    },
     /// Not exactly one root link.
     #[error("a URDF needs exactly one root link (one with no parent joint); found {}", if .0.is_empty() { "none".to_string() } else { .0.join(", ") })]
     Roots(Vec<String>),
@@ -576,6 +584,12 @@ impl Model {
         base: Option<&Path>,
         opts: &LoadOptions,
     ) -> Result<Self, UrdfError> {
+        if let Some(marker) = xacro_marker(text) {
+            return Err(UrdfError::Xacro {
+                origin: origin.to_string(),
+                marker: marker.to_string(),
+            });
+        }
         let robot = urdf_rs::read_from_string(text).map_err(|e| {
             // The XML parser reports an unknown joint type without saying which joint: find it.
             match unknown_joint_type(text) {
@@ -688,6 +702,27 @@ impl Model {
         }
         poses
     }
+}
+
+/// What shows `text` to be xacro rather than URDF: a macro element outside the comments (the
+/// namespace declaration alone does not: expanded URDFs often keep it, as the Panda's does, and
+/// some keep macros commented out, as the xArm's does).
+fn xacro_marker(text: &str) -> Option<&'static str> {
+    let mut rest = text;
+    while !rest.is_empty() {
+        let (code, after) = match rest.find("<!--") {
+            Some(i) => (&rest[..i], &rest[i..]),
+            None => (rest, ""),
+        };
+        if code.contains("<xacro:") {
+            return Some("<xacro:");
+        }
+        rest = match after.find("-->") {
+            Some(j) => &after[j + 3..],
+            None => "",
+        };
+    }
+    None
 }
 
 /// One `<link>`: its visuals (a colour given in place, or the robot-level material of that
