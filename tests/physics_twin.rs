@@ -269,3 +269,25 @@ fn mesh_collision_geometry_grasps_like_the_primitive() {
         "{e}"
     );
 }
+
+/// A home pose outside a joint's limits is refused, naming the joint, its limits and a pose
+/// within them (an unseen arm's first scene, with all zeros, met this silently).
+#[test]
+fn a_home_pose_outside_the_joints_limits_is_refused_with_what_to_change() {
+    let mut s = scene();
+    let model = Model::from_file(&s.urdf_path()).unwrap();
+    let j = model.joint(&s.arm.joints[1]).unwrap();
+    let (lower, upper) = model.joints[j].limits;
+    assert!(upper.is_finite(), "the test needs a limited joint");
+    s.arm.home_rad[1] = upper + 0.5;
+    let e = Twin::new(&s, &model).err().expect("refused").to_string();
+    assert!(e.contains(&format!("joint `{}`", s.arm.joints[1])), "{e}");
+    assert!(e.contains("outside its limits"), "{e}");
+    // The suggestion is within the limits.
+    let suggest: f64 = e
+        .rsplit("(e.g. ")
+        .next()
+        .and_then(|t| t.trim_end_matches(')').parse().ok())
+        .unwrap_or_else(|| panic!("no suggestion in: {e}"));
+    assert!(suggest > lower && suggest < upper, "{suggest} in {e}");
+}

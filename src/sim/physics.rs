@@ -53,6 +53,21 @@ pub enum PhysicsError {
     /// The scene names a joint the URDF lacks, or one of the wrong kind.
     #[error("scene: arm joint `{0}` is not a revolute or prismatic joint of the URDF")]
     NoSuchJoint(String),
+    /// A servoed joint's home angle is outside the joint's limits.
+    #[error("scene: `home_rad` puts joint `{joint}` at {home} outside its limits [{lower}, {upper}] in the URDF: choose a home pose within them (e.g. {suggest})")]
+    HomeOutsideLimits {
+        /// The joint.
+        joint: String,
+        /// The home value given.
+        home: f64,
+        /// The URDF's lower limit.
+        lower: f64,
+        /// Its upper limit.
+        upper: f64,
+        /// A value within them (the nearest limit pulled in by a tenth of the range, or the
+        /// middle).
+        suggest: f64,
+    },
     /// A link's collision mesh cannot be read or has no volume.
     #[error("link `{link}`: collision mesh: {source}")]
     MeshCollision {
@@ -654,7 +669,26 @@ fn arm_joints(scene: &Scene, model: &Model) -> Result<ArmJoints, PhysicsError> {
     let gripper = find(&arm.gripper_joint)?;
     let mut home = vec![0.0; model.joints.len()];
     for (k, &j) in arm_joints.iter().enumerate() {
-        home[j] = arm.home_rad[k];
+        let (lower, upper) = model.joints[j].limits;
+        let h = arm.home_rad[k];
+        if h < lower - 1e-9 || h > upper + 1e-9 {
+            let margin = 0.1 * (upper - lower);
+            let suggest = if !margin.is_finite() {
+                h.clamp(lower, upper)
+            } else if h < lower {
+                lower + margin
+            } else {
+                upper - margin
+            };
+            return Err(PhysicsError::HomeOutsideLimits {
+                joint: arm.joints[k].clone(),
+                home: h,
+                lower,
+                upper,
+                suggest: (suggest * 1e4).round() / 1e4,
+            });
+        }
+        home[j] = h;
     }
     home[gripper] = arm.gripper_open_m;
     let home = model.resolve_mimics(&home);
