@@ -291,3 +291,30 @@ fn a_home_pose_outside_the_joints_limits_is_refused_with_what_to_change() {
         .unwrap_or_else(|| panic!("no suggestion in: {e}"));
     assert!(suggest > lower && suggest < upper, "{suggest} in {e}");
 }
+
+/// A movable joint nothing drives (a second finger without a `<mimic>`) is named, so that a
+/// trial does not silently drop the object; the shipped scenes have none.
+#[test]
+fn joints_nothing_drives_are_named() {
+    let s = scene();
+    let model = Model::from_file(&s.urdf_path()).unwrap();
+    assert_eq!(s.free_joints(&model), Vec::<String>::new());
+    let panda = Scene::from_file(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/panda_pick_place.toml"),
+    )
+    .unwrap();
+    assert_eq!(
+        panda.free_joints(&panda.model().unwrap()),
+        Vec::<String>::new()
+    );
+    // The same arm with a finger tip on a revolute joint of its own.
+    let text = std::fs::read_to_string(s.urdf_path()).unwrap();
+    let tip = format!(
+        "<link name=\"tip\"><inertial><mass value=\"0.01\"/><inertia ixx=\"1e-6\" iyy=\"1e-6\" izz=\"1e-6\" ixy=\"0\" ixz=\"0\" iyz=\"0\"/></inertial></link>\
+         <joint name=\"tip_joint\" type=\"revolute\"><parent link=\"{}\"/><child link=\"tip\"/>\
+         <axis xyz=\"0 0 1\"/><limit lower=\"-1\" upper=\"1\" effort=\"1\" velocity=\"1\"/></joint></robot>",
+        model.links[model.joints[model.joint(&s.arm.gripper_joint).unwrap()].child].name
+    );
+    let with_tip = Model::parse_str(&text.replace("</robot>", &tip)).unwrap();
+    assert_eq!(s.free_joints(&with_tip), vec!["tip_joint".to_string()]);
+}

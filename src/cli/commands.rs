@@ -27,6 +27,14 @@ fn load_scene(path: &Path) -> Result<(Scene, Model)> {
     for n in &model.notes {
         eprintln!("note: {}: {n}", scene.urdf_path().display());
     }
+    for j in scene.free_joints(&model) {
+        eprintln!(
+            "warning: {}: joint `{j}` moves freely: it is neither servoed (`[arm] joints`) nor the gripper (`gripper_joint` = `{}`) nor mimics one; make it `fixed` in the URDF, or give it `<mimic joint=\"{}\"/>` if it is a finger",
+            path.display(),
+            scene.arm.gripper_joint,
+            scene.arm.gripper_joint
+        );
+    }
     Ok((scene, model))
 }
 

@@ -534,6 +534,43 @@ impl Scene {
         super::urdf::Model::load(&self.urdf_path(), &self.urdf_options())
     }
 
+    /// The URDF's movable joints that nothing drives: neither servoed (`[arm] joints`), nor the
+    /// gripper (`gripper_joint`), nor mimicking a driven joint. They hang free in the twin (a
+    /// second finger without a `<mimic>`, a finger tip): say so, with what to change, before a
+    /// trial silently drops the object.
+    pub fn free_joints(&self, model: &super::urdf::Model) -> Vec<String> {
+        use super::urdf::JointKind;
+        let mut driven: Vec<usize> = self
+            .arm
+            .joints
+            .iter()
+            .chain(std::iter::once(&self.arm.gripper_joint))
+            .filter_map(|n| model.joint(n))
+            .collect();
+        // Mimics of driven joints are driven, and mimics of those.
+        loop {
+            let more: Vec<usize> = (0..model.joints.len())
+                .filter(|i| !driven.contains(i))
+                .filter(|&i| {
+                    model.joints[i]
+                        .mimic
+                        .is_some_and(|(d, _, _)| driven.contains(&d))
+                })
+                .collect();
+            if more.is_empty() {
+                break;
+            }
+            driven.extend(more);
+        }
+        model
+            .joints
+            .iter()
+            .enumerate()
+            .filter(|(i, j)| j.kind != JointKind::Fixed && !driven.contains(i))
+            .map(|(_, j)| j.name.clone())
+            .collect()
+    }
+
     /// The background's source: a file resolved against the scene's folder, or `camera:N` as
     /// given.
     pub fn background_source(&self) -> String {
