@@ -539,8 +539,21 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
                 self.send_frame(t)?;
             }
         }
-        if t + 1e-9 >= self.next_frame {
-            self.next_frame += 1.0 / self.config.fps;
+        // A robot's own camera sets the frames' pace: each picture is sent as it comes (the
+        // ticks' pace only while none comes for two frame intervals), so that no picture waits
+        // for a tick of ours; otherwise the frames come at the configured rate.
+        let interval = 1.0 / self.config.fps;
+        let busy = self.worker.as_ref().is_some_and(|w| w.busy());
+        let picture = self.camera.is_some() && self.robot.camera_ready() && !busy;
+        let paced_by_camera = self.camera.is_some() && t < self.next_frame + interval;
+        let ticked = !paced_by_camera && t + 1e-9 >= self.next_frame;
+        if picture || ticked {
+            self.next_frame = match picture {
+                // The fallback tick counts from the last picture.
+                true => t + interval,
+                // The thesis's 24 fps exactly: the next frame's time, not this tick's plus one.
+                false => self.next_frame + interval,
+            };
             if self.link.established() {
                 self.send_frame(t)?;
             }

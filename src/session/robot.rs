@@ -52,6 +52,11 @@ pub trait Robot {
     fn take_camera(&mut self, _width: u32, _height: u32) -> Option<Image> {
         None
     }
+    /// Whether a camera picture is ready to be taken ([`Robot::take_camera`]) now: a robot with
+    /// a camera sets the frames' pace by it.
+    fn camera_ready(&self) -> bool {
+        false
+    }
     /// What the link to a robot it reaches counted (None for the twin).
     fn counts(&self) -> Option<RobotCounts> {
         None
@@ -218,6 +223,64 @@ pub struct Ros2Robot {
     silent: bool,
     grasps: Vec<(f64, bool)>,
     camera_age_ms: Vec<f64>,
+    /// The camera's frames decoded on a thread of their own, so the tick never waits for one.
+    decoder: Option<FrameDecoder>,
+    /// The newest decoded picture not yet taken, and its stamp.
+    ready: Option<(Image, f64)>,
+    /// The video's size, once the site has asked for a picture.
+    size: Option<(u32, u32)>,
+}
+
+/// A thread decoding camera frames, one at a time: a frame that comes while the last is being
+/// decoded replaces none (the newest waits in the client until the thread is free).
+struct FrameDecoder {
+    frames: Option<std::sync::mpsc::SyncSender<(CameraFrame, f64)>>,
+    pictures: std::sync::mpsc::Receiver<(Result<Image, Problem>, f64)>,
+    busy: bool,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl FrameDecoder {
+    fn spawn() -> Result<Self, super::SessionError> {
+        let (frames, rx) = std::sync::mpsc::sync_channel::<(CameraFrame, f64)>(1);
+        let (tx, pictures) = std::sync::mpsc::sync_channel(1);
+        let thread = std::thread::Builder::new()
+            .name("ros2-camera-decode".into())
+            .spawn(move || {
+                for (frame, stamp) in rx {
+                    if tx.send((decode(frame), stamp)).is_err() {
+                        return;
+                    }
+                }
+            })
+            .map_err(super::SessionError::Thread)?;
+        Ok(FrameDecoder {
+            frames: Some(frames),
+            pictures,
+            busy: false,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for FrameDecoder {
+    fn drop(&mut self) {
+        self.frames = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A camera frame as RGBA, or why not.
+fn decode(frame: CameraFrame) -> Result<Image, Problem> {
+    match frame {
+        // The client passes on only formats and encodings it reads.
+        CameraFrame::Compressed { data, .. } => {
+            crate::media::jpeg::decode(&data).map_err(|_| Problem::ImageData)
+        }
+        CameraFrame::Raw(m) => raw_to_rgba(&m),
+    }
 }
 
 impl Ros2Robot {
@@ -265,6 +328,9 @@ impl Ros2Robot {
             silent: false,
             grasps: Vec::new(),
             camera_age_ms: Vec::new(),
+            decoder: Some(FrameDecoder::spawn()?),
+            ready: None,
+            size: None,
         })
     }
 
@@ -300,6 +366,38 @@ impl Ros2Robot {
         false
     }
 
+    /// The camera's decoding: a finished picture kept as the newest ready, the newest frame
+    /// handed over once the thread is free.
+    fn pump_camera(&mut self) {
+        let Some(d) = &mut self.decoder else { return };
+        if let Ok((result, stamp)) = d.pictures.try_recv() {
+            d.busy = false;
+            match result {
+                // Each picture checked as it comes, so that one replaced before it is taken is
+                // still counted when it is wrong.
+                Ok(image) if self.size.is_some_and(|s| s != (image.width, image.height)) => {
+                    self.client.count(Problem::ImageSize)
+                }
+                Ok(image) => self.ready = Some((image, stamp)),
+                Err(p) => self.client.count(p),
+            }
+        }
+        if d.busy {
+            return;
+        }
+        if let Some(frame) = self.client.take_frame() {
+            let stamp = match &frame {
+                CameraFrame::Compressed { stamp, .. } => *stamp,
+                CameraFrame::Raw(m) => m.header.stamp.secs(),
+            };
+            match d.frames.as_ref().map(|f| f.try_send((frame, stamp))) {
+                Some(Ok(())) => d.busy = true,
+                // The thread is gone (it cannot panic on a frame): no more pictures.
+                _ => self.decoder = None,
+            }
+        }
+    }
+
     /// The ROS 2 side: what was sent, heard and wrong.
     pub fn client(&self) -> &RobotClient {
         &self.client
@@ -309,31 +407,6 @@ impl Ros2Robot {
     /// published some).
     pub fn silent(&self) -> bool {
         self.silent
-    }
-
-    fn picture(&mut self, frame: CameraFrame, width: u32, height: u32) -> Option<Image> {
-        let image = match frame {
-            // The client passes on only formats and encodings it reads.
-            CameraFrame::Compressed { data, .. } => match crate::media::jpeg::decode(&data) {
-                Ok(i) => i,
-                Err(_) => {
-                    self.client.count(Problem::ImageData);
-                    return None;
-                }
-            },
-            CameraFrame::Raw(m) => match raw_to_rgba(&m) {
-                Ok(i) => i,
-                Err(p) => {
-                    self.client.count(p);
-                    return None;
-                }
-            },
-        };
-        if (image.width, image.height) != (width, height) {
-            self.client.count(Problem::ImageSize);
-            return None;
-        }
-        Some(image)
     }
 }
 
@@ -406,6 +479,7 @@ impl Robot for Ros2Robot {
         if self.grasps.last().map_or(held, |g| g.1 != held) {
             self.grasps.push((now, held));
         }
+        self.pump_camera();
     }
 
     fn time(&self) -> f64 {
@@ -470,13 +544,17 @@ impl Robot for Ros2Robot {
         }
     }
 
+    fn camera_ready(&self) -> bool {
+        self.ready.is_some()
+    }
+
     fn take_camera(&mut self, width: u32, height: u32) -> Option<Image> {
-        let frame = self.client.take_frame()?;
-        let stamp = match &frame {
-            CameraFrame::Compressed { stamp, .. } => *stamp,
-            CameraFrame::Raw(m) => m.header.stamp.secs(),
-        };
-        let picture = self.picture(frame, width, height)?;
+        self.size = Some((width, height));
+        let (picture, stamp) = self.ready.take()?;
+        if (picture.width, picture.height) != (width, height) {
+            self.client.count(Problem::ImageSize);
+            return None;
+        }
         // How much older the picture is than the joint state beside it (both stamped by the
         // robot's clock): what the image path adds to the state's.
         if let Some(state) = self.client.joints().stamp {
