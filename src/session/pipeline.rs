@@ -9,9 +9,7 @@
 //! a second turn meanwhile is not taken at all ([`super::RemoteStats::frames_not_taken`]), so
 //! the video never queues latency up behind a slow frame.
 
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError};
-use std::time::Instant;
-
+use super::clock::Stopwatch;
 use super::SessionError;
 use crate::media::codec::{CodecConfig, EncodedFrame, Encoder};
 use crate::media::render::{Poses, Renderer};
@@ -19,6 +17,7 @@ use crate::media::source::VideoSource;
 use crate::media::Image;
 use crate::net::wire::{Header, StateFrame};
 use crate::sim::{Model, Scene};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TryRecvError};
 
 /// What a frame shows: the scene drawn at poses, or a robot camera's picture.
 pub enum Picture {
@@ -38,6 +37,8 @@ pub struct Job {
     pub picture: Picture,
     /// Encode it as a keyframe.
     pub keyframe: bool,
+    /// What the drawing and encoding are measured with (the loop's clock's).
+    pub stopwatch: Stopwatch,
 }
 
 /// A frame the worker finished.
@@ -168,7 +169,7 @@ fn frame(
     source: &mut VideoSource,
     job: Job,
 ) -> Result<Done, SessionError> {
-    let lap = Instant::now();
+    let lap = job.stopwatch.start();
     if source.is_live() {
         // A camera that stops giving frames leaves the last one behind the twin.
         if let Ok(img) = source.next_frame() {
@@ -183,12 +184,12 @@ fn frame(
         }
         Picture::Camera(image) => image,
     };
-    let rendered = lap.elapsed().as_secs_f64();
+    let rendered = lap.secs();
     if job.keyframe {
         encoder.request_keyframe();
     }
     let au = encoder.encode(image)?;
-    let spent = lap.elapsed().as_secs_f64();
+    let spent = lap.secs();
     Ok(Done {
         header: job.header,
         state: job.state,

@@ -604,10 +604,13 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
         h.sim_time = self.robot.time();
         h.state_id = self.robot.steps();
         h.frame_id = frame_id;
-        if let (Some(w), Some(c)) = (&mut self.worker, &self.config.video) {
+        // The robot camera's newest picture, if it has one.
+        if let Some(c) = &self.config.video {
             if let Some(picture) = self.robot.take_camera(c.width, c.height) {
                 self.camera = Some(picture);
             }
+        }
+        if let Some(w) = &mut self.worker {
             let picture = match &self.camera {
                 Some(p) => Picture::Camera(p.clone()),
                 None => Picture::Draw(self.robot.poses(&self.model)),
@@ -618,6 +621,7 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
                 state,
                 picture,
                 keyframe,
+                stopwatch: self.stopwatch,
             })?;
             return Ok(());
         }
@@ -631,10 +635,6 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
             if let Ok(img) = src.next_frame() {
                 v.renderer.set_background(img);
             }
-        }
-        let (width, height) = (v.encoder.config().width, v.encoder.config().height);
-        if let Some(picture) = self.robot.take_camera(width, height) {
-            self.camera = Some(picture);
         }
         // The robot's own camera once it has given a picture (the newest, again if none came
         // since), else the model drawn at the robot's pose.

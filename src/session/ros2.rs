@@ -6,7 +6,7 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use super::clock::{Clock, WallClock};
+use super::clock::{Clock, Stopwatch, WallClock};
 use super::SessionError;
 use crate::media::render::{Poses, Renderer};
 use crate::media::source::VideoSource;
@@ -34,7 +34,12 @@ struct Camera {
 }
 
 impl Camera {
-    fn spawn(scene: &Scene, model: &Model, mut out: CameraOut) -> Result<Self, SessionError> {
+    fn spawn(
+        scene: &Scene,
+        model: &Model,
+        mut out: CameraOut,
+        stopwatch: Stopwatch,
+    ) -> Result<Self, SessionError> {
         let (tx, rx) = std::sync::mpsc::sync_channel::<(f64, Poses)>(1);
         let (scene, model) = (scene.clone(), model.clone());
         let thread = std::thread::Builder::new()
@@ -46,10 +51,10 @@ impl Camera {
                 renderer.set_background(source.frame());
                 let mut ms = Vec::new();
                 for (t, poses) in rx {
-                    let lap = Instant::now();
+                    let lap = stopwatch.start();
                     let image = renderer.render(&poses)?;
                     let jpeg = crate::media::jpeg::encode(&image, CAMERA_JPEG_QUALITY)?;
-                    ms.push(lap.elapsed().as_secs_f64() * 1e3);
+                    ms.push(lap.secs() * 1e3);
                     out.publish(t, jpeg);
                 }
                 Ok(ms)
@@ -163,10 +168,12 @@ pub fn run_ros2_robot(
     let mut node = RobotNode::new("teletwin_twin", graph, topics, urdf, scene.arm.joints.len())?;
     let c = &scene.camera;
     let info = CameraInfo::pinhole(c.width, c.height, c.fov_y_deg, "camera");
-    let mut camera = Camera::spawn(scene, model, node.camera(topics, info)?)?;
+    let camera_out = node.camera(topics, info)?;
     let mut next_frame = 0.0;
     let names = joint_names(scene);
     let mut clock = WallClock::from(start());
+    // The camera's drawing measured with the loop's clock, as every stage's is.
+    let mut camera = Camera::spawn(scene, model, camera_out, clock.stopwatch())?;
     let (mut next_state, mut commands) = (0.0, 0u64);
     let (mut q, mut v) = (Vec::new(), Vec::new());
     let mut touching = None;

@@ -46,10 +46,10 @@ pub enum ReportError {
     #[error(transparent)]
     Plot(#[from] crate::plot::PlotError),
     /// A shard of the sweep is not among those to merge, or did not finish.
-    #[error("shard {shard} of {of} is missing{}: it did not finish (or its folder was not given); run it again (`teletwin trials resume`) before merging", dir.as_ref().map(|d| format!(" ({})", d.display())).unwrap_or_default())]
+    #[error("{} of {of} is missing{}: it did not finish (or its folder was not given); run it again (`teletwin trials resume`) before merging", shard.map_or("a shard".to_string(), |i| format!("shard {i}")), dir.as_ref().map(|d| format!(" ({})", d.display())).unwrap_or_default())]
     MissingShard {
-        /// Its index.
-        shard: usize,
+        /// Its index, when its folder's name gives it.
+        shard: Option<usize>,
         /// Shards in the sweep.
         of: usize,
         /// Where it was looked for, if it was given.
@@ -814,7 +814,7 @@ fn check_shards(dirs: &[PathBuf]) -> Result<(), ReportError> {
     if let (Some((_, m)), Some(d)) = (marks.first(), unmarked.first()) {
         // Among marked shards, one without its mark did not finish.
         return Err(ReportError::MissingShard {
-            shard: shard_index(d).unwrap_or(usize::MAX),
+            shard: shard_index(d),
             of: m.of,
             dir: Some(d.to_path_buf()),
         });
@@ -844,7 +844,7 @@ fn check_shards(dirs: &[PathBuf]) -> Result<(), ReportError> {
     }
     if let Some(missing) = at.iter().position(Option::is_none) {
         return Err(ReportError::MissingShard {
-            shard: missing,
+            shard: Some(missing),
             of: first.of,
             dir: None,
         });
