@@ -19,6 +19,8 @@ packages=(
   fonts-dejavu-core
   # The reference-vector script's virtual environment.
   python3-venv
+  # Gamepads as input (gilrs finds them through libudev).
+  libudev-dev
   # The trial sweep on a Slurm cluster, and the one-node cluster its test starts.
   slurmctld slurmd slurm-client munge
 )

@@ -993,13 +993,19 @@ fn measure_ros2(
     })
 }
 
-/// What `teletwin bench input` measured: the browser device's path.
+/// What `teletwin bench input` measured: each person's device, from the input leaving its
+/// source to the device's 1 kHz read showing it.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct InputBench {
-    /// From a page's message leaving the WebSocket client to the device's 1 kHz read seeing it,
-    /// ms.
+    /// The page: from a message leaving a WebSocket client on loopback, ms.
     pub input_to_device_ms: Percentiles,
-    /// Messages the device never saw within a second.
+    /// The 3D mouse: from a button's `struct input_event` written into the stand-in for its
+    /// event node (a named pipe) to the read, through the device's reader thread, ms.
+    pub spacemouse_ms: Percentiles,
+    /// The gamepad: from a button press handed to its input, as gilrs's thread hands it, to the
+    /// read, ms (what gilrs itself takes from the kernel is not in it: no pad is here).
+    pub gamepad_ms: Percentiles,
+    /// Inputs a device never showed within a second (all three).
     pub lost: usize,
 }
 
@@ -1009,42 +1015,47 @@ impl std::fmt::Display for InputBench {
             f,
             "| measure | n | median (ms) | p95 (ms) | max (ms) |\n|---|---:|---:|---:|---:|"
         )?;
-        let p = &self.input_to_device_ms;
-        writeln!(
-            f,
-            "| page input → device read (WebSocket on loopback, 1 kHz reads) | {} | {:.3} | {:.3} | {:.3} |",
-            p.n, p.median, p.p95, p.max
-        )?;
-        write!(f, "\n{} messages unseen within 1 s", self.lost)
+        for (what, p) in [
+            (
+                "page input → device read (WebSocket on loopback, 1 kHz reads)",
+                &self.input_to_device_ms,
+            ),
+            (
+                "3D mouse event → device read (evdev records through a pipe, 1 kHz reads)",
+                &self.spacemouse_ms,
+            ),
+            (
+                "gamepad event → device read (from gilrs's hand-off, 1 kHz reads)",
+                &self.gamepad_ms,
+            ),
+        ] {
+            writeln!(
+                f,
+                "| {what} | {} | {:.3} | {:.3} | {:.3} |",
+                p.n, p.median, p.p95, p.max
+            )?;
+        }
+        write!(f, "\n{} inputs unseen within 1 s", self.lost)
     }
 }
 
-/// Measure the browser device's path: the page's server with its input socket on loopback, the
-/// device read every millisecond on a thread of its own (as a live session's servo thread reads
-/// it), and `n` messages from a WebSocket client, each toggling the grip, timed from the send to
-/// the first read that shows it. What the station then does with the state is every device's
-/// alike (the control goes up at the next frame tick).
-pub fn input(n: usize) -> Result<InputBench, BenchError> {
-    use crate::haptics::browser::{BrowserConfig, BrowserDevice, BrowserInput};
-    use crate::haptics::HapticDevice;
+/// Time `n` toggles of a device's grip: `device` is read every millisecond on a thread of its
+/// own (as a live session's servo thread reads it); `toggle(k)` sends the k-th, and each is timed
+/// from its send to the first read that shows it. Returns the times, ms, and how many were never
+/// seen within a second.
+fn toggle_times(
+    mut device: Box<dyn crate::haptics::HapticDevice>,
+    n: usize,
+    mut toggle: impl FnMut(usize) -> Result<(), BenchError>,
+) -> Result<(Vec<f64>, usize), BenchError> {
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::{Arc, Mutex};
     use std::time::{Duration, Instant};
-    let input = BrowserInput::new(BrowserConfig::default());
-    let server = crate::vr::server::MjpegServer::start_with_input(
-        "127.0.0.1:0",
-        crate::vr::server::Access::Open,
-        Some(input.clone()),
-    )?;
-    let url = format!("ws://{}/input", server.addr());
-    let (mut ws, _) = tungstenite::connect(url.as_str())
-        .map_err(|_| BenchError::HeldBack("the input socket did not open"))?;
     // (the grip seen, when it was first seen)
     let seen: Arc<Mutex<(u32, Instant)>> = Arc::new(Mutex::new((0, Instant::now())));
     let stop = Arc::new(AtomicBool::new(false));
     let reader = {
         let (seen, stop) = (Arc::clone(&seen), Arc::clone(&stop));
-        let mut device = BrowserDevice::new(input, [0.0, 0.8, 0.0]);
         std::thread::spawn(move || {
             let t0 = Instant::now();
             while !stop.load(Ordering::Acquire) {
@@ -1060,14 +1071,17 @@ pub fn input(n: usize) -> Result<InputBench, BenchError> {
     };
     let mut times = Vec::with_capacity(n);
     let mut lost = 0;
+    let mut result = Ok(());
     for k in 0..n {
-        let grip = k % 2 == 0;
+        let grip = u32::from(k % 2 == 0);
         let sent = Instant::now();
-        ws.send(tungstenite::Message::text(format!("{{\"grip\":{grip}}}")))
-            .map_err(|_| BenchError::HeldBack("the input socket closed"))?;
+        if let Err(e) = toggle(k) {
+            result = Err(e);
+            break;
+        }
         let got = loop {
             let (b, at) = *seen.lock().unwrap_or_else(|e| e.into_inner());
-            if b == u32::from(grip) && at >= sent {
+            if b == grip && at >= sent {
                 break Some(at);
             }
             if sent.elapsed() > Duration::from_secs(1) {
@@ -1079,13 +1093,96 @@ pub fn input(n: usize) -> Result<InputBench, BenchError> {
             Some(at) => times.push((at - sent).as_secs_f64() * 1e3),
             None => lost += 1,
         }
-        // Well under the socket's rate limit.
+        // Well under the page socket's rate limit.
         std::thread::sleep(Duration::from_millis(10));
     }
     stop.store(true, Ordering::Release);
     let _ = reader.join();
+    result.map(|()| (times, lost))
+}
+
+/// Measure each person's device path (see [`InputBench`]): `n` grip toggles each. The page's
+/// server runs with its input socket on loopback; the 3D mouse reads a named pipe fed the
+/// kernel's event records; the gamepad's input is fed as gilrs's thread feeds it. What the
+/// station then does with the state is every device's alike (the control goes up at the next
+/// frame tick).
+pub fn input(n: usize) -> Result<InputBench, BenchError> {
+    use crate::haptics::browser::{BrowserConfig, BrowserDevice, BrowserInput};
+    use crate::haptics::gamepad::{Button, GamepadDevice, PadConfig, PadInput};
+    use crate::haptics::spacemouse::{codes, SpaceMouseConfig, SpaceMouseDevice};
+    use std::io::Write;
+    let home = [0.0, 0.8, 0.0];
+    // The page.
+    let input = BrowserInput::new(BrowserConfig::default());
+    let server = crate::vr::server::MjpegServer::start_with_input(
+        "127.0.0.1:0",
+        crate::vr::server::Access::Open,
+        Some(input.clone()),
+    )?;
+    let url = format!("ws://{}/input", server.addr());
+    let (mut ws, _) = tungstenite::connect(url.as_str())
+        .map_err(|_| BenchError::HeldBack("the input socket did not open"))?;
+    let (page, mut lost) = toggle_times(Box::new(BrowserDevice::new(input, home)), n, |k| {
+        ws.send(tungstenite::Message::text(format!(
+            "{{\"grip\":{}}}",
+            k % 2 == 0
+        )))
+        .map_err(|_| BenchError::HeldBack("the input socket closed"))
+    })?;
+    // The 3D mouse: a named pipe as its event node.
+    let dir = std::env::temp_dir().join(format!("teletwin-bench-input-{}", std::process::id()));
+    let pipe = dir.join("event");
+    let made = std::fs::create_dir_all(&dir).is_ok()
+        && std::ffi::CString::new(pipe.as_os_str().as_encoded_bytes())
+            .ok()
+            // SAFETY: a valid NUL-terminated path.
+            .is_some_and(|c| unsafe { libc::mkfifo(c.as_ptr(), 0o600) } == 0);
+    if !made {
+        return Err(BenchError::HeldBack(
+            "the 3D mouse's stand-in pipe could not be made",
+        ));
+    }
+    let writer = {
+        let pipe = pipe.clone();
+        std::thread::spawn(move || std::fs::OpenOptions::new().write(true).open(pipe))
+    };
+    let device = SpaceMouseDevice::open(Some(&pipe), SpaceMouseConfig::default(), home)
+        .map_err(|_| BenchError::HeldBack("the 3D mouse's stand-in did not open"))?;
+    let mut w = writer
+        .join()
+        .ok()
+        .and_then(Result::ok)
+        .ok_or(BenchError::HeldBack("the 3D mouse's stand-in did not open"))?;
+    let record = |kind: u16, code: u16, value: i32| {
+        let mut b = vec![0u8; crate::haptics::spacemouse::EVENT_SIZE - 8];
+        b.extend(kind.to_ne_bytes());
+        b.extend(code.to_ne_bytes());
+        b.extend(value.to_ne_bytes());
+        b
+    };
+    let (mouse, l) = toggle_times(Box::new(device), n, |_| {
+        let mut b = record(codes::EV_KEY, codes::BTN_0, 1);
+        b.extend(record(codes::EV_SYN, codes::SYN_REPORT, 0));
+        b.extend(record(codes::EV_KEY, codes::BTN_0, 0));
+        b.extend(record(codes::EV_SYN, codes::SYN_REPORT, 0));
+        w.write_all(&b)
+            .map_err(|_| BenchError::HeldBack("the 3D mouse's stand-in closed"))
+    })?;
+    lost += l;
+    drop(w);
+    let _ = std::fs::remove_dir_all(&dir);
+    // The gamepad.
+    let pad = PadInput::default();
+    let device = GamepadDevice::with_input(pad.clone(), PadConfig::default(), home);
+    let (gamepad, l) = toggle_times(Box::new(device), n, |_| {
+        pad.pressed(Button::South);
+        Ok(())
+    })?;
+    lost += l;
     Ok(InputBench {
-        input_to_device_ms: Percentiles::of(&times),
+        input_to_device_ms: Percentiles::of(&page),
+        spacemouse_ms: Percentiles::of(&mouse),
+        gamepad_ms: Percentiles::of(&gamepad),
         lost,
     })
 }

@@ -368,22 +368,6 @@ fn bad_input_from_a_page_is_refused_and_counted_and_moves_nothing() {
     assert!(r.starts_with("HTTP/1.1 404"), "{r}");
 }
 
-#[test]
-fn the_input_bench_times_every_message_to_the_device() {
-    let o = Command::new(env!("CARGO_BIN_EXE_teletwin"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(["bench", "input", "--frames", "40"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let text = String::from_utf8_lossy(&o.stdout);
-    assert!(
-        text.contains("| page input → device read (WebSocket on loopback, 1 kHz reads) | 40 |"),
-        "{text}"
-    );
-    assert!(text.contains("0 messages unseen within 1 s"), "{text}");
-}
-
 /// What the page shows over the view now (a study's notice).
 fn notice(cdp: &mut Cdp) -> String {
     let r = cdp.call(

@@ -274,7 +274,16 @@ pub(crate) fn haptics(a: HapticsArgs) -> Result<()> {
     if !(a.duration.is_finite() && a.duration > 0.0 && a.rate_hz.is_finite() && a.rate_hz >= 1.0) {
         bail!("--duration must be > 0 and --rate-hz >= 1");
     }
-    let device: Box<dyn HapticDevice> = match a.device.open(a.libhd.as_deref())? {
+    // A rate device's hand starts where the scene's arm home puts it.
+    let home = match a.device {
+        teletwin::haptics::DeviceSpec::Gamepad(_)
+        | teletwin::haptics::DeviceSpec::SpaceMouse(_) => {
+            let (scene, model) = load_scene(&a.scene)?;
+            teletwin::sim::drive::Drive::new(&scene, &model)?.home_view()
+        }
+        _ => [0.0; 3],
+    };
+    let device: Box<dyn HapticDevice> = match a.device.open(a.libhd.as_deref(), home)? {
         Some(d) => d,
         None => {
             use teletwin::human::operator::Rehearsal;
@@ -752,19 +761,19 @@ fn operator_setup(
         bail!("--latency-ms must be >= 0");
     }
     let mut input = None;
+    // A rate device's hand starts where the arm's home puts it, as the scene maps it.
+    let start = teletwin::sim::drive::Drive::new(scene, model)?.home_view();
     let device = if side.operator == teletwin::haptics::DeviceSpec::Browser {
         if side.vr.is_none() {
             return Err(teletwin::haptics::HapticError::NoPage.into());
         }
-        // The hand starts where the arm's home puts it, as the scene maps it.
-        let start = teletwin::sim::drive::Drive::new(scene, model)?.home_view();
         let i = BrowserInput::new(Default::default());
         input = Some(i.clone());
         OperatorDevice::Device(Box::new(teletwin::haptics::browser::BrowserDevice::new(
             i, start,
         )))
     } else {
-        match side.operator.open(side.libhd.as_deref())? {
+        match side.operator.open(side.libhd.as_deref(), start)? {
             Some(d) => OperatorDevice::Device(d),
             None => {
                 let config = side.model.config(side.seed)?;
@@ -1544,8 +1553,11 @@ the participant opens {}",
         bail!("--operator scripted is a virtual participant: --participant virtual:human:SEED");
     }
     let libhd = r.libhd.clone();
-    let make = move || -> Result<Box<dyn teletwin::haptics::HapticDevice>, teletwin::haptics::HapticError> {
-        spec.open(libhd.as_deref())?
+    let make = move |home| -> Result<
+        Box<dyn teletwin::haptics::HapticDevice>,
+        teletwin::haptics::HapticError,
+    > {
+        spec.open(libhd.as_deref(), home)?
             .ok_or(teletwin::haptics::HapticError::NoPage)
     };
     let is_browser = r.operator == teletwin::haptics::DeviceSpec::Browser;

@@ -266,7 +266,7 @@ impl BrowserInput {
 /// The page's input as an operator's device (see the module docs).
 pub struct BrowserDevice {
     input: BrowserInput,
-    q: [f64; 3],
+    hand: super::rate::RateHand,
     last_read: Option<f64>,
     was_moving: bool,
 }
@@ -274,9 +274,12 @@ pub struct BrowserDevice {
 impl BrowserDevice {
     /// A device starting at the hand angles `start` (the arm's home as the scene maps it).
     pub fn new(input: BrowserInput, start: [f64; 3]) -> Self {
-        let r = input.config.joint_range_rad;
+        let limits = super::rate::HandLimits {
+            joint_range_rad: input.config.joint_range_rad,
+            ..Default::default()
+        };
         BrowserDevice {
-            q: std::array::from_fn(|i| start[i].clamp(r[i].0, r[i].1)),
+            hand: super::rate::RateHand::new(start, limits),
             input,
             last_read: None,
             was_moving: false,
@@ -331,25 +334,18 @@ impl HapticDevice for BrowserDevice {
         }
         let drag = std::mem::take(&mut g.drag);
         let grip = g.grip;
-        let r = c.joint_range_rad;
-        for i in 0..3 {
-            let step = if fresh {
+        let step: [f64; 3] = std::array::from_fn(|i| {
+            let turn = if fresh {
                 rate[i] * c.key_rate_rad_s * dt
             } else {
                 0.0
             };
-            self.q[i] = (self.q[i] + step + drag[i]).clamp(r[i].0, r[i].1);
-        }
-        g.hand = Some(self.q);
+            turn + drag[i]
+        });
+        self.hand.nudge(step);
+        g.hand = Some(self.hand.joints());
         drop(g);
-        Ok(DeviceState {
-            t: now,
-            device_t: now,
-            joints: self.q,
-            gimbal: [0.0; 3],
-            stylus_m: crate::filters::omni::forward_kinematics(&self.q),
-            buttons: u32::from(grip),
-        })
+        Ok(self.hand.state(now, u32::from(grip)))
     }
 
     fn command_force(&mut self, _force_n: [f64; 3]) -> Result<(), HapticError> {

@@ -6,6 +6,9 @@
 //! - [`openhaptics::OpenHaptics`]: a real Phantom Omni / Geomagic Touch through OpenHaptics' HDAPI
 //!   (libHD), loaded at run time by path, no link-time dependency;
 //! - [`replay::Replay`]: plays a recorded trace;
+//! - [`browser::BrowserDevice`], [`gamepad::GamepadDevice`] and [`spacemouse::SpaceMouseDevice`]:
+//!   a person without an Omni, through the VR page, a gamepad or a 3D mouse, each moving a
+//!   [`rate::RateHand`] (they report how far they are pushed, not where the hand is);
 //! - the scripted operator, a model of a person, is a device too; it lives in [`crate::human`]
 //!   (it plans on the scene, which no device here knows of);
 //!
@@ -18,10 +21,13 @@
 //! its own clock (its servo frames), reported as the state's `device_t`.
 
 pub mod browser;
+pub mod gamepad;
 pub mod guard;
 pub mod openhaptics;
+pub mod rate;
 pub mod replay;
 pub mod servo;
+pub mod spacemouse;
 pub mod vibration;
 
 use std::io::Write;
@@ -135,6 +141,9 @@ pub enum HapticError {
     /// The browser device was asked for where no page server takes its input.
     #[error("the browser device reads the VR page's input: give the page's address (--vr ADDR) and open the page")]
     NoPage,
+    /// A gamepad or 3D mouse asked for is not there (or cannot be opened).
+    #[error("{0}")]
+    NoDevice(String),
     /// A trace to replay could not be read.
     #[error(transparent)]
     Trace(#[from] crate::trace::TraceError),
@@ -149,7 +158,8 @@ pub enum HapticError {
 }
 
 /// Which device a command reads, as written on the command line: `omni` (OpenHaptics),
-/// `scripted` (the scripted operator doing the scene's task) or `replay:FILE` (a recorded trace).
+/// `scripted` (the scripted operator doing the scene's task), `replay:FILE` (a recorded trace),
+/// `browser` (the VR page's input), `gamepad[:NAME]` or `spacemouse[:PATH]`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum DeviceSpec {
     /// A Phantom Omni / Geomagic Touch through OpenHaptics.
@@ -161,6 +171,12 @@ pub enum DeviceSpec {
     /// The VR page's input (keys, drags, the phone's tilt) over its WebSocket
     /// ([`browser::BrowserDevice`]); the session's page server must take it.
     Browser,
+    /// A gamepad ([`gamepad::GamepadDevice`]): the first connected, or the first whose name
+    /// contains this.
+    Gamepad(Option<String>),
+    /// A 3D mouse ([`spacemouse::SpaceMouseDevice`]): the first 3Dconnexion device found, or this
+    /// evdev node.
+    SpaceMouse(Option<PathBuf>),
 }
 
 impl std::str::FromStr for DeviceSpec {
@@ -171,14 +187,23 @@ impl std::str::FromStr for DeviceSpec {
             "omni" => Ok(DeviceSpec::Omni),
             "scripted" => Ok(DeviceSpec::Scripted),
             "browser" => Ok(DeviceSpec::Browser),
-            _ => match s.strip_prefix("replay:") {
-                Some(f) if !f.is_empty() => Ok(DeviceSpec::Replay(PathBuf::from(f))),
-                _ => Err(crate::text::Unknown::new(
-                    "device",
-                    s,
-                    "`omni`, `scripted`, `browser` or `replay:FILE`",
-                )),
-            },
+            "gamepad" => Ok(DeviceSpec::Gamepad(None)),
+            "spacemouse" => Ok(DeviceSpec::SpaceMouse(None)),
+            _ => {
+                let (kind, arg) = s.split_once(':').unwrap_or((s, ""));
+                match kind {
+                    "replay" if !arg.is_empty() => Ok(DeviceSpec::Replay(PathBuf::from(arg))),
+                    "gamepad" if !arg.is_empty() => Ok(DeviceSpec::Gamepad(Some(arg.into()))),
+                    "spacemouse" if !arg.is_empty() => {
+                        Ok(DeviceSpec::SpaceMouse(Some(PathBuf::from(arg))))
+                    }
+                    _ => Err(crate::text::Unknown::new(
+                        "device",
+                        s,
+                        "`omni`, `scripted`, `browser`, `gamepad[:NAME]`, `spacemouse[:PATH]` or `replay:FILE`",
+                    )),
+                }
+            }
         }
     }
 }
@@ -191,17 +216,23 @@ impl std::fmt::Display for DeviceSpec {
             DeviceSpec::Scripted => f.write_str("scripted"),
             DeviceSpec::Browser => f.write_str("browser"),
             DeviceSpec::Replay(p) => write!(f, "replay:{}", p.display()),
+            DeviceSpec::Gamepad(None) => f.write_str("gamepad"),
+            DeviceSpec::Gamepad(Some(n)) => write!(f, "gamepad:{n}"),
+            DeviceSpec::SpaceMouse(None) => f.write_str("spacemouse"),
+            DeviceSpec::SpaceMouse(Some(p)) => write!(f, "spacemouse:{}", p.display()),
         }
     }
 }
 
 impl DeviceSpec {
     /// Open a real device: the Omni (libHD from `libhd`, else `$TELETWIN_LIBHD`) behind the force
-    /// clamp, or the replayed trace. `None` for the scripted operator, which needs a scene and is
-    /// built by [`crate::human::task::scripted_operator`].
+    /// clamp, a gamepad or a 3D mouse (its hand starting at the joint angles `home`, the arm's
+    /// home as the scene maps it), or the replayed trace. `None` for the scripted operator, which
+    /// needs a scene and is built by [`crate::human::task::scripted_operator`].
     pub fn open(
         &self,
         libhd: Option<&std::path::Path>,
+        home: [f64; 3],
     ) -> Result<Option<Box<dyn HapticDevice>>, HapticError> {
         Ok(match self {
             DeviceSpec::Omni => {
@@ -211,6 +242,16 @@ impl DeviceSpec {
                 )?)))
             }
             DeviceSpec::Replay(file) => Some(Box::new(replay::Replay::from_file(file)?)),
+            DeviceSpec::Gamepad(name) => Some(Box::new(gamepad::GamepadDevice::open(
+                name.as_deref(),
+                gamepad::PadConfig::default(),
+                home,
+            )?)),
+            DeviceSpec::SpaceMouse(path) => Some(Box::new(spacemouse::SpaceMouseDevice::open(
+                path.as_deref(),
+                spacemouse::SpaceMouseConfig::default(),
+                home,
+            )?)),
             DeviceSpec::Scripted => None,
             // Made with the page's server, which feeds it: `BrowserDevice::new`.
             DeviceSpec::Browser => return Err(HapticError::NoPage),
@@ -437,7 +478,24 @@ mod tests {
             "replay:a/b.csv".parse::<DeviceSpec>(),
             Ok(DeviceSpec::Replay(PathBuf::from("a/b.csv")))
         );
-        for bad in ["replay:", "omni2", ""] {
+        assert_eq!(
+            "gamepad:xbox".parse::<DeviceSpec>(),
+            Ok(DeviceSpec::Gamepad(Some("xbox".into())))
+        );
+        assert_eq!(
+            "spacemouse:/dev/input/event7".parse::<DeviceSpec>(),
+            Ok(DeviceSpec::SpaceMouse(Some("/dev/input/event7".into())))
+        );
+        for s in [
+            "gamepad",
+            "spacemouse",
+            "gamepad:pad 1",
+            "browser",
+            "replay:x.csv",
+        ] {
+            assert_eq!(s.parse::<DeviceSpec>().unwrap().to_string(), s);
+        }
+        for bad in ["replay:", "omni2", "", "gamepad:", "joystick:x"] {
             let e = bad.parse::<DeviceSpec>().unwrap_err();
             assert_eq!(e.what, "device");
             assert!(e.to_string().contains("replay:FILE"), "{e}");

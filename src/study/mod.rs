@@ -870,8 +870,9 @@ pub struct PersonSetup<'a> {
     pub server: &'a crate::vr::server::MjpegServer,
     /// The page's input, which the server feeds.
     pub input: &'a crate::haptics::browser::BrowserInput,
-    /// The person's device for a trial, made fresh for each (`None`: the page's input, the
-    /// hand starting at the arm's home); an Omni, or a recorded trace for tests.
+    /// The person's device for a trial, made fresh for each, given the hand angles of the arm's
+    /// home (`None`: the page's input, the hand starting there); an Omni, a gamepad, a 3D mouse,
+    /// or a recorded trace for tests.
     pub device: Option<&'a DeviceMaker<'a>>,
     /// The remote site.
     pub remote: crate::session::RemoteSiteConfig,
@@ -880,8 +881,8 @@ pub struct PersonSetup<'a> {
 }
 
 /// Makes a person's device for each trial.
-pub type DeviceMaker<'a> =
-    dyn Fn() -> Result<Box<dyn crate::haptics::HapticDevice>, crate::haptics::HapticError> + 'a;
+pub type DeviceMaker<'a> = dyn Fn([f64; 3]) -> Result<Box<dyn crate::haptics::HapticDevice>, crate::haptics::HapticError>
+    + 'a;
 
 /// What a live trial measures of the station as it runs: the display's SSE and the drops.
 #[derive(Default)]
@@ -1038,7 +1039,7 @@ pub fn run_person(
             .map_err(live_err(trial.index))?;
         let device = OperatorDevice::Device(match setup.device {
             Some(make) => {
-                make().map_err(|e| StudyError::Participant(format!("the device: {e}")))?
+                make(home).map_err(|e| StudyError::Participant(format!("the device: {e}")))?
             }
             None => Box::new(BrowserDevice::new(setup.input.clone(), home)),
         });
