@@ -301,6 +301,12 @@ pub(crate) fn haptics(a: HapticsArgs) -> Result<()> {
             "{}: max force {:.2} N, continuous {:.2} N (every command is clamped to it), workspace {:?} m",
             device.name(), caps.max_force_n, caps.max_continuous_force_n, caps.workspace_m
         );
+    } else if caps.max_continuous_force_n > 0.0 {
+        println!(
+            "{}: no force output (contact vibration as rumble, full at {:.2} N)",
+            device.name(),
+            caps.max_continuous_force_n
+        );
     } else {
         println!("{}: no force output", device.name());
     }

@@ -11,9 +11,11 @@
 //!   [`PadConfig::speed_m_s`]; the right stick ←/→ turns the gimbal's first angle.
 //!
 //! The south button (A on an Xbox pad, × on a PlayStation one) toggles the gripper. The pad has
-//! no force output: the contact force the session would render on an Omni is played as rumble,
-//! its strength growing with the force up to [`PadConfig::rumble_full_n`], where the pad can
-//! rumble. A pad that is unplugged reads as a failed device (the input guard holds the arm).
+//! no force output: the contact vibration the session would render on an Omni (a 250 Hz force,
+//! [`super::vibration`]) is played as rumble, its strength the vibration's amplitude (the largest
+//! force commanded over the last one to two [`RUMBLE_WINDOW_S`]) over [`PadConfig::rumble_full_n`], where the
+//! pad can rumble. A pad that is unplugged reads as a failed device (the input guard holds the
+//! arm).
 //!
 //! The events reach the device through [`PadInput`], which `gilrs`'s thread feeds
 //! ([`GamepadDevice::open`]) and a test or a bench can feed with the same events
@@ -67,8 +69,8 @@ pub struct PadConfig {
     pub gimbal_rate_rad_s: f64,
     /// Stick deflection left unanswered, of full (default 0.12: worn sticks rest off centre).
     pub dead_band: f64,
-    /// The contact force at which the rumble is full, newtons (default 0.88, the Omni's nominal
-    /// continuous force).
+    /// The vibration amplitude at which the rumble is full, newtons (default 0.6, the
+    /// vibration's largest, onset burst included).
     pub rumble_full_n: f64,
     /// How far the hand may go.
     pub limits: HandLimits,
@@ -82,7 +84,7 @@ impl Default for PadConfig {
             speed_m_s: 0.1,
             gimbal_rate_rad_s: 1.0,
             dead_band: 0.12,
-            rumble_full_n: 0.88,
+            rumble_full_n: 0.6,
             limits: HandLimits::default(),
         }
     }
@@ -194,6 +196,10 @@ impl PadInput {
     }
 }
 
+/// The window over which the rumble takes the vibration's amplitude, seconds: ten periods of the
+/// default 250 Hz.
+pub const RUMBLE_WINDOW_S: f64 = 0.04;
+
 /// A gamepad as an operator's device (see the module docs).
 pub struct GamepadDevice {
     input: PadInput,
@@ -202,6 +208,8 @@ pub struct GamepadDevice {
     last_read: Option<f64>,
     name: String,
     reader: Option<PadReader>,
+    /// The largest force commanded in the last window and in this one, and when this one began.
+    peak: (f64, f64, Option<std::time::Instant>),
 }
 
 impl GamepadDevice {
@@ -230,6 +238,7 @@ impl GamepadDevice {
             last_read: None,
             name: "gamepad".into(),
             reader: None,
+            peak: (0.0, 0.0, None),
         }
     }
 }
@@ -239,8 +248,14 @@ impl HapticDevice for GamepadDevice {
         &self.name
     }
 
+    /// No force output; the force it takes, to render as rumble, is up to
+    /// [`PadConfig::rumble_full_n`].
     fn capabilities(&self) -> Capabilities {
-        Capabilities::INPUT_ONLY
+        Capabilities {
+            max_force_n: self.config.rumble_full_n,
+            max_continuous_force_n: self.config.rumble_full_n,
+            ..Capabilities::INPUT_ONLY
+        }
     }
 
     fn read(&mut self, now: f64) -> Result<DeviceState, HapticError> {
@@ -270,11 +285,23 @@ impl HapticDevice for GamepadDevice {
         Ok(self.hand.state(now, u32::from(grip)))
     }
 
-    /// No force: its size, as rumble.
+    /// No force: its amplitude, as rumble.
     fn command_force(&mut self, force_n: [f64; 3]) -> Result<(), HapticError> {
         let m = force_n.iter().map(|f| f * f).sum::<f64>().sqrt();
-        let strength = if m.is_finite() && self.config.rumble_full_n > 0.0 {
-            (m / self.config.rumble_full_n).min(1.0) as f32
+        let m = if m.is_finite() { m } else { 0.0 };
+        let now = std::time::Instant::now();
+        let (last, this, since) = &mut self.peak;
+        if since.is_none_or(|t| (now - t).as_secs_f64() > RUMBLE_WINDOW_S) {
+            *last = *this;
+            *this = m;
+            *since = Some(now);
+        } else {
+            *this = this.max(m);
+        }
+        // The amplitude over one to two windows: steady through the vibration's zero crossings.
+        let peak = last.max(*this);
+        let strength = if self.config.rumble_full_n > 0.0 {
+            (peak / self.config.rumble_full_n).min(1.0) as f32
         } else {
             0.0
         };
@@ -471,11 +498,29 @@ mod tests {
         }
         assert!((p[2] - p0[2] + 0.01).abs() < 5e-4, "{p0:?} → {p:?}");
         assert!((p[0] - p0[0]).abs() < 5e-4 && (p[1] - p0[1]).abs() < 5e-4);
-        d.command_force([0.44, 0.0, 0.0]).unwrap();
-        assert!((input.rumble() - 0.5).abs() < 1e-6);
-        d.command_force([9.0, 0.0, f64::NAN]).unwrap();
+        // The contact vibration (a 250 Hz force, read at 1 kHz: 0, A, 0, −A, …) rumbles at its
+        // amplitude, steadily, and stops a window after the force does.
+        assert_eq!(d.capabilities().max_continuous_force_n, 0.6);
+        for k in 0..40 {
+            let f = 0.3 * (f64::from(k) * std::f64::consts::FRAC_PI_2).sin();
+            d.command_force([0.0, f, 0.0]).unwrap();
+            std::thread::sleep(std::time::Duration::from_millis(1));
+            if k > 1 {
+                assert!(
+                    (input.rumble() - 0.5).abs() < 1e-6,
+                    "{k}: {}",
+                    input.rumble()
+                );
+            }
+        }
+        assert_eq!(input.counts().rumble_changes, 1);
+        for _ in 0..2 {
+            std::thread::sleep(std::time::Duration::from_millis(45));
+            d.command_force([0.0; 3]).unwrap();
+        }
         assert_eq!(input.rumble(), 0.0);
-        d.command_force([0.0; 3]).unwrap();
-        assert_eq!(input.counts().rumble_changes, 2);
+        // Nonsense is no force.
+        d.command_force([f64::NAN, 0.0, 0.0]).unwrap();
+        assert_eq!(input.rumble(), 0.0);
     }
 }
