@@ -224,11 +224,11 @@ impl SixAxisInput {
 
     /// The six deflections now (relative axes quiet past the hold count as centred), of full,
     /// after the dead band; the gripper; or why the device is gone.
-    fn now(&self) -> Result<([f64; 6], bool), String> {
+    fn now(&self) -> Result<([f64; 6], bool), HapticError> {
         let c = self.config;
         let g = self.lock();
         if let Some(why) = &g.gone {
-            return Err(why.clone());
+            return Err(HapticError::Stalled(format!("the 3D mouse: {why}")));
         }
         let axes = std::array::from_fn(|i| {
             let quiet = g.heard[i].is_some_and(|t| t.elapsed().as_secs_f64() > c.rel_hold_s);
@@ -318,10 +318,7 @@ impl HapticDevice for SpaceMouseDevice {
         let c = self.input.config;
         let dt = self.last_read.map_or(0.0, |t| (now - t).clamp(0.0, 0.05));
         self.last_read = Some(now);
-        let (axes, grip) = self
-            .input
-            .now()
-            .map_err(|why| HapticError::Stalled(format!("the 3D mouse: {why}")))?;
+        let (axes, grip) = self.input.now()?;
         let v: [f64; 6] = std::array::from_fn(|i| {
             let (axis, sign) = c.axes[i];
             axes.get(axis).copied().unwrap_or(0.0) * sign
