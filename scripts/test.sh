@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# The whole test suite, as CI runs it: formatting, lints, the benchmarks run once as smoke tests,
-# the doc tests, every unit and integration test, and a bounded run of the wire-format fuzzer.
+# The whole test suite, as CI runs it: formatting, lints, the user guide's build, the benchmarks
+# run once as smoke tests, the doc tests, every unit and integration test (tests/guide.rs checks
+# the built guide's links and runs its runnable commands), and a bounded run of the wire-format
+# fuzzer.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -13,6 +15,14 @@ bash scripts/setup_cyclonedds.sh
 bash scripts/setup_mujoco.sh
 cargo fmt --check
 cargo clippy --all-targets --quiet -- -D warnings
+# The user guide (mdBook), built into target/book; a warning (an unclosed tag, say) fails it.
+bash scripts/setup_mdbook.sh
+guide_log=$(mdbook build docs 2>&1) || { echo "$guide_log" >&2; exit 1; }
+if echo "$guide_log" | grep -q "WARN\|ERROR"; then
+    echo "$guide_log" >&2
+    echo "test.sh: the guide builds with warnings" >&2
+    exit 1
+fi
 cargo test --quiet --benches
 cargo test --quiet --doc
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet

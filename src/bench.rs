@@ -609,7 +609,7 @@ pub struct LossCase {
     pub recovery: Recovery,
 }
 
-/// The cases of the README's table: the emulated link at 640×480, 24 fps, 2 Mbit/s, 200 ms
+/// The cases of the guide's table: the emulated link at 640×480, 24 fps, 2 Mbit/s, 200 ms
 /// round trip, with 0, 1, 5 and 10 % random loss and 5 % in bursts of mean 3, with the live
 /// defaults (repair sized to the reported loss, intra-refresh recovery every 12 frames); then the
 /// stream as it was (no repair, keyframe recovery), keyframe recovery with repair, a 2 % residual
@@ -715,7 +715,7 @@ impl LossRow {
     }
 }
 
-/// The README's table of `teletwin bench loss`.
+/// The guide's table of `teletwin bench loss`.
 pub fn loss_table(rows: &[LossRow]) -> String {
     use std::fmt::Write as _;
     let mut s = String::from(

@@ -3,7 +3,7 @@
 //! human motion and it slows under delay between the thesis's person and MacKenzie & Ware's
 //! model (`teletwin operator check`). The targets that do not hold today (the 0 ms completion
 //! time, the smoothed-LKF SSE at 200 ms and the growth at 200 ms) are reported by the check and
-//! in the README, not asserted.
+//! in the guide, not asserted.
 
 use std::path::{Path, PathBuf};
 
@@ -105,7 +105,7 @@ fn the_calibrated_operator_moves_as_predictably_as_people_and_slows_under_delay(
 
 #[test]
 fn the_shaped_operator_is_less_predictable_than_the_calibrated_one_and_slows_under_delay() {
-    // `--operator-model shaped`: what holds for it (README), asserted; what does not (LKF /
+    // `--operator-model shaped`: what holds for it (the guide), asserted; what does not (LKF /
     // hold-last at 800 ms, the smoothed LKF's SSE at 400 and 800 ms, the 0 ms time) reported.
     let (scene, model) = scene();
     let seeds: Vec<u64> = (101..=110).collect();

@@ -37,7 +37,7 @@ fn completes_the_task_without_latency() {
         assert!(r.metrics.success, "seed {seed}: object not in the target");
         // The thesis's person took about 2.85 s; the operator calibrated on the shared
         // reach-to-grasp recording takes about 10 s (its seven strokes of 2–4 bits at the
-        // person's 0.51 s/bit: README, "The scripted operator").
+        // person's 0.51 s/bit: the guide, "The scripted operator").
         assert!((7.0..13.0).contains(&t), "seed {seed}: {t} s");
     }
     // The first model, kept as a profile: about 3 s.

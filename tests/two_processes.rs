@@ -113,7 +113,7 @@ fn remote_and_operator_stream_to_each_other_over_loopback() {
         assert!(buffer >= 200.0, "{out}");
         assert!(out.contains("datagrams dropped by the kernel"), "{out}");
     }
-    // Measured and plausible: how long it is depends on the machine's load (the README reports
+    // Measured and plausible: how long it is depends on the machine's load (the guide reports
     // it measured on a quiet machine).
     let g2g = number_after(&op_out, "glass-to-glass median ");
     assert!(

@@ -125,7 +125,7 @@ fn every_pybullet_data_urdf_loads_or_says_why() {
                 "{name} ({} files), inertia {inertia:?}: {loaded} load; {tally:?}",
                 set.len()
             );
-            // The tally the README reports: a repair that stopped working cannot pass unseen.
+            // The tally the guide reports: a repair that stopped working cannot pass unseen.
             let expected = match (name, inertia) {
                 ("outside random_urdfs/", InertiaRepair::Strict) => 67,
                 ("outside random_urdfs/", InertiaRepair::Balance) => 78,

@@ -38,7 +38,7 @@
 //! trace): stay 0.97 / 0.8 / 0.85 per frame, q_cv = 16, q_ca = 10, giving 0.390 / 0.570 / 0.897
 //! of hold-last over the traces together. Five numbers tuned on four traces; tuned on three and
 //! scored on the fourth (`scripts/tune_imm_loo.sh`) each trace's score moves by at most 0.04, so
-//! they generalise across these recordings (the README gives the figures). Allocation-free:
+//! they generalise across these recordings (the guide gives the figures). Allocation-free:
 //! fixed-size nalgebra matrices.
 
 use nalgebra::{Matrix3, Vector3};

@@ -37,7 +37,7 @@
 //!   waits to see the release before leaving.
 //!
 //! Two variants take more from the fit and are measured beside it, not used by default (the
-//! check finds their motion harder to predict than the person's over 400–800 ms; README, "The
+//! check finds their motion harder to predict than the person's over 400–800 ms; the guide, "The
 //! scripted operator"): [`OperatorConfig::shaped`] gives each sub-movement its class's measured
 //! velocity profile ([`Profile::Fitted`], [`super::profile`]) and times whole strokes through
 //! via points by the law, as it was fitted; [`OperatorConfig::curved`] makes each such stroke
@@ -199,7 +199,7 @@ impl OperatorConfig {
     /// sub-movements' velocity profiles are the person's measured ones ([`Profile::Fitted`]), and
     /// Fitts' law times whole strokes through via points ([`OperatorConfig::stroke_timing`]), as
     /// it was fitted. Not the default: the check finds its motion less predictable than the
-    /// person's over 800 ms (README, "The scripted operator").
+    /// person's over 800 ms (the guide, "The scripted operator").
     pub fn shaped() -> Self {
         OperatorConfig {
             profile: Profile::Fitted,

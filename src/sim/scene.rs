@@ -325,7 +325,7 @@ pub struct Background {
 }
 
 /// Settings of the physics engine. The defaults were chosen by measurement
-/// (`teletwin bench physics`, README "The physics twin"): one substep of 6 velocity iterations
+/// (`teletwin bench physics`, the guide, "The physics twin"): one substep of 6 velocity iterations
 /// per 1 ms step, and no contact recycling.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
