@@ -195,6 +195,54 @@ fn frames_stream_over_the_emulated_link_with_their_latency() {
     assert!(d.image.is_some() && d.state.is_some());
 }
 
+/// Frames that follow the controls: on a virtual clock, with 10 ms each way, a control sent on
+/// the operator's tick reaches the remote 10 ms after the remote's own frame tick, so that on
+/// the fixed ticks it waits 31.7 ms for the next one; following the controls, the frame answering
+/// it leaves on the tick the control is applied on. The first control comes within half an
+/// interval of a tick frame and waits that half out, after which the frames stay locked on.
+#[test]
+fn frames_that_follow_the_controls_do_not_wait_for_the_remotes_tick() {
+    let run = |follow: bool| {
+        let (scene, model) = scene();
+        let (op_end, remote_end) =
+            emulated_pair(&NetemConfig::delay(10.0), &NetemConfig::delay(10.0)).unwrap();
+        let config = RemoteSiteConfig {
+            video: None,
+            charge_compute: false,
+            frames_follow_controls: follow,
+            ..Default::default()
+        };
+        let mut remote = RemoteSite::new(&scene, &model, &config, remote_end, &SHARED).unwrap();
+        let op_config = OperatorSiteConfig {
+            charge_compute: false,
+            video: false,
+            ..Default::default()
+        };
+        let mut op = OperatorSite::new(&op_config, op_end, &SHARED).unwrap();
+        for k in 0..3000u64 {
+            let t = k as f64 * 1e-3;
+            op.step(t, Some(&hand(&scene, t))).unwrap();
+            remote.step(t).unwrap();
+        }
+        let s = op.stats();
+        (
+            teletwin::stats::Percentiles::of(&s.glass_to_glass_ms),
+            s.shown,
+        )
+    };
+    let (on_tick, shown_on_tick) = run(false);
+    let (follow, shown_follow) = run(true);
+    println!("on the tick {on_tick:?} ({shown_on_tick} shown); following {follow:?} ({shown_follow} shown)");
+    // 20 ms of link and up to a tick of the loop each way.
+    assert!(follow.median <= 22.0 && follow.p95 <= 22.0, "{follow:?}");
+    assert!(on_tick.median >= 50.0, "{on_tick:?}");
+    // Still 24 frames a second, give or take the lock-on.
+    assert!(
+        shown_follow.abs_diff(shown_on_tick) <= 2,
+        "{shown_follow} vs {shown_on_tick}"
+    );
+}
+
 #[test]
 fn the_stream_recovers_within_a_second_of_random_loss_ending() {
     let lossy = NetemConfig {

@@ -454,6 +454,11 @@ pub(crate) struct VideoArgs {
     /// of on the video's own thread (for comparison: the physics then waits for each frame).
     #[arg(long)]
     pub(crate) video_on_tick: bool,
+    /// Live sessions: send frames on the remote's fixed 24 fps ticks, as the trials do, instead
+    /// of each right after the control it answers (for comparison: a control then waits for the
+    /// remote's next tick, up to a frame interval, depending on how the two sites' ticks fall).
+    #[arg(long)]
+    pub(crate) frames_on_tick: bool,
     /// The seed the --reality perturbation is drawn with.
     #[arg(long, default_value_t = 1)]
     pub(crate) reality_seed: u64,

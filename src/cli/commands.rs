@@ -866,6 +866,7 @@ fn robot_spec(
 pub(crate) fn remote(a: RemoteArgs) -> Result<()> {
     let (scene, model, mut config) = video_setup(&a.video)?;
     config.pipelined = !a.video.video_on_tick;
+    config.frames_follow_controls = !a.video.frames_on_tick;
     let scene = remote_reality(&a.video, &scene, &mut config)?;
     if a.ros2 {
         return remote_ros2(&a, &scene, &model);
@@ -978,6 +979,7 @@ fn failed_if_silent(report: &live::OperatorReport) -> Result<()> {
 pub(crate) fn session(a: RunArgs) -> Result<()> {
     let (scene, model, mut remote) = video_setup(&a.video)?;
     remote.pipelined = !a.video.video_on_tick;
+    remote.frames_follow_controls = !a.video.frames_on_tick;
     if a.side.display == DisplayArg::GhostModel {
         remote.model_updates.get_or_insert_with(Default::default);
     }
@@ -1571,8 +1573,11 @@ the participant opens {}",
         server: &server,
         input: &input,
         device: (!is_browser).then_some(&make as &study::DeviceMaker),
+        // A live session's remote: the video on its own thread, each frame after its control.
         remote: RemoteSiteConfig {
             video: Some(codec),
+            pipelined: true,
+            frames_follow_controls: true,
             ..Default::default()
         },
         operator: OperatorSiteConfig::default(),

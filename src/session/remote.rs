@@ -61,6 +61,13 @@ pub struct RemoteSiteConfig {
     /// to the operator's twin ([`super::estimate`]; default off: nothing is sent that a ghost
     /// without model updates would not use).
     pub model_updates: Option<super::estimate::EstimatorConfig>,
+    /// Each frame follows the control it is the answer to: a newer control arriving pulls the
+    /// next frame to the tick it is applied on (at most one frame per half interval), and the
+    /// fixed ticks only stand in, 1.5 intervals after the last, while no control comes (the live
+    /// loops' choice: a control then never waits for the remote's next tick, up to a whole frame
+    /// interval depending on how the two sites' ticks happen to fall). Off (the default), frames
+    /// come on the fixed 24 fps ticks, as the trials need (the same seed, the same run).
+    pub frames_follow_controls: bool,
 }
 
 impl Default for RemoteSiteConfig {
@@ -74,6 +81,7 @@ impl Default for RemoteSiteConfig {
             joint_offsets_rad: Vec::new(),
             pipelined: false,
             model_updates: None,
+            frames_follow_controls: false,
         }
     }
 }
@@ -146,6 +154,9 @@ pub struct RemoteSite<T: Transport, R: Robot = Twin> {
     link: Link,
     config: RemoteSiteConfig,
     next_frame: f64,
+    /// When the last frame's turn came, and whether a newer control came since.
+    last_frame_at: f64,
+    control_came: bool,
     next_feedback: f64,
     frame_id: u32,
     applied_operator_t: f64,
@@ -301,6 +312,8 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
             link: Link::new(keying, Role::Remote).map_err(SessionError::Random)?,
             config: config.clone(),
             next_frame: 0.0,
+            last_frame_at: f64::NEG_INFINITY,
+            control_came: false,
             next_feedback: 0.0,
             frame_id: 0,
             applied_operator_t: 0.0,
@@ -581,6 +594,7 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
                         // this control has acted on.
                         self.applied_sim_t = self.robot.time();
                         self.stats.controls += 1;
+                        self.control_came = true;
                     }
                 }
                 Kind::KeyframeRequest => {
@@ -638,13 +652,25 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
         let picture = self.camera.is_some() && self.robot.camera_ready() && !busy;
         let paced_by_camera = self.camera.is_some() && t < self.next_frame + interval;
         let ticked = !paced_by_camera && t + 1e-9 >= self.next_frame;
-        if picture || ticked {
-            self.next_frame = match picture {
+        // A control that comes within half an interval of the last frame waits for that half
+        // to pass (then the frames have locked on to the controls).
+        let pulled = self.config.frames_follow_controls
+            && self.camera.is_none()
+            && self.control_came
+            && t - self.last_frame_at >= 0.5 * interval;
+        if picture || ticked || pulled {
+            self.next_frame = if picture {
                 // The fallback tick counts from the last picture.
-                true => t + interval,
+                t + interval
+            } else if pulled {
+                // The fixed tick stands in only while no control comes.
+                t + 1.5 * interval
+            } else {
                 // The thesis's 24 fps exactly: the next frame's time, not this tick's plus one.
-                false => self.next_frame + interval,
+                self.next_frame + interval
             };
+            self.last_frame_at = t;
+            self.control_came = false;
             if self.link.established() {
                 self.send_frame(t)?;
             }

@@ -592,8 +592,9 @@ fn trial_sites<R: Robot>(
                 true => Vec::new(),
                 false => perturbation.joint_offsets_rad.clone(),
             },
-            // On the tick: the same seed gives the same trial.
+            // On the tick, frames on the fixed ticks: the same seed gives the same trial.
             pipelined: false,
+            frames_follow_controls: false,
             // The remote's estimates, for a ghost that adopts them.
             model_updates: (cfg.display == Display::GhostModel).then(|| {
                 crate::session::estimate::EstimatorConfig {
