@@ -182,8 +182,9 @@ pub(crate) enum BenchWhat {
     /// camera mount of limited speed and late reprojection, per latency; the head-to-photon
     /// error and the view's uncovered share for none, prediction, reprojection and both.
     Head,
-    /// The browser device: a page's input over the WebSocket on loopback to the device's 1 kHz
-    /// read (`--frames` messages).
+    /// The people's devices, each input to the device's 1 kHz read: the page's over its
+    /// WebSocket on loopback, a 3D mouse's events through a pipe, a gamepad's from gilrs's
+    /// hand-off (`--frames` grip toggles each).
     Input,
 }
 
