@@ -94,16 +94,21 @@ pub struct VideoBench {
     pub kbps: f64,
     /// Datagrams per frame.
     pub datagrams_per_frame: f64,
-    /// Frames per second the whole path could sustain on one core (1000 / mean total).
+    /// Frames per second the whole path could sustain, one frame after another (1000 / mean
+    /// total).
     pub sustainable_fps: f64,
+    /// Mean PSNR of the decoded frames against the rendered ones, dB.
+    pub psnr_db: f64,
+    /// Threads each frame's encode was spread over.
+    pub encoder_threads: u32,
 }
 
 impl std::fmt::Display for VideoBench {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(
             f,
-            "video path, {} frames at {}×{} on {}:",
-            self.frames, self.width, self.height, self.adapter
+            "video path, {} frames at {}×{} on {}, each encode on {} thread(s):",
+            self.frames, self.width, self.height, self.adapter, self.encoder_threads
         )?;
         writeln!(f, "| stage | median (ms) | p95 (ms) |\n|---|---:|---:|")?;
         for (name, p) in [
@@ -118,8 +123,8 @@ impl std::fmt::Display for VideoBench {
         }
         write!(
             f,
-            "{:.0} kbit/s at 24 fps, {:.1} datagrams per frame; the path sustains {:.0} fps on one core",
-            self.kbps, self.datagrams_per_frame, self.sustainable_fps
+            "{:.0} kbit/s at 24 fps, {:.1} datagrams per frame, PSNR {:.2} dB; the path sustains {:.0} fps, one frame after another",
+            self.kbps, self.datagrams_per_frame, self.psnr_db, self.sustainable_fps
         )
     }
 }
@@ -143,6 +148,7 @@ pub fn video(
     let mut lists: [Vec<f64>; 6] = Default::default();
     let (mut bytes, mut datagrams) = (0usize, 0usize);
     let mut buf = Vec::new();
+    let mut psnr_sum = 0.0;
     let warmup = 5;
     for k in 0..frames + warmup {
         let a = k as f64 / 24.0;
@@ -179,12 +185,14 @@ pub fn video(
             .ok_or(BenchError::HeldBack("a frame did not reassemble"))?
             .data;
         let t4 = Instant::now();
-        dec.decode(&whole)?
+        let shown = dec
+            .decode(&whole)?
             .ok_or(BenchError::HeldBack("the decoder held a frame back"))?;
         let t5 = Instant::now();
         if k < warmup {
             continue;
         }
+        psnr_sum += psnr(&img, &shown).unwrap_or(0.0);
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         for (i, (a, b)) in [(t0, t1), (t1, t2), (t2, t3), (t3, t4), (t4, t5), (t0, t5)]
             .into_iter()
@@ -210,6 +218,8 @@ pub fn video(
         kbps: bytes as f64 * 8.0 * codec.fps as f64 / frames.max(1) as f64 / 1000.0,
         datagrams_per_frame: datagrams as f64 / frames.max(1) as f64,
         sustainable_fps: 1000.0 / mean_total.max(1e-9),
+        psnr_db: psnr_sum / frames.max(1) as f64,
+        encoder_threads: codec.threads,
     })
 }
 

@@ -438,6 +438,10 @@ pub(crate) struct VideoArgs {
     /// Video bit rate, kbit/s.
     #[arg(long, default_value_t = 2000)]
     pub(crate) bitrate_kbps: u32,
+    /// Threads each frame's HEVC encode is spread over (x265's wavefront parallelism; frames
+    /// themselves are encoded one after another, never held back for parallelism).
+    #[arg(long, default_value_t = 2)]
+    pub(crate) encoder_threads: u32,
     /// Frames between keyframes (with --recovery keyframe).
     #[arg(long, default_value_t = 48)]
     pub(crate) keyint: u32,

@@ -667,6 +667,7 @@ fn video_setup(v: &VideoArgs) -> Result<(Scene, Model, RemoteSiteConfig)> {
         bitrate_kbps: v.bitrate_kbps,
         keyint,
         intra_refresh,
+        threads: v.encoder_threads,
         ..Default::default()
     };
     codec.validate()?;

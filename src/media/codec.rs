@@ -80,7 +80,9 @@ pub struct CodecConfig {
     pub preset: String,
     /// x265 tuning (default "zerolatency").
     pub tune: String,
-    /// Encoder threads (default 1: the remote site's other stages need the other core).
+    /// Threads each frame's encode is spread over (x265's wavefront parallelism, its `pools`;
+    /// default 1, as the trials need: their sweep runs a trial on every core). Frames are never
+    /// encoded in parallel (`frame-threads=1`): that would hold each frame back behind the next.
     pub threads: u32,
 }
 
@@ -122,6 +124,9 @@ impl CodecConfig {
         }
         if self.keyint == 0 {
             return bad("keyint must be at least 1".into());
+        }
+        if !(1..=16).contains(&self.threads) {
+            return bad(format!("threads {} is not in 1..=16", self.threads));
         }
         for (name, v) in [("preset", &self.preset), ("tune", &self.tune)] {
             if !v.chars().all(|c| c.is_ascii_alphanumeric() || c == '-') || v.is_empty() {
@@ -188,9 +193,8 @@ impl Encoder {
         opts.set("forced-idr", "1");
         let vbv = config.bitrate_kbps.to_string();
         let mut params = format!(
-            "log-level=error:repeat-headers=1:keyint={}:min-keyint=1:scenecut=0:bframes=0:frame-threads={}:pools={}:vbv-maxrate={vbv}:vbv-bufsize={}",
+            "log-level=error:repeat-headers=1:keyint={}:min-keyint=1:scenecut=0:bframes=0:frame-threads=1:pools={}:vbv-maxrate={vbv}:vbv-bufsize={}",
             config.keyint,
-            config.threads.max(1),
             config.threads.max(1),
             // One frame's worth of buffer: the rate is held frame by frame, not over seconds.
             (config.bitrate_kbps / config.fps).max(1) * 2
@@ -427,9 +431,30 @@ mod tests {
 
     #[test]
     fn encode_decode_round_trip_keeps_the_picture() {
+        round_trip(1);
+    }
+
+    /// Spread over two threads, each frame still leaves as its own access unit, at once: no
+    /// frame is held back for the parallelism.
+    #[test]
+    fn a_frame_encoded_on_two_threads_leaves_at_once_and_keeps_the_picture() {
+        round_trip(2);
+        for threads in [0, 17] {
+            let e = CodecConfig {
+                threads,
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(e.to_string().contains("threads"), "{e}");
+        }
+    }
+
+    fn round_trip(threads: u32) {
         let cfg = CodecConfig {
             width: 320,
             height: 240,
+            threads,
             ..Default::default()
         };
         let mut enc = Encoder::new(&cfg).unwrap();
