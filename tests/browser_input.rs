@@ -519,7 +519,8 @@ fn a_persons_study_takes_another_device_and_waits_for_the_page() {
     let (mut study, port, out) = person_study(
         dir.path(),
         "R01",
-        "name = \"replay\"\nrepeats = 1\npractice = 0\ntrial_timeout_s = 3\nready_s = 0\nbreak_s = 0\n[conditions]\nlatency_ms = [0]\npredictor = [\"hold\"]\n",
+        // A remote that is not its model, as for virtual participants.
+        "name = \"replay\"\nrepeats = 1\npractice = 0\ntrial_timeout_s = 3\nready_s = 0\nbreak_s = 0\nreality = \"severe\"\n[conditions]\nlatency_ms = [0]\npredictor = [\"hold\"]\n",
         &[format!("--operator=replay:{}", trace.display())],
     );
     wait_for_port(port);
@@ -540,6 +541,8 @@ fn a_persons_study_takes_another_device_and_waits_for_the_page() {
     let r: Value = serde_json::from_str(records.lines().next().unwrap()).unwrap();
     assert!(r["metrics"]["frames"].as_u64().unwrap() > 10, "{r}");
     assert!(r["metrics"]["sse_deg2"].as_f64().unwrap() > 0.0, "{r}");
+    // The remote was drawn for the repeat (the seed on record draws it again).
+    assert!(r["seed"].as_u64().unwrap() > 0, "{r}");
     let traced =
         std::fs::read_to_string(out.join("R01").join(r["trace"].as_str().unwrap())).unwrap();
     let last: Vec<f64> = traced

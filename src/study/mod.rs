@@ -761,7 +761,11 @@ fn open_plan(
     }
 }
 
-/// The seed of a virtual participant's repeat `repeat` (practice trials draw their own).
+/// The participant seed a person's trials draw their remote with (see [`run_person`]).
+pub const PERSON_SEED: u64 = 0;
+
+/// The seed of a participant's repeat (practice trials draw their own): a virtual participant's
+/// operator and remote, a person's remote ([`PERSON_SEED`]).
 pub fn trial_seed(protocol: &Protocol, participant_seed: u64, trial: &Planned) -> u64 {
     let salt = if trial.practice {
         0x7072_6163_7469_6365 ^ ((trial.block as u64) << 32)
@@ -969,14 +973,10 @@ pub fn run_person(
     // A fresh one each trial (it keeps when it saw the task done).
     let judge = crate::human::task::TaskJudge::new(scene, model, PERSON_HOME_TOLERANCE_RAD)
         .map_err(arm_err)?;
-    if protocol.reality != "none" {
-        return Err(StudyError::Protocol {
-            path: PathBuf::from(&protocol.name),
-            message: "`reality`: a person's trials run against the twin as it is (`none`); a \
-                      perturbed remote is for virtual participants so far"
-                .into(),
-        });
-    }
+    let reality = protocol.reality().map_err(|e| StudyError::Protocol {
+        path: PathBuf::from(&protocol.name),
+        message: e.to_string(),
+    })?;
     let (before, path, mut file) = open_records(dir)?;
     let of = plan.schedule.len();
     let notice = |text: String| setup.server.set_notice(&text);
@@ -1019,6 +1019,17 @@ pub fn run_person(
         notice(format!("{name}: go."));
         observer.starting(plan, trial);
         let condition = &plan.conditions[trial.condition];
+        // The remote as the protocol's reality draws it for this repeat: every person meets the
+        // same remotes (the draw depends on the protocol's seed and the repeat, not on who
+        // operates), as virtual participants of one seed do. Its pushes and link jitter are the
+        // trials' only: a live link has its own.
+        let seed = trial_seed(protocol, PERSON_SEED, trial);
+        let drawn = reality.draw(seed, scene.arm.joints.len());
+        let remote_scene = (!drawn.is_none()).then(|| drawn.apply(scene));
+        let remote = crate::session::RemoteSiteConfig {
+            joint_offsets_rad: drawn.joint_offsets_rad.clone(),
+            ..setup.remote.clone()
+        };
         let fps = setup.operator.fps;
         let operator = crate::session::OperatorSiteConfig {
             filter: condition.predictor.clone(),
@@ -1060,10 +1071,10 @@ pub fn run_person(
             ..Default::default()
         };
         let (_, o) = live::run_session(
-            scene,
+            remote_scene.as_ref().unwrap_or(scene),
             model,
             &crate::session::robot::RobotSpec::Twin,
-            &setup.remote,
+            &remote,
             &operator,
             device,
             &link(2 * trial.index as u64 + 1),
@@ -1103,7 +1114,7 @@ pub fn run_person(
             ghost_wrong_acts: None,
             ghost_adopted: None,
         };
-        let record = StudyRecord::of(plan, trial, 0, metrics, trace);
+        let record = StudyRecord::of(plan, trial, seed, metrics, trace);
         append(&mut file, &path, &record)?;
         done += 1;
         observer.finished(plan, &record);
