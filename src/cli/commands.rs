@@ -1120,8 +1120,12 @@ pub(crate) fn bench(a: BenchArgs) -> Result<()> {
             for r in trial::bench::trials(&scene, &model)? {
                 let (mode, speed) = (format!("{:?}", r.video), r.sim_s / r.wall_s);
                 println!(
-                    "| {mode} | {} ms | {} | {:.2} | {:.3} | {speed:.0}× |",
-                    r.latency_ms, r.filter, r.sim_s, r.wall_s
+                    "| {mode} | {} ms | {} | {:.2} | {:.3} | {}× |",
+                    r.latency_ms,
+                    r.filter,
+                    r.sim_s,
+                    r.wall_s,
+                    teletwin::text::two_significant(speed)
                 );
             }
         }
