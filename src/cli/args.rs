@@ -284,8 +284,9 @@ pub(crate) struct StudyRunArgs {
     #[arg(long, value_name = "ADDR")]
     pub(crate) vr: Option<String>,
     /// For a person: the device they operate with, `browser` (the page), `omni` (OpenHaptics,
-    /// libHD from --libhd or TELETWIN_LIBHD), `gamepad[:NAME]` (the first connected, or the
-    /// first whose name contains NAME), `spacemouse[:PATH]` (a 3Dconnexion 3D mouse, found or at
+    /// libHD from --libhd or TELETWIN_LIBHD), `gamepad[:cartesian][:NAME]` (the first connected,
+    /// or the first whose name contains NAME; its sticks driving joint rates, or with
+    /// `cartesian` the stylus's velocity), `spacemouse[:PATH]` (a 3Dconnexion 3D mouse, found or at
     /// this evdev node) or `replay:FILE` (a recorded trace).
     #[arg(long, default_value = "browser")]
     pub(crate) operator: DeviceSpec,
@@ -601,8 +602,8 @@ impl Ros2Args {
 #[derive(Args, Clone)]
 pub(crate) struct OperatorSide {
     /// `scripted` (the scripted operator doing the task), `omni` (OpenHaptics), `browser` (the VR
-    /// page's keys, drags and tilt; needs `--vr`), `gamepad[:NAME]`, `spacemouse[:PATH]` (a 3D
-    /// mouse's evdev node) or `replay:FILE`.
+    /// page's keys, drags and tilt; needs `--vr`), `gamepad[:cartesian][:NAME]` (joint rates, or
+    /// the stylus's velocity), `spacemouse[:PATH]` (a 3D mouse's evdev node) or `replay:FILE`.
     #[arg(long, default_value = "scripted")]
     pub(crate) operator: DeviceSpec,
     /// Path of OpenHaptics' libHD.so for `--operator omni` (default: $TELETWIN_LIBHD).
@@ -953,7 +954,7 @@ pub(crate) struct MergeArgs {
 #[derive(Args)]
 pub(crate) struct HapticsArgs {
     /// `omni` (OpenHaptics: libHD from --libhd or TELETWIN_LIBHD), `scripted` (the scripted
-    /// operator doing the scene's task in front of an ideal display), `gamepad[:NAME]`,
+    /// operator doing the scene's task in front of an ideal display), `gamepad[:cartesian][:NAME]`,
     /// `spacemouse[:PATH]` (a 3D mouse's evdev node) or `replay:FILE` (a trace).
     #[arg(long, default_value = "omni")]
     pub(crate) device: DeviceSpec,

@@ -276,7 +276,7 @@ pub(crate) fn haptics(a: HapticsArgs) -> Result<()> {
     }
     // A rate device's hand starts where the scene's arm home puts it.
     let home = match a.device {
-        teletwin::haptics::DeviceSpec::Gamepad(_)
+        teletwin::haptics::DeviceSpec::Gamepad(..)
         | teletwin::haptics::DeviceSpec::SpaceMouse(_) => {
             let (scene, model) = load_scene(&a.scene)?;
             teletwin::sim::drive::Drive::new(&scene, &model)?.home_view()

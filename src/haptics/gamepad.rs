@@ -1,4 +1,5 @@
-//! A gamepad as the operator's device (`--operator gamepad[:NAME]`), read through the `gilrs`
+//! A gamepad as the operator's device (`--operator gamepad[:cartesian][:NAME]`), read through
+//! the `gilrs`
 //! crate (evdev on Linux, with its mapping database, so that any common pad's sticks and buttons
 //! are named alike).
 //!

@@ -159,7 +159,8 @@ pub enum HapticError {
 
 /// Which device a command reads, as written on the command line: `omni` (OpenHaptics),
 /// `scripted` (the scripted operator doing the scene's task), `replay:FILE` (a recorded trace),
-/// `browser` (the VR page's input), `gamepad[:NAME]` or `spacemouse[:PATH]`.
+/// `browser` (the VR page's input), `gamepad[:MODE][:NAME]` (MODE `joints` or `cartesian`) or
+/// `spacemouse[:PATH]`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum DeviceSpec {
     /// A Phantom Omni / Geomagic Touch through OpenHaptics.
@@ -171,9 +172,9 @@ pub enum DeviceSpec {
     /// The VR page's input (keys, drags, the phone's tilt) over its WebSocket
     /// ([`browser::BrowserDevice`]); the session's page server must take it.
     Browser,
-    /// A gamepad ([`gamepad::GamepadDevice`]): the first connected, or the first whose name
-    /// contains this.
-    Gamepad(Option<String>),
+    /// A gamepad ([`gamepad::GamepadDevice`]) driving joint rates or the stylus's velocity: the
+    /// first connected, or the first whose name contains this.
+    Gamepad(gamepad::PadMode, Option<String>),
     /// A 3D mouse ([`spacemouse::SpaceMouseDevice`]): the first 3Dconnexion device found, or this
     /// evdev node.
     SpaceMouse(Option<PathBuf>),
@@ -187,20 +188,31 @@ impl std::str::FromStr for DeviceSpec {
             "omni" => Ok(DeviceSpec::Omni),
             "scripted" => Ok(DeviceSpec::Scripted),
             "browser" => Ok(DeviceSpec::Browser),
-            "gamepad" => Ok(DeviceSpec::Gamepad(None)),
+            "gamepad" => Ok(DeviceSpec::Gamepad(gamepad::PadMode::Joints, None)),
             "spacemouse" => Ok(DeviceSpec::SpaceMouse(None)),
             _ => {
                 let (kind, arg) = s.split_once(':').unwrap_or((s, ""));
                 match kind {
                     "replay" if !arg.is_empty() => Ok(DeviceSpec::Replay(PathBuf::from(arg))),
-                    "gamepad" if !arg.is_empty() => Ok(DeviceSpec::Gamepad(Some(arg.into()))),
+                    "gamepad" if !arg.is_empty() => {
+                        // A mode first, if the first part names one; then the pad's name.
+                        let (first, rest) = arg.split_once(':').unwrap_or((arg, ""));
+                        let (mode, name) = match first.parse::<gamepad::PadMode>() {
+                            Ok(mode) => (mode, rest),
+                            Err(_) => (gamepad::PadMode::Joints, arg),
+                        };
+                        Ok(DeviceSpec::Gamepad(
+                            mode,
+                            (!name.is_empty()).then(|| name.to_owned()),
+                        ))
+                    }
                     "spacemouse" if !arg.is_empty() => {
                         Ok(DeviceSpec::SpaceMouse(Some(PathBuf::from(arg))))
                     }
                     _ => Err(crate::text::Unknown::new(
                         "device",
                         s,
-                        "`omni`, `scripted`, `browser`, `gamepad[:NAME]`, `spacemouse[:PATH]` or `replay:FILE`",
+                        "`omni`, `scripted`, `browser`, `gamepad[:joints|cartesian][:NAME]`, `spacemouse[:PATH]` or `replay:FILE`",
                     )),
                 }
             }
@@ -216,8 +228,16 @@ impl std::fmt::Display for DeviceSpec {
             DeviceSpec::Scripted => f.write_str("scripted"),
             DeviceSpec::Browser => f.write_str("browser"),
             DeviceSpec::Replay(p) => write!(f, "replay:{}", p.display()),
-            DeviceSpec::Gamepad(None) => f.write_str("gamepad"),
-            DeviceSpec::Gamepad(Some(n)) => write!(f, "gamepad:{n}"),
+            DeviceSpec::Gamepad(mode, name) => {
+                f.write_str("gamepad")?;
+                if *mode == gamepad::PadMode::Cartesian {
+                    f.write_str(":cartesian")?;
+                }
+                match name {
+                    Some(n) => write!(f, ":{n}"),
+                    None => Ok(()),
+                }
+            }
             DeviceSpec::SpaceMouse(None) => f.write_str("spacemouse"),
             DeviceSpec::SpaceMouse(Some(p)) => write!(f, "spacemouse:{}", p.display()),
         }
@@ -242,9 +262,12 @@ impl DeviceSpec {
                 )?)))
             }
             DeviceSpec::Replay(file) => Some(Box::new(replay::Replay::from_file(file)?)),
-            DeviceSpec::Gamepad(name) => Some(Box::new(gamepad::GamepadDevice::open(
+            DeviceSpec::Gamepad(mode, name) => Some(Box::new(gamepad::GamepadDevice::open(
                 name.as_deref(),
-                gamepad::PadConfig::default(),
+                gamepad::PadConfig {
+                    mode: *mode,
+                    ..Default::default()
+                },
                 home,
             )?)),
             DeviceSpec::SpaceMouse(path) => Some(Box::new(spacemouse::SpaceMouseDevice::open(
@@ -480,7 +503,21 @@ mod tests {
         );
         assert_eq!(
             "gamepad:xbox".parse::<DeviceSpec>(),
-            Ok(DeviceSpec::Gamepad(Some("xbox".into())))
+            Ok(DeviceSpec::Gamepad(
+                gamepad::PadMode::Joints,
+                Some("xbox".into())
+            ))
+        );
+        assert_eq!(
+            "gamepad:cartesian:xbox".parse::<DeviceSpec>(),
+            Ok(DeviceSpec::Gamepad(
+                gamepad::PadMode::Cartesian,
+                Some("xbox".into())
+            ))
+        );
+        assert_eq!(
+            "gamepad:cartesian".parse::<DeviceSpec>(),
+            Ok(DeviceSpec::Gamepad(gamepad::PadMode::Cartesian, None))
         );
         assert_eq!(
             "spacemouse:/dev/input/event7".parse::<DeviceSpec>(),
@@ -490,6 +527,7 @@ mod tests {
             "gamepad",
             "spacemouse",
             "gamepad:pad 1",
+            "gamepad:cartesian:pad 1",
             "browser",
             "replay:x.csv",
         ] {
