@@ -1,13 +1,12 @@
 //! A gamepad as the operator's device (`--operator gamepad[:cartesian][:NAME]`), read through
-//! the `gilrs`
-//! crate (evdev on Linux, with its mapping database, so that any common pad's sticks and buttons
-//! are named alike).
+//! the `gilrs` crate (evdev on Linux, with its mapping database, so that any common pad's sticks
+//! and buttons are named alike).
 //!
 //! **Mapping** ([`PadMode`]; the stick values after a dead band, see [`PadConfig`]):
 //! - `joints` (the default): left stick ←/→ turns joint 1 (the base), left stick ↑/↓ joint 2,
 //!   right stick ↑/↓ and the triggers (right up, left down) joint 3, at up to
 //!   [`PadConfig::joint_rate_rad_s`], as the page's arrow keys do;
-//! - `cartesian`: the left stick moves the stylus in the horizontal plane (↑ away from the
+//! - `cartesian` (`gamepad:cartesian`): the left stick moves the stylus in the horizontal plane (↑ away from the
 //!   operator), the right stick ↑/↓ and the triggers move it up and down, at up to
 //!   [`PadConfig::speed_m_s`]; the right stick ←/→ turns the gimbal's first angle.
 //!
