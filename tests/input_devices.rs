@@ -232,3 +232,27 @@ fn the_input_bench_times_every_devices_input_to_the_device_read() {
     }
     assert!(text.contains("0 inputs unseen within 1 s"), "{text}");
 }
+
+#[test]
+fn the_command_line_says_why_a_gamepad_cannot_be_opened() {
+    use teletwin::haptics::gamepad::{GamepadDevice, PadConfig};
+    if GamepadDevice::open(None, PadConfig::default(), [0.0; 3]).is_ok() {
+        eprintln!("a gamepad is connected here: skipping");
+        return;
+    }
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "haptics",
+            "--device",
+            "gamepad:cartesian",
+            "--duration",
+            "0.2",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("no gamepad is connected"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}

@@ -598,6 +598,16 @@ mod tests {
             msg.contains("3D mouse") && msg.contains("unplugged"),
             "{msg}"
         );
+        // Twisting the cap (RZ) turns the gimbal's first angle, the other way round.
+        let input = SixAxisInput::new(SpaceMouseConfig::default());
+        let mut d = SpaceMouseDevice::with_input(input.clone(), [0.0, 0.8, 0.0]);
+        d.read(0.0).unwrap();
+        input.apply(ev(EV_ABS, 5, 350), Instant::now());
+        let g = d.read(0.05).unwrap().gimbal;
+        assert!(
+            (g[0] + 0.05).abs() < 1e-9 && g[1] == 0.0 && g[2] == 0.0,
+            "{g:?}"
+        );
         assert!(is_3d_mouse("3Dconnexion SpaceMouse Compact"));
         assert!(!is_3d_mouse("Logitech USB Receiver"));
     }
