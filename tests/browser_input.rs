@@ -561,3 +561,49 @@ fn a_persons_study_takes_another_device_and_waits_for_the_page() {
         "the replayed grip is not in the trace: {last:?}"
     );
 }
+
+/// A Cardboard page opened with `?head`: the phone's orientation (a device-orientation override
+/// over CDP) reaches the operator's side as the head's, each change, while the hand stays the
+/// session's own (the scripted operator's here).
+#[test]
+fn a_cardboard_pages_head_orientation_reaches_the_operator() {
+    let port = common::free_tcp_port();
+    let dir = tempfile::tempdir().unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "--latency-ms", "200", "--duration", "300"])
+        .args(["--vr", &format!("127.0.0.1:{port}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_port(port);
+    let (browser, mut cdp) = chromium(
+        &format!("http://127.0.0.1:{port}/?head"),
+        &dir.path().join("profile"),
+    );
+    common::wait_until("the page to connect its input", || {
+        stats(port)["input"]["connections"].as_u64().unwrap_or(0) >= 1
+    });
+    let head = |port: u16| -> [f64; 3] {
+        let s = stats(port);
+        std::array::from_fn(|i| s["input"]["head_deg"][i].as_f64().unwrap_or(f64::NAN))
+    };
+    for (alpha, beta, gamma) in [(30.0, 80.0, -10.0), (120.0, 85.0, 5.0)] {
+        cdp.call(
+            "DeviceOrientation.setDeviceOrientationOverride",
+            json!({"alpha": alpha, "beta": beta, "gamma": gamma}),
+        );
+        common::wait_until("the head's orientation to arrive", || {
+            let h = head(port);
+            (h[0] - alpha).abs() < 1e-6 && (h[1] - beta).abs() < 1e-6 && (h[2] - gamma).abs() < 1e-6
+        });
+    }
+    let s = stats(port);
+    assert_eq!(s["input"]["refused"], 0, "{s}");
+    assert!(s["input"]["head"].as_u64().unwrap() >= 2, "{s}");
+    // The page's hand is not the session's: no device reads it.
+    assert!(s["input"]["hand_rad"].is_null(), "{s}");
+    stop(browser);
+    stop(run);
+}

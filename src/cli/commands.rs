@@ -1298,7 +1298,10 @@ fn start_server(
     if access == Access::Open && a.no_token {
         eprintln!("warning: the VR page on {addr} is open to anyone who reaches it (--no-token)");
     }
-    Ok(MjpegServer::start_with_input(addr, access, input)?)
+    // Every page may send its head's orientation (`?head`); the hand's input is read only where
+    // the session's device is the page.
+    let input = input.unwrap_or_else(|| BrowserInput::new(Default::default()));
+    Ok(MjpegServer::start_with_input(addr, access, Some(input))?)
 }
 
 pub(crate) fn robot(a: RobotArgs) -> Result<()> {

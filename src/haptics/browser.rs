@@ -17,6 +17,12 @@
 //!   it away from where it was held at the first message moves joints 2 and 1 at a rate growing
 //!   from zero past a dead band to `key_rate_rad_s` at 30° more.
 //!
+//! - `{"head": [alpha, beta, gamma]}` — the head's orientation, from a page opened with `?head`
+//!   in its address (a phone in a Cardboard: DeviceOrientation, degrees, alpha in [0, 360), beta
+//!   in [−180, 180), gamma in [−90, 90)), sent once per displayed frame while it changes; it does
+//!   not move the hand (such a page sends no tilt) and is kept as a rotation
+//!   ([`BrowserInput::head`], [`head_rotation`]) for the head in the loop.
+//!
 //! The angles stay inside the guard's joint ranges, less a margin. The device has no force
 //! output. A message's arrival is stamped on the monotonic clock (a device meets the world on its
 //! own clock, as the Omni's servo loop does).
@@ -102,6 +108,8 @@ struct Inner {
     /// The tilt now and where it was at the first tilt message, degrees.
     tilt: Option<[f64; 2]>,
     tilt_zero: Option<[f64; 2]>,
+    /// The head's orientation as the page last said it (degrees), and when.
+    head: Option<([f64; 3], Instant)>,
     last: Option<Instant>,
     counts: InputCounts,
     /// The hand angles the device read last.
@@ -123,6 +131,8 @@ pub struct InputCounts {
     pub stale: u64,
     /// Pages connected so far.
     pub connections: u64,
+    /// Head orientations taken (pages opened with `?head`).
+    pub head: u64,
 }
 
 /// The input's counts and where it has put the hand, as `/stats` gives them.
@@ -133,6 +143,9 @@ pub struct InputStats {
     pub counts: InputCounts,
     /// The hand angles (the Omni's three joints, radians) the device read last.
     pub hand_rad: Option<[f64; 3]>,
+    /// The head's orientation the page said last: DeviceOrientation's alpha, beta, gamma,
+    /// degrees.
+    pub head_deg: Option<[f64; 3]>,
 }
 
 /// The input a page sends, shared between the page's server (which applies messages) and the
@@ -178,7 +191,13 @@ impl BrowserInput {
         InputStats {
             counts: g.counts,
             hand_rad: g.hand,
+            head_deg: g.head.map(|(h, _)| h),
         }
+    }
+
+    /// The head's newest orientation as a rotation ([`head_rotation`]), and when it arrived.
+    pub fn head(&self) -> Option<(nalgebra::UnitQuaternion<f64>, Instant)> {
+        self.lock().head.map(|(h, at)| (head_rotation(h), at))
     }
 
     /// Apply one message that arrived `at` (or refuse it, counted).
@@ -215,6 +234,7 @@ impl BrowserInput {
             grip: Option<bool>,
             drag: Option<[f64; 3]>,
             tilt: Option<[f64; 2]>,
+            head: Option<[f64; 3]>,
         }
         let m: Message = serde_json::from_str(text)
             .map_err(|e| InputRefused::Malformed(crate::text::excerpt(&e.to_string())))?;
@@ -231,6 +251,23 @@ impl BrowserInput {
                 return Err(InputRefused::OutOfRange(
                     "tilt is [beta in ±180, gamma in ±90] degrees".into(),
                 ));
+            }
+        }
+        if let Some(h) = m.head {
+            let ok = h.iter().all(|v| v.is_finite())
+                && (0.0..=360.0).contains(&h[0])
+                && (-180.0..=180.0).contains(&h[1])
+                && (-90.0..=90.0).contains(&h[2]);
+            if !ok {
+                return Err(InputRefused::OutOfRange(
+                    "head is [alpha in 0..360, beta in ±180, gamma in ±90] degrees".into(),
+                ));
+            }
+            g.head = Some((h, at));
+            g.counts.head += 1;
+            // The head says nothing of the hand: a page that sends only its head goes stale.
+            if m.keys.is_none() && m.grip.is_none() && m.drag.is_none() && m.tilt.is_none() {
+                return Ok(());
             }
         }
         if m.keys.as_ref().is_some_and(|k| k.len() > 16) {
@@ -261,6 +298,17 @@ impl BrowserInput {
         g.last = Some(at);
         Ok(())
     }
+}
+
+/// A DeviceOrientation reading (alpha, beta, gamma, degrees) as the rotation from the Earth
+/// frame (x east, y north, z up) to the device's (x to the screen's right, y up the screen, z out
+/// of it): the W3C specification's intrinsic Z-X'-Y'' angles, R = Rz(alpha)·Rx(beta)·Ry(gamma).
+pub fn head_rotation(deg: [f64; 3]) -> nalgebra::UnitQuaternion<f64> {
+    use nalgebra::{UnitQuaternion, Vector3};
+    let [a, b, g] = deg.map(f64::to_radians);
+    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), b)
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), g)
 }
 
 /// The page's input as an operator's device (see the module docs).
@@ -404,6 +452,28 @@ mod tests {
     }
 
     #[test]
+    fn the_heads_orientation_is_kept_as_a_rotation_and_moves_no_hand() {
+        use nalgebra::Vector3;
+        let input = BrowserInput::new(BrowserConfig::default());
+        let mut d = BrowserDevice::new(input.clone(), [0.0, 0.8, 0.0]);
+        d.read(0.0).unwrap();
+        input
+            .apply(r#"{"head":[90, 0, 0]}"#, Instant::now())
+            .unwrap();
+        assert_eq!(d.read(0.05).unwrap().joints, [0.0, 0.8, 0.0]);
+        let (r, _) = input.head().unwrap();
+        // alpha 90: turned about the vertical, the device's x (its right) points north.
+        assert!((r * Vector3::x() - Vector3::y()).norm() < 1e-12);
+        // beta 90: tilted up about its x, its top (y) points up, its screen (z) south.
+        let r = head_rotation([0.0, 90.0, 0.0]);
+        assert!((r * Vector3::y() - Vector3::z()).norm() < 1e-12);
+        assert!((r * Vector3::z() + Vector3::y()).norm() < 1e-12);
+        let s = input.stats();
+        assert_eq!(s.head_deg, Some([90.0, 0.0, 0.0]));
+        assert_eq!(s.counts.head, 1);
+    }
+
+    #[test]
     fn bad_messages_and_floods_are_refused_and_counted() {
         let input = BrowserInput::new(BrowserConfig::default());
         let t = Instant::now();
@@ -425,8 +495,15 @@ mod tests {
         ));
         // NaN cannot be written in JSON; a page that sends null gets refused too.
         assert!(input.apply(r#"{"tilt":[null, 0]}"#, t).is_err());
+        for m in [
+            r#"{"head":[361, 0, 0]}"#,
+            r#"{"head":[0, 0, 95]}"#,
+            r#"{"head":[0, 0]}"#,
+        ] {
+            assert!(input.apply(m, t).is_err(), "{m}");
+        }
         let c = input.counts();
-        assert_eq!((c.messages, c.refused), (0, 8));
+        assert_eq!((c.messages, c.refused, c.head), (0, 11, 0));
         // A burst beyond the bucket at one instant: the excess refused as a flood.
         let flood = BrowserInput::new(BrowserConfig::default());
         let refused = (0..200)

@@ -89,11 +89,21 @@ setInterval(async () => {
   try {
     const s = await (await fetch("/stats{QUERY}")).json();
     for (const eye of document.querySelectorAll('#notice span')) eye.textContent = s.notice || "";
+    // The input's status: the head's once its socket is open, the hand's only where the session
+    // reads the page's hand.
+    const open = window.ttInputOpen === true;
+    const hand = s.input && s.input.hand_rad;
+    document.getElementById("input").textContent =
+      !open ? "" : window.ttHeadMode ? "head: connected" : hand ? "input: connected" : "";
   } catch (e) { /* the session has ended */ }
 }, 400);
 // The operator's input, where the session takes it (`--operator browser`): the keys held, drags
-// and the wheel, and the phone's tilt, over a WebSocket under the page's own token.
+// and the wheel, and the phone's tilt, over a WebSocket under the page's own token. Opened with
+// `?head` (a phone in a Cardboard), the phone's orientation is the head's instead, sent once per
+// displayed frame while it changes, and a mouse drag turns it on a desktop.
 (() => {
+  const headMode = window.ttHeadMode = new URLSearchParams(location.search).has("head");
+  let head = null, headSent = null;
   const status = document.getElementById("input");
   const url = (location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/input{QUERY}";
   let ws = null, held = new Set(), grip = false, tilt = null, lastSent = 0;
@@ -101,8 +111,8 @@ setInterval(async () => {
   const state = () => { send({ keys: [...held], grip }); lastSent = performance.now(); };
   const open = () => {
     ws = new WebSocket(url);
-    ws.onopen = () => { status.textContent = "input: connected"; state(); };
-    ws.onclose = () => { status.textContent = ""; ws = null; };
+    ws.onopen = () => { window.ttInputOpen = true; state(); };
+    ws.onclose = () => { window.ttInputOpen = false; status.textContent = ""; ws = null; };
   };
   open();
   const moving = ["ArrowLeft", "ArrowRight", "ArrowUp", "ArrowDown", "KeyW", "KeyS", "PageUp", "PageDown"];
@@ -117,14 +127,30 @@ setInterval(async () => {
   addEventListener("pointerup", () => { drag = null; });
   addEventListener("pointermove", (e) => {
     if (!drag) return;
-    send({ drag: [e.clientX - drag[0], e.clientY - drag[1], 0] });
+    if (headMode) {
+      const h = head || [0, 0, 0];
+      const alpha = ((h[0] - 0.2 * (e.clientX - drag[0])) % 360 + 360) % 360;
+      const beta = Math.max(-179, Math.min(179, h[1] - 0.2 * (e.clientY - drag[1])));
+      head = [alpha, beta, h[2]];
+    } else {
+      send({ drag: [e.clientX - drag[0], e.clientY - drag[1], 0] });
+    }
     drag = [e.clientX, e.clientY];
   });
   addEventListener("wheel", (e) => { send({ drag: [0, 0, Math.max(-400, Math.min(400, e.deltaY))] }); });
   addEventListener("deviceorientation", (e) => {
     if (e.beta === null || e.gamma === null) return;
-    tilt = [e.beta, e.gamma];
+    if (headMode) head = [e.alpha === null ? 0 : e.alpha % 360, e.beta, e.gamma];
+    else tilt = [e.beta, e.gamma];
   });
+  const frame = () => {
+    if (head && (!headSent || head.some((v, i) => v !== headSent[i]))) {
+      send({ head });
+      headSent = head;
+    }
+    requestAnimationFrame(frame);
+  };
+  if (headMode) requestAnimationFrame(frame);
   // Held keys and the tilt are restated every 50 ms: a page that stops saying them stops moving.
   setInterval(() => {
     if (tilt) send({ tilt });
