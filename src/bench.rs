@@ -1163,19 +1163,20 @@ pub fn input(n: usize) -> Result<InputBench, BenchError> {
         .ok()
         .and_then(Result::ok)
         .ok_or(BenchError::HeldBack("the 3D mouse's stand-in did not open"))?;
-    let record = |kind: u16, code: u16, value: i32| {
-        let mut b = vec![0u8; crate::haptics::spacemouse::EVENT_SIZE - 8];
-        b.extend(kind.to_ne_bytes());
-        b.extend(code.to_ne_bytes());
-        b.extend(value.to_ne_bytes());
-        b
-    };
+    // A click: the button pressed and released, each report closed.
+    let click: Vec<u8> = [
+        (codes::EV_KEY, codes::BTN_0, 1),
+        (codes::EV_SYN, codes::SYN_REPORT, 0),
+        (codes::EV_KEY, codes::BTN_0, 0),
+        (codes::EV_SYN, codes::SYN_REPORT, 0),
+    ]
+    .into_iter()
+    .flat_map(|(kind, code, value)| {
+        crate::haptics::spacemouse::EvdevEvent { kind, code, value }.encode()
+    })
+    .collect();
     let (mouse, l) = toggle_times(Box::new(device), n, |_| {
-        let mut b = record(codes::EV_KEY, codes::BTN_0, 1);
-        b.extend(record(codes::EV_SYN, codes::SYN_REPORT, 0));
-        b.extend(record(codes::EV_KEY, codes::BTN_0, 0));
-        b.extend(record(codes::EV_SYN, codes::SYN_REPORT, 0));
-        w.write_all(&b)
+        w.write_all(&click)
             .map_err(|_| BenchError::HeldBack("the 3D mouse's stand-in closed"))
     })?;
     lost += l;

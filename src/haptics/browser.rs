@@ -55,13 +55,12 @@ pub struct BrowserConfig {
 
 impl Default for BrowserConfig {
     fn default() -> Self {
-        let guard = super::guard::GuardConfig::default().joint_range_rad;
         BrowserConfig {
             key_rate_rad_s: 0.8,
             drag_rad_per_px: 0.004,
             tilt_dead_band_deg: 5.0,
             stale_s: 0.3,
-            joint_range_rad: guard.map(|(lo, hi)| (lo + 0.02, hi - 0.02)),
+            joint_range_rad: super::rate::HandLimits::default().joint_range_rad,
         }
     }
 }
@@ -315,7 +314,6 @@ pub fn head_rotation(deg: [f64; 3]) -> nalgebra::UnitQuaternion<f64> {
 pub struct BrowserDevice {
     input: BrowserInput,
     hand: super::rate::RateHand,
-    last_read: Option<f64>,
     was_moving: bool,
 }
 
@@ -329,7 +327,6 @@ impl BrowserDevice {
         BrowserDevice {
             hand: super::rate::RateHand::new(start, limits),
             input,
-            last_read: None,
             was_moving: false,
         }
     }
@@ -351,8 +348,7 @@ impl HapticDevice for BrowserDevice {
 
     fn read(&mut self, now: f64) -> Result<DeviceState, HapticError> {
         let c = self.input.config;
-        let dt = self.last_read.map_or(0.0, |t| (now - t).clamp(0.0, 0.05));
-        self.last_read = Some(now);
+        let dt = self.hand.since_last(now);
         let mut g = self.input.lock();
         let fresh = g
             .last

@@ -205,7 +205,6 @@ pub struct GamepadDevice {
     input: PadInput,
     config: PadConfig,
     hand: RateHand,
-    last_read: Option<f64>,
     name: String,
     reader: Option<PadReader>,
     /// The largest force commanded in the last window and in this one, and when this one began.
@@ -235,7 +234,6 @@ impl GamepadDevice {
             input,
             config,
             hand: RateHand::new(start, config.limits),
-            last_read: None,
             name: "gamepad".into(),
             reader: None,
             peak: (0.0, 0.0, None),
@@ -260,8 +258,7 @@ impl HapticDevice for GamepadDevice {
 
     fn read(&mut self, now: f64) -> Result<DeviceState, HapticError> {
         let c = self.config;
-        let dt = self.last_read.map_or(0.0, |t| (now - t).clamp(0.0, 0.05));
-        self.last_read = Some(now);
+        let dt = self.hand.since_last(now);
         let g = self.input.lock();
         if let Some(why) = &g.gone {
             return Err(HapticError::Stalled(format!("the gamepad: {why}")));

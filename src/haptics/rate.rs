@@ -32,6 +32,8 @@ pub struct RateHand {
     q: [f64; 3],
     gimbal: [f64; 3],
     limits: HandLimits,
+    /// The loop time of the last read ([`RateHand::since_last`]).
+    last_read: Option<f64>,
 }
 
 /// Damping of the stylus-velocity step near the Omni's singular poses, metres: the step is the
@@ -47,7 +49,16 @@ impl RateHand {
             q: std::array::from_fn(|i| start[i].clamp(r[i].0, r[i].1)),
             gimbal: [0.0; 3],
             limits,
+            last_read: None,
         }
+    }
+
+    /// The seconds since the last read, taking `now` (loop time) as this one's: 0 at the first,
+    /// and at most 0.05 (a stalled loop does not make one leap of a long rate).
+    pub fn since_last(&mut self, now: f64) -> f64 {
+        let dt = self.last_read.map_or(0.0, |t| (now - t).clamp(0.0, 0.05));
+        self.last_read = Some(now);
+        dt
     }
 
     /// The joint angles now, radians.

@@ -77,6 +77,17 @@ impl EvdevEvent {
             value: i32::from_ne_bytes([bytes[at + 4], bytes[at + 5], bytes[at + 6], bytes[at + 7]]),
         }
     }
+
+    /// The `struct input_event` a kernel would write for this event, its time stamp zero (for
+    /// a stand-in at the device's boundary).
+    pub fn encode(&self) -> [u8; EVENT_SIZE] {
+        let mut b = [0u8; EVENT_SIZE];
+        let at = EVENT_SIZE - 8;
+        b[at..at + 2].copy_from_slice(&self.kind.to_ne_bytes());
+        b[at + 2..at + 4].copy_from_slice(&self.code.to_ne_bytes());
+        b[at + 4..].copy_from_slice(&self.value.to_ne_bytes());
+        b
+    }
 }
 
 /// How a 3D mouse moves the hand.
@@ -246,7 +257,6 @@ impl SixAxisInput {
 pub struct SpaceMouseDevice {
     input: SixAxisInput,
     hand: RateHand,
-    last_read: Option<f64>,
     name: String,
     reader: Option<EventReader>,
 }
@@ -293,7 +303,6 @@ impl SpaceMouseDevice {
         SpaceMouseDevice {
             hand: RateHand::new(start, input.config.limits),
             input,
-            last_read: None,
             name: "3D mouse".into(),
             reader: None,
         }
@@ -316,8 +325,7 @@ impl HapticDevice for SpaceMouseDevice {
 
     fn read(&mut self, now: f64) -> Result<DeviceState, HapticError> {
         let c = self.input.config;
-        let dt = self.last_read.map_or(0.0, |t| (now - t).clamp(0.0, 0.05));
-        self.last_read = Some(now);
+        let dt = self.hand.since_last(now);
         let (axes, grip) = self.input.now()?;
         let v: [f64; 6] = std::array::from_fn(|i| {
             let (axis, sign) = c.axes[i];
@@ -551,6 +559,17 @@ mod tests {
         // SAFETY: reading a plain C struct's bytes.
         let bytes: &[u8; EVENT_SIZE] = unsafe { &*(&e as *const libc::input_event).cast() };
         assert_eq!(EvdevEvent::decode(bytes), ev(EV_REL, 5, -350));
+        // And the encoder writes that struct, its time stamp zero.
+        let zero = libc::input_event {
+            time: libc::timeval {
+                tv_sec: 0,
+                tv_usec: 0,
+            },
+            ..e
+        };
+        // SAFETY: as above.
+        let zero: &[u8; EVENT_SIZE] = unsafe { &*(&zero as *const libc::input_event).cast() };
+        assert_eq!(ev(EV_REL, 5, -350).encode(), *zero);
     }
 
     #[test]
