@@ -3,7 +3,8 @@
 //! - [`urdf`]: reads a URDF into a checked kinematic tree (links with mass, inertia and geometry;
 //!   joints with axes, limits and mimics) and computes link poses; [`mesh`] reads its STL and OBJ
 //!   meshes; [`robot_check`] says what the twin makes of an unseen URDF (`teletwin robot check`):
-//!   every finding at once, with its line and its fix;
+//!   every finding at once, with its line and its fix; [`onboard`] makes a working scene for it
+//!   (`teletwin robot init`), with [`gripper`] measuring its fingers;
 //! - [`physics`]: the [`Twin`] — the arm built in rapier as a multibody with PD servos and a
 //!   coupled-finger gripper, the table and the pick object, finger contacts and the grasp state,
 //!   stepped at 1 kHz;
@@ -17,6 +18,7 @@
 //!   its collision shapes, handed to the URDF reader through its load options).
 
 pub mod drive;
+pub mod gripper;
 pub mod ik;
 pub mod mesh;
 pub mod physics;

@@ -11,7 +11,8 @@
 //! free axis (rapier's local x) on the URDF axis: revolute and prismatic joints with their
 //! limits. Contacts between jointed links are off. A `<mimic>` joint becomes a
 //! holonomic coupling of the multibody's coordinates (q = multiplier·q_driver + offset), so the
-//! fingers stay symmetric by constraint, not by a second servo.
+//! fingers stay symmetric by constraint, not by a second servo (the scene's
+//! `[arm.gripper_mimic]` adds such couplings where the URDF has none).
 //!
 //! **Servos.** The three arm joints and the gripper's driving joint are PD position servos
 //! (rapier's force-based joint motors): torque = K (target − q) − D q̇, clamped to the URDF's
@@ -21,7 +22,10 @@
 //!
 //! **Contacts.** After each step the finger–object contact pairs are read from the narrow phase:
 //! contact start and stop events with their time, the normal force (normal impulse / Δt), and the
-//! grasp state (both fingers touching, each pressing with at least `grasp_force_n`).
+//! grasp state (both fingers touching, each pressing with at least `grasp_force_n`). A "finger"
+//! is a side of the grasp ([`super::gripper::finger_sides`]): the driving finger's links, and
+//! those on the other side (a parallel jaw's other finger; a hand's fingers opposite its thumb),
+//! their contacts summed.
 //!
 //! rapier works in `f32` and glam types; they stay inside this module, converted at its boundary
 //! to `f64` arrays and nalgebra types.
@@ -86,7 +90,7 @@ pub enum PhysicsError {
 pub struct ContactEvent {
     /// Sim time, seconds.
     pub t: f64,
-    /// Which finger: 0 = the driving finger, 1 = the mimicking one.
+    /// Which finger (side of the grasp): 0 = the driving finger's, 1 = the other.
     pub finger: usize,
     /// True when the contact starts, false when it stops.
     pub started: bool,
@@ -189,7 +193,8 @@ pub struct Twin {
     gravity_compensation: Option<GravityCompensation>,
     object: RigidBodyHandle,
     object_collider: ColliderHandle,
-    fingers: [ColliderHandle; 2],
+    /// The fingers' colliders, each with its side (0: the gripper joint's, 1: the other).
+    fingers: Vec<(ColliderHandle, usize)>,
     touching: [bool; 2],
     force: [f64; 2],
     events: Vec<ContactEvent>,
@@ -240,7 +245,7 @@ impl Twin {
             model,
             arm.finger_friction,
             (&bodies, &carrier, &offset),
-            finger_links,
+            &finger_links,
         )?;
         let handles = insert_joints(&mut world, model, &bodies, &carrier, &offset)?;
         place_at_home(&mut world, model, &handles, &home);
@@ -340,16 +345,19 @@ impl Twin {
         self.steps += 1;
         self.time = self.steps as f64 * DT;
         for k in 0..2 {
-            let (touch, force) = match self
-                .world
-                .narrow_phase
-                .contact_pair(self.fingers[k], self.object_collider)
-            {
-                Some(p) if p.has_any_active_contact() => {
-                    (true, p.total_impulse_magnitude() as f64 / DT)
+            let (mut touch, mut force) = (false, 0.0);
+            for &(c, _) in self.fingers.iter().filter(|f| f.1 == k) {
+                if let Some(p) = self
+                    .world
+                    .narrow_phase
+                    .contact_pair(c, self.object_collider)
+                {
+                    if p.has_any_active_contact() {
+                        touch = true;
+                        force += p.total_impulse_magnitude() as f64 / DT;
+                    }
                 }
-                _ => (false, 0.0),
-            };
+            }
             if touch != self.touching[k] {
                 self.events.push(ContactEvent {
                     t: self.time,
@@ -531,7 +539,7 @@ impl Twin {
     /// World positions of the finger–object contact points this step (both fingers), metres.
     pub fn contact_points(&self) -> Vec<[f64; 3]> {
         let mut out = Vec::new();
-        for finger in self.fingers {
+        for &(finger, _) in &self.fingers {
             let Some(pair) = self
                 .world
                 .narrow_phase
@@ -652,12 +660,12 @@ fn insert_table(world: &mut PhysicsWorld, scene: &Scene) {
 }
 
 /// The arm's servoed joints, the gripper's, the home coordinates of every joint (mimics
-/// resolved) and the two finger links (the gripper joint's child and its first mimic's).
+/// resolved) and the finger links with their sides ([`super::gripper::finger_sides`]).
 struct ArmJoints {
     arm_joints: Vec<usize>,
     gripper: usize,
     home: Vec<f64>,
-    finger_links: [usize; 2],
+    finger_links: Vec<(usize, usize)>,
 }
 
 fn arm_joints(scene: &Scene, model: &Model) -> Result<ArmJoints, PhysicsError> {
@@ -704,20 +712,7 @@ fn arm_joints(scene: &Scene, model: &Model) -> Result<ArmJoints, PhysicsError> {
     }
     home[gripper] = arm.gripper_open_m;
     let home = model.resolve_mimics(&home);
-    let mimicking: Vec<usize> = model
-        .joints
-        .iter()
-        .enumerate()
-        .filter(|(_, j)| j.mimic.map(|m| m.0) == Some(gripper))
-        .map(|(i, _)| i)
-        .collect();
-    let finger_links = [
-        model.joints[gripper].child,
-        mimicking
-            .first()
-            .map(|&j| model.joints[j].child)
-            .unwrap_or(model.joints[gripper].child),
-    ];
+    let finger_links = super::gripper::finger_sides(model, gripper, &home);
     Ok(ArmJoints {
         arm_joints,
         gripper,
@@ -811,15 +806,15 @@ fn insert_bodies(
 }
 
 /// Every link's collision shapes on its carrier's body; the fingers' get `finger_friction`.
-/// Returns the two fingers' colliders.
+/// Returns the fingers' colliders, each with its side.
 fn insert_link_colliders(
     world: &mut PhysicsWorld,
     model: &Model,
     finger_friction: f64,
     (bodies, carrier, offset): (&[RigidBodyHandle], &[usize], &[Isometry3<f64>]),
-    finger_links: [usize; 2],
-) -> Result<[ColliderHandle; 2], PhysicsError> {
-    let mut fingers = [ColliderHandle::invalid(); 2];
+    finger_links: &[(usize, usize)],
+) -> Result<Vec<(ColliderHandle, usize)>, PhysicsError> {
+    let mut fingers = Vec::new();
     for (li, link) in model.links.iter().enumerate() {
         let body = bodies[carrier[li]];
         for c in &link.collisions {
@@ -828,8 +823,8 @@ fn insert_link_colliders(
                 source,
             })?;
             let builder = ColliderBuilder::new(shape);
-            let is_finger = finger_links.contains(&li);
-            let friction = if is_finger { finger_friction } else { 0.5 };
+            let side = finger_links.iter().find(|f| f.0 == li).map(|f| f.1);
+            let friction = if side.is_some() { finger_friction } else { 0.5 };
             let h = world.insert_collider(
                 builder
                     .position(to_pose(&(offset[li] * local)))
@@ -837,9 +832,8 @@ fn insert_link_colliders(
                     .friction(friction as f32),
                 Some(body),
             );
-            if is_finger {
-                let k = if li == finger_links[0] { 0 } else { 1 };
-                fingers[k] = h;
+            if let Some(side) = side {
+                fingers.push((h, side));
             }
         }
     }

@@ -110,6 +110,18 @@ pub struct Arm {
     /// half width, so the fingers squeeze); `gripper_closed` says the same.
     #[serde(alias = "gripper_closed")]
     pub gripper_closed_m: f64,
+    /// Joints driven with the gripper that the URDF does not couple to it (a second finger
+    /// without a `<mimic>`, the fingers of a hand with several actuated joints, finger tips):
+    /// `name = [multiplier, offset]`, as a URDF `<mimic>` would say it (q = multiplier ·
+    /// q_gripper + offset, in each joint's own unit); a multiplier of 0 holds a joint at its
+    /// offset (a tip kept straight). `teletwin robot init` writes them.
+    #[serde(default)]
+    pub gripper_mimic: std::collections::BTreeMap<String, [f64; 2]>,
+    /// A simple parallel-jaw gripper fixed to a link, for an arm whose URDF has none
+    /// ([`super::gripper::attach_parallel_jaw`]; its driving joint is
+    /// `attached_finger_left_joint`).
+    #[serde(default)]
+    pub attached_gripper: Option<AttachedGripper>,
     /// PD gains of the arm joints' position servos (one per joint): stiffness N·m/rad.
     pub servo_stiffness: Vec<f64>,
     /// Damping of the arm servos (one per joint), N·m·s/rad.
@@ -135,6 +147,32 @@ pub struct Arm {
     /// `AMENT_PREFIX_PATH` and the URDF's own surroundings ([`super::urdf::mesh_candidates`]).
     #[serde(default)]
     pub package_paths: Vec<PathBuf>,
+}
+
+/// Where `[arm.attached_gripper]` fixes the gripper.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AttachedGripper {
+    /// The link it is fixed to.
+    pub link: String,
+    /// Its palm's origin in the link's frame, metres.
+    pub xyz_m: [f64; 3],
+    /// Its rotation in the link's frame (roll, pitch, yaw as a URDF origin's), radians; the
+    /// gripper's +z is its approach.
+    #[serde(default)]
+    pub rpy_rad: [f64; 3],
+}
+
+impl AttachedGripper {
+    /// Its pose in the link's frame.
+    pub fn pose(&self) -> Isometry3<f64> {
+        let [x, y, z] = self.xyz_m;
+        let [r, p, w] = self.rpy_rad;
+        Isometry3::from_parts(
+            Translation3::new(x, y, z),
+            UnitQuaternion::from_euler_angles(r, p, w),
+        )
+    }
 }
 
 impl Arm {
@@ -548,9 +586,23 @@ impl Scene {
         }
     }
 
-    /// The arm's model, read with [`Scene::urdf_options`].
+    /// The arm's model, read with [`Scene::urdf_options`], the scene's attached gripper and
+    /// `[arm.gripper_mimic]` couplings added.
     pub fn model(&self) -> Result<super::urdf::Model, super::urdf::UrdfError> {
-        super::urdf::Model::load(&self.urdf_path(), &self.urdf_options())
+        let mut model = super::urdf::Model::load(&self.urdf_path(), &self.urdf_options())?;
+        if let Some(a) = &self.arm.attached_gripper {
+            let link = model
+                .link(&a.link)
+                .ok_or_else(|| super::urdf::UrdfError::AttachTo(a.link.clone()))?;
+            super::gripper::attach_parallel_jaw(&mut model, link, a.pose());
+        }
+        if !self.arm.gripper_mimic.is_empty() {
+            // A gripper joint that is not there is the physics' to refuse by name.
+            if let Some(driver) = model.joint(&self.arm.gripper_joint) {
+                model.couple(driver, &self.arm.gripper_mimic)?;
+            }
+        }
+        Ok(model)
     }
 
     /// The URDF's movable joints that nothing drives: neither servoed (`[arm] joints`), nor the
@@ -823,6 +875,39 @@ mod tests {
             e.contains("gripper_joint") && e.contains("robot check"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_scene_couples_fingers_the_urdf_leaves_free_and_refuses_what_it_cannot() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+        let with = |table: &str| {
+            let text = default_scene().replace(
+                "gripper_joint = \"finger_left_joint\"\n",
+                &format!("gripper_joint = \"finger_left_joint\"\n{table}\n"),
+            );
+            let mut s = Scene::parse_str(&text, "coupled.toml").unwrap();
+            s.dir = dir.clone();
+            s.model()
+        };
+        // The right finger mimics the left in the URDF; the scene can say it another way.
+        let m = with("gripper_mimic = { \"finger_right_joint\" = [0.5, 0.001] }").unwrap();
+        let right = m.joint("finger_right_joint").unwrap();
+        let left = m.joint("finger_left_joint").unwrap();
+        assert_eq!(m.joints[right].mimic, Some((left, 0.5, 0.001)));
+        for (table, says) in [
+            (
+                "gripper_mimic = { \"finger_rigth_joint\" = [1.0, 0.0] }",
+                "no such joint",
+            ),
+            (
+                "gripper_mimic = { \"finger_left_joint\" = [1.0, 0.0] }",
+                "the gripper joint itself",
+            ),
+            ("gripper_mimic = { \"wrist\" = [1.0, 0.0] }", "fixed joint"),
+        ] {
+            let e = with(table).unwrap_err().to_string();
+            assert!(e.contains(says), "{table}: {e}");
+        }
     }
 
     #[test]

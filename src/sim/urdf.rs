@@ -85,6 +85,17 @@ pub enum UrdfError {
         /// What gave it away.
         marker: String,
     },
+    /// A coupling the scene adds (`[arm.gripper_mimic]`) names a joint it cannot couple.
+    #[error("the scene's [arm.gripper_mimic] `{joint}`: {why}")]
+    Coupling {
+        /// The joint named.
+        joint: String,
+        /// Why it cannot be coupled.
+        why: String,
+    },
+    /// The scene's `[arm.attached_gripper]` names a link the URDF does not have.
+    #[error("the scene's [arm.attached_gripper]: link `{0}` is not in the URDF")]
+    AttachTo(String),
     /// Not exactly one root link.
     #[error("a URDF needs exactly one root link (one with no parent joint); found {}", if .0.is_empty() { "none".to_string() } else { .0.join(", ") })]
     Roots(Vec<String>),
@@ -699,6 +710,54 @@ impl Model {
     /// Index of a joint by name.
     pub fn joint(&self, name: &str) -> Option<usize> {
         self.joints.iter().position(|j| j.name == name)
+    }
+
+    /// Couple joints to `driver` as `<mimic>` would (`name → [multiplier, offset]`), and resolve
+    /// every mimic of a mimic onto the joint it ends at (one level, as [`Model::resolve_mimics`]
+    /// reads them). Refused by name: a joint not in the model, a fixed one, the driver itself.
+    pub fn couple(
+        &mut self,
+        driver: usize,
+        couplings: &std::collections::BTreeMap<String, [f64; 2]>,
+    ) -> Result<(), UrdfError> {
+        for (name, [mult, offset]) in couplings {
+            let bad = |why: &str| UrdfError::Coupling {
+                joint: name.clone(),
+                why: why.to_string(),
+            };
+            let ji = self
+                .joint(name)
+                .ok_or_else(|| bad("no such joint in the URDF"))?;
+            if ji == driver {
+                return Err(bad("it is the gripper joint itself"));
+            }
+            if self.joints[ji].kind == JointKind::Fixed {
+                return Err(bad("it is a fixed joint"));
+            }
+            if !(mult.is_finite() && offset.is_finite()) {
+                return Err(bad("the multiplier and offset must be finite numbers"));
+            }
+            self.joints[ji].mimic = Some((driver, *mult, *offset));
+        }
+        // A mimic of a mimic: composed onto the end of its chain (bounded: a cycle stops).
+        for _ in 0..self.joints.len() {
+            let mut changed = false;
+            for i in 0..self.joints.len() {
+                let Some((t, m, o)) = self.joints[i].mimic else {
+                    continue;
+                };
+                if let Some((t2, m2, o2)) = self.joints[t].mimic {
+                    if t2 != i {
+                        self.joints[i].mimic = Some((t2, m * m2, m * o2 + o));
+                        changed = true;
+                    }
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        Ok(())
     }
 
     /// The position of every joint given the positions `q` (indexed like `joints`) of the
