@@ -323,6 +323,38 @@ pub(crate) enum RobotAction {
     /// would hang free, each with its line and what to change; then the scene's `[arm]` lines
     /// for it. Exits non-zero when the twin cannot use the file.
     Check(RobotCheckArgs),
+    /// Write a working pick-and-place scene for an unseen arm: the servoed chain, a home pose
+    /// solved by IK (the hand above the table pointing down, inside every limit, as far from
+    /// them as the task allows), every finger joint driven with the gripper, servo gains from
+    /// the links' inertias, the cube, target and table laid out in the arm's reach; then run a
+    /// trial at 0 ms on it to show that it places the cube (`--no-trial` skips it).
+    Init(RobotInitArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct RobotInitArgs {
+    /// The URDF.
+    pub(crate) urdf: std::path::PathBuf,
+    /// The scene file to write [default: the URDF's name with `_pick_place.toml`, here].
+    #[arg(long)]
+    pub(crate) out: Option<std::path::PathBuf>,
+    /// The link whose chain from the root is servoed [default: the one the gripper's fingers
+    /// hang from]; the gripper must be fixed to it.
+    #[arg(long)]
+    pub(crate) ee: Option<String>,
+    /// The gripper's finger joints, the driving one first, comma-separated [default: as
+    /// `robot check` detects them]; the others are driven with it.
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) gripper: Vec<String>,
+    /// A folder that is a package or holds packages, for `package://` meshes (repeatable).
+    #[arg(long = "package-path")]
+    pub(crate) package_paths: Vec<std::path::PathBuf>,
+    /// Overwrite the scene file if it exists.
+    #[arg(long)]
+    pub(crate) force: bool,
+    /// Do not run the check trial.
+    #[arg(long)]
+    pub(crate) no_trial: bool,
 }
 
 #[derive(Args)]

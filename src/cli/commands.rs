@@ -2,7 +2,7 @@
 
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
@@ -1324,7 +1324,78 @@ pub(crate) fn robot(a: RobotArgs) -> Result<()> {
             }
             Ok(())
         }
+        RobotAction::Init(a) => robot_init(&a),
     }
+}
+
+/// `teletwin robot init`: [`teletwin::sim::onboard::init`], written, then a check trial.
+fn robot_init(a: &RobotInitArgs) -> Result<()> {
+    let out = a.out.clone().unwrap_or_else(|| {
+        let stem = a
+            .urdf
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "robot".into());
+        PathBuf::from(format!("{stem}_pick_place.toml"))
+    });
+    if out.exists() && !a.force {
+        bail!(
+            "{} exists: give another --out, or --force to overwrite it",
+            out.display()
+        );
+    }
+    let opts = teletwin::sim::onboard::InitOptions {
+        ee: a.ee.clone(),
+        gripper: a.gripper.clone(),
+        package_paths: a.package_paths.clone(),
+    };
+    let made = teletwin::sim::onboard::init(&a.urdf, &out, &opts)?;
+    std::fs::write(&out, &made.text).with_context(|| format!("writing {}", out.display()))?;
+    println!("wrote {}", out.display());
+    for n in &made.notes {
+        println!("  {n}");
+    }
+    if a.no_trial {
+        return Ok(());
+    }
+    let model = made.scene.model()?;
+    let mut placed = 0;
+    let seeds = [1u64, 2];
+    for seed in seeds {
+        let mut cfg = TrialConfig {
+            latency_ms: 0.0,
+            filter: "hold".into(),
+            ..Default::default()
+        };
+        cfg.operator.seed = seed;
+        let r = trial::run_trial(&made.scene, &model, &cfg)?;
+        match (r.metrics.success, r.metrics.completion_s) {
+            (true, Some(t)) => {
+                placed += 1;
+                println!("  trial at 0 ms, operator seed {seed}: placed in {t:.1} s");
+            }
+            _ => println!(
+                "  trial at 0 ms, operator seed {seed}: not placed ({})",
+                r.events
+                    .iter()
+                    .rev()
+                    .take(3)
+                    .map(|e| format!("{e:?}"))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            ),
+        }
+    }
+    if placed < seeds.len() {
+        bail!(
+            "{}: the scene is written, but {} of {} check trials did not place the cube",
+            out.display(),
+            seeds.len() - placed,
+            seeds.len()
+        );
+    }
+    println!("run the task: teletwin trials --scene {}", out.display());
+    Ok(())
 }
 
 /// `teletwin bench head`: the head-to-photon table ([`teletwin::vr::head`]).

@@ -21,6 +21,7 @@ pub mod drive;
 pub mod gripper;
 pub mod ik;
 pub mod mesh;
+pub mod onboard;
 pub mod physics;
 pub mod reality;
 pub mod robot_check;

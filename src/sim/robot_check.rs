@@ -111,13 +111,25 @@ impl Report {
                 JointKind::Prismatic => "m",
                 _ => "rad",
             };
+            // The open end measured on the fingers' shapes where they have some (the end where
+            // they are farthest apart); the range's upper end otherwise.
+            let (open, closed) = model
+                .joint(&g.joint)
+                .and_then(|d| {
+                    let others: Vec<usize> =
+                        g.undriven.iter().filter_map(|n| model.joint(n)).collect();
+                    let q = vec![0.0; model.joints.len()];
+                    super::gripper::Geometry::of(model, d, &others, &q).ok()
+                })
+                .map(|geo| (geo.fingers[0].open, geo.fingers[0].closed))
+                .unwrap_or((g.limits.1, g.limits.0));
             s.push_str(&format!("gripper_joint = {:?}\n", g.joint));
             s.push_str(&format!(
-                "gripper_open_m = {:.4}  # {unit}: this joint's own unit\n",
-                g.limits.1
+                "gripper_open = {open:.4}  # {unit}: this joint's own unit\n"
             ));
-            s.push_str(&format!("gripper_closed_m = {:.4}  # {unit}\n", g.limits.0));
+            s.push_str(&format!("gripper_closed = {closed:.4}  # {unit}\n"));
         }
+        s.push_str("# or let `teletwin robot init URDF` write a whole scene that does the task\n");
         s
     }
 }
@@ -548,7 +560,7 @@ mod tests {
         assert_eq!(g.kind, JointKind::Prismatic);
         assert!(r.free.is_empty(), "{r}");
         let table = r.arm_table(&m.unwrap());
-        assert!(table.contains("gripper_open_m = 0.0300  # m"), "{table}");
+        assert!(table.contains("gripper_open = 0.0300  # m"), "{table}");
     }
 
     #[test]
