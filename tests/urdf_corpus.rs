@@ -127,9 +127,9 @@ fn every_pybullet_data_urdf_loads_or_says_why() {
             );
             // The tally the guide reports: a repair that stopped working cannot pass unseen.
             let expected = match (name, inertia) {
-                ("outside random_urdfs/", InertiaRepair::Strict) => 67,
-                ("outside random_urdfs/", InertiaRepair::Balance) => 78,
-                ("outside random_urdfs/", InertiaRepair::FromGeometry) => 80,
+                ("outside random_urdfs/", InertiaRepair::Strict) => 73,
+                ("outside random_urdfs/", InertiaRepair::Balance) => 88,
+                ("outside random_urdfs/", InertiaRepair::FromGeometry) => 88,
                 (_, InertiaRepair::Strict) => 0,
                 (_, InertiaRepair::Balance) => 1000,
                 (_, InertiaRepair::FromGeometry) => 999,
@@ -395,4 +395,117 @@ fn robot_check_reads_the_whole_corpus_and_finds_the_arms_and_grippers() {
     assert_eq!(iiwa.chain.len(), 7, "{iiwa}");
     assert!(iiwa.gripper.is_none());
     assert!(iiwa.to_string().contains("no gripper"), "{iiwa}");
+}
+
+/// Whether pybullet and yourdfpy load each of `files` (`tests/support/urdf_loaders.py` in the
+/// setup's venv), `package://` resolved against `packages`.
+fn other_loaders(files: &[PathBuf], packages: &Path) -> BTreeMap<PathBuf, (bool, bool)> {
+    use std::io::Write;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut child = std::process::Command::new(root.join("target/urdf-venv/bin/python"))
+        .arg(root.join("tests/support/urdf_loaders.py"))
+        .arg(packages)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("the setup's venv: run `bash scripts/setup_pybullet_data.sh`");
+    let mut stdin = child.stdin.take().unwrap();
+    for f in files {
+        writeln!(stdin, "{}", f.display()).unwrap();
+    }
+    drop(stdin);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let mut found = BTreeMap::new();
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        found.insert(
+            PathBuf::from(v["path"].as_str().unwrap()),
+            (
+                v["pybullet"].as_bool().unwrap(),
+                v["yourdfpy"].as_bool().unwrap(),
+            ),
+        );
+    }
+    assert_eq!(found.len(), files.len());
+    found
+}
+
+/// Every URDF of both public collections that pybullet loads, teletwin loads (strictly, or with
+/// the inertia repair `robot check` names), but for the two with spherical joints (which the
+/// twin does not simulate, and says so by name). The counts beside pybullet's and yourdfpy's are
+/// printed (`cargo test --test urdf_corpus every_urdf -- --nocapture`) and the guide reports them.
+#[test]
+fn every_urdf_that_pybullet_loads_teletwin_loads_in_both_collections() {
+    use teletwin::sim::robot_check::check;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let erd = root.join("target/example-robot-data");
+    assert!(
+        erd.join(".example-robot-data-6.0.0").exists(),
+        "example-robot-data is not unpacked: run `bash scripts/setup_pybullet_data.sh`"
+    );
+    let pybullet_data = corpus();
+    let mut misses = Vec::new();
+    for (name, dir, packages) in [
+        (
+            "pybullet_data 3.2.7",
+            pybullet_data.clone(),
+            pybullet_data.clone(),
+        ),
+        ("example-robot-data 6.0.0", erd.clone(), root.join("target")),
+    ] {
+        let mut files = Vec::new();
+        files_with(&dir, "urdf", &mut files);
+        let others = other_loaders(&files, &packages);
+        let opts = LoadOptions {
+            package_paths: vec![packages.clone()],
+            ..Default::default()
+        };
+        let (mut by_pybullet, mut by_yourdfpy, mut by_us) = (0, 0, 0);
+        for f in &files {
+            let (report, _) = check(f, &opts);
+            let (pb, yd) = others[f];
+            let ours = report.loads_with.is_some();
+            by_pybullet += pb as usize;
+            by_yourdfpy += yd as usize;
+            by_us += ours as usize;
+            if pb && !ours {
+                // What stops it, with what each repair met (in the fix).
+                let why = report
+                    .findings
+                    .first()
+                    .map(|f| format!("{} ({})", f.what, f.fix.clone().unwrap_or_default()))
+                    .unwrap_or_default();
+                misses.push(format!(
+                    "{}: {why}",
+                    f.strip_prefix(&dir).unwrap_or(f).display()
+                ));
+            }
+        }
+        println!(
+            "{name}: {} files; pybullet loads {by_pybullet}, yourdfpy {by_yourdfpy}, teletwin \
+             {by_us}",
+            files.len()
+        );
+    }
+    println!(
+        "pybullet loads, teletwin does not:\n  {}",
+        misses.join("\n  ")
+    );
+    let names: Vec<&str> = misses
+        .iter()
+        .map(|m| m.split(':').next().unwrap_or(""))
+        .collect();
+    assert_eq!(
+        names,
+        ["humanoid/humanoid.urdf", "spherical_joint_limit.urdf"],
+        "{misses:#?}"
+    );
+    assert!(
+        misses
+            .iter()
+            .all(|m| m.contains("type `spherical` is not supported")),
+        "{misses:#?}"
+    );
 }

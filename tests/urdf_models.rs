@@ -468,3 +468,38 @@ fn massless_links_are_frames_and_bad_inertias_can_be_balanced_with_a_note() {
     let scene = teletwin::sim::Scene::parse_str(&with, "t").unwrap();
     assert_eq!(scene.urdf_options().inertia, InertiaRepair::Balance);
 }
+
+/// What pybullet reads and the twin once refused: a mimic of a joint that is not there (the
+/// mimic is left out, noted; the joint moves on its own), and a massive link whose moments are
+/// rounding noise about zero (iCub's head: ±2.4e-35 kg·m²), which a repair treats as no
+/// inertia at all.
+#[test]
+fn a_mimic_of_nothing_and_an_inertia_of_rounding_noise_are_read_as_pybullet_reads_them() {
+    let body = format!(
+        "{}<link name=\"b\"><inertial><mass value=\"0.2\"/><inertia ixx=\"2.4e-35\" ixy=\"0\" ixz=\"0\" iyy=\"-2.4e-35\" iyz=\"0\" izz=\"0\"/></inertial></link>{}",
+        link("a"),
+        joint("j1", "revolute", "a", "b").replace(
+            "</joint>",
+            "<mimic joint=\"index_q1\" multiplier=\"1\"/></joint>"
+        )
+    );
+    let m = Model::parse_str(&urdf(&body));
+    let e = m.err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(e.contains("link `b`") && e.contains("triangle"), "{e}");
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("r.urdf");
+    std::fs::write(&p, urdf(&body)).unwrap();
+    let balanced = LoadOptions {
+        inertia: InertiaRepair::Balance,
+        ..Default::default()
+    };
+    let m = Model::load(&p, &balanced).unwrap();
+    assert!(m.joints[0].mimic.is_none());
+    let notes = m.notes.join("\n");
+    assert!(
+        notes.contains("mimics joint `index_q1`, which does not exist"),
+        "{notes}"
+    );
+    assert!(notes.contains("given a 1 cm sphere's"), "{notes}");
+    assert!(m.links[1].inertia[(0, 0)] > 0.0);
+}

@@ -156,6 +156,7 @@ pub fn check(path: &Path, opts: &LoadOptions) -> (Report, Option<Model>) {
         )
     };
     let (mut strict_error, mut model) = (None, None);
+    let mut repair_errors: Vec<(InertiaRepair, UrdfError)> = Vec::new();
     match load(InertiaRepair::Strict) {
         Ok(m) => {
             report.loads_with = Some(InertiaRepair::Strict);
@@ -165,10 +166,13 @@ pub fn check(path: &Path, opts: &LoadOptions) -> (Report, Option<Model>) {
             // An inertia a repair may pass; anything else no repair changes.
             if matches!(e, UrdfError::BadInertia { .. } | UrdfError::BadMass { .. }) {
                 for repair in [InertiaRepair::Balance, InertiaRepair::FromGeometry] {
-                    if let Ok(m) = load(repair) {
-                        report.loads_with = Some(repair);
-                        model = Some(m);
-                        break;
+                    match load(repair) {
+                        Ok(m) => {
+                            report.loads_with = Some(repair);
+                            model = Some(m);
+                            break;
+                        }
+                        Err(e) => repair_errors.push((repair, e)),
                     }
                 }
             }
@@ -184,7 +188,7 @@ pub fn check(path: &Path, opts: &LoadOptions) -> (Report, Option<Model>) {
             what: format!("strictly, it does not load: {e}"),
             fix: Some(format!(
                 "it loads with the scene's `[physics] inertia = \"{}\"`",
-                repair_name(repair)
+                repair.name()
             )),
         }),
         (Some(e), None) => report.findings.push(Finding {
@@ -192,11 +196,16 @@ pub fn check(path: &Path, opts: &LoadOptions) -> (Report, Option<Model>) {
             place: None,
             what: e.to_string(),
             fix: Some(match e {
-                UrdfError::BadInertia { .. } | UrdfError::BadMass { .. } => {
-                    "no inertia repair passes either: give the link an <inertial> with a positive \
-                     mass and a physical inertia, or a <collision> shape to compute one from"
-                        .into()
-                }
+                UrdfError::BadInertia { .. } | UrdfError::BadMass { .. } => format!(
+                    "no inertia repair passes either ({}): give the link an <inertial> with a \
+                     positive mass and a physical inertia, or a <collision> shape to compute one \
+                     from",
+                    repair_errors
+                        .iter()
+                        .map(|(r, e)| format!("with `{}`: {e}", r.name()))
+                        .collect::<Vec<_>>()
+                        .join("; ")
+                ),
                 _ => "change what the message names".into(),
             }),
         }),
@@ -208,14 +217,6 @@ pub fn check(path: &Path, opts: &LoadOptions) -> (Report, Option<Model>) {
     analyse(&m, &lines, &mut report);
     report.findings.sort_by_key(|f| f.severity);
     (report, Some(m))
-}
-
-fn repair_name(r: InertiaRepair) -> &'static str {
-    match r {
-        InertiaRepair::Strict => "strict",
-        InertiaRepair::Balance => "balance",
-        InertiaRepair::FromGeometry => "from-geometry",
-    }
 }
 
 /// The line of each `<link name>` and `<joint name>` (by `link NAME` / `joint NAME`).
@@ -482,7 +483,7 @@ impl std::fmt::Display for Report {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(f, "{}", self.path.display())?;
         match self.loads_with {
-            Some(r) => writeln!(f, "  loads ({})", repair_name(r))?,
+            Some(r) => writeln!(f, "  loads ({})", r.name())?,
             None => writeln!(f, "  does not load")?,
         }
         if !self.chain.is_empty() {

@@ -12,7 +12,8 @@
 //!   principal moments are set to their mean (MuJoCo's `balanceinertia` does the same), noted;
 //! - joints are revolute, continuous, prismatic or fixed (floating, planar and spherical joints are
 //!   refused), with a non-zero axis and lower ≤ upper for limited joints;
-//! - a mimic joint names an existing joint;
+//! - a mimic joint names an existing joint (one that names none is read as Bullet reads it, the
+//!   mimic left out, with a note);
 //! - every mesh file exists. Relative paths resolve against the URDF's folder, `file://` paths as
 //!   written; `package://PKG/REST` as ROS resolves it ([`resolve_mesh`]): in the configured
 //!   package folders, `ROS_PACKAGE_PATH`, `AMENT_PREFIX_PATH` (`share/PKG`), a folder named PKG
@@ -96,6 +97,10 @@ pub enum UrdfError {
     /// The scene's `[arm.attached_gripper]` names a link the URDF does not have.
     #[error("the scene's [arm.attached_gripper]: link `{0}` is not in the URDF")]
     AttachTo(String),
+    /// A `<robot>` with no `<link>` at all (an empty robot, or a xacro's output without the
+    /// macro's arguments).
+    #[error("the robot has no links: an empty <robot> (made by xacro without the arguments that put the links in?)")]
+    NoLinks,
     /// Not exactly one root link.
     #[error("a URDF needs exactly one root link (one with no parent joint); found {}", if .0.is_empty() { "none".to_string() } else { .0.join(", ") })]
     Roots(Vec<String>),
@@ -175,6 +180,17 @@ pub enum InertiaRepair {
     /// like); each change is noted. A link without collision shapes stays an error.
     #[serde(rename = "from-geometry")]
     FromGeometry,
+}
+
+impl InertiaRepair {
+    /// Its name in a scene's `[physics] inertia`.
+    pub fn name(self) -> &'static str {
+        match self {
+            InertiaRepair::Strict => "strict",
+            InertiaRepair::Balance => "balance",
+            InertiaRepair::FromGeometry => "from-geometry",
+        }
+    }
 }
 
 /// How a URDF is read: where `package://` meshes are looked for, and what to repair.
@@ -362,7 +378,13 @@ pub fn mesh_candidates(filename: &str, base: Option<&Path>, opts: &LoadOptions) 
         return vec![here(Path::new(path))];
     }
     let Some(rest) = filename.strip_prefix("package://") else {
-        return vec![here(Path::new(filename))];
+        // A relative path beside the URDF, then in each package folder (pybullet's search path
+        // does the like: pybullet_data's differential names its meshes from the data's root).
+        let mut out = vec![here(Path::new(filename))];
+        if Path::new(filename).is_relative() {
+            out.extend(opts.package_paths.iter().map(|r| here(r).join(filename)));
+        }
+        return out;
     };
     let (pkg, rel) = rest.split_once('/').unwrap_or((rest, ""));
     let mut out: Vec<PathBuf> = Vec::new();
@@ -520,6 +542,8 @@ fn check_inertia(
         i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
     );
     let zero_inertia = m.iter().all(|v| *v == 0.0);
+    // No inertia to speak of (iCub's head: moments of ±1e-35 kg·m², rounding noise about 0).
+    let negligible = m.iter().all(|v| v.abs() < 1e-12);
     if mass == 0.0 {
         if !zero_inertia {
             notes.push(format!(
@@ -540,39 +564,62 @@ fn check_inertia(
     let tol = 1e-12 * e[2].abs();
     if !(e.iter().all(|v| v.is_finite() && *v > 0.0) && e[0] + e[1] + tol >= e[2]) {
         let mean = (e[0] + e[1] + e[2]) / 3.0;
-        if repair == InertiaRepair::Balance && mean.is_finite() && mean > 0.0 {
+        if repair == InertiaRepair::Balance && mean.is_finite() && mean > 1e-12 {
             notes.push(format!(
                 "link `{link}`: principal moments {moments:?} violate the triangle inequality: set to their mean {mean:.6} (inertia = \"balance\")"
             ));
             return Ok(Matrix3::identity() * mean);
         }
-        if repair == InertiaRepair::FromGeometry {
+        // `from-geometry`'s rule, and `balance`'s for an inertia of zeros (no mean to take):
+        // the collision shapes' inertia.
+        let no_inertia = zero_inertia || negligible;
+        if repair == InertiaRepair::FromGeometry
+            || (repair == InertiaRepair::Balance && no_inertia && has_collision)
+        {
             let Some(from_geometry) = from_geometry else {
-                return Err(UrdfError::NoGeometryInertia {
+                if repair == InertiaRepair::FromGeometry {
+                    return Err(UrdfError::NoGeometryInertia {
+                        link: link.to_string(),
+                    });
+                }
+                return Err(UrdfError::BadInertia {
                     link: link.to_string(),
+                    moments,
                 });
             };
             if let Some(g) = from_geometry() {
                 let mut ge: Vec<f64> = g.symmetric_eigen().eigenvalues.iter().copied().collect();
                 ge.sort_by(|a, b| a.total_cmp(b));
                 notes.push(format!(
-                    "link `{link}`: principal moments {moments:?} are not physical: set to its collision shapes' at uniform density, {ge:.6?} (inertia = \"from-geometry\")"
+                    "link `{link}`: principal moments {moments:?} are not physical: set to its collision shapes' at uniform density, {ge:.6?} (inertia = \"{}\"{})",
+                    repair.name(),
+                    if repair == InertiaRepair::Balance { ": zeros have no mean" } else { "" }
                 ));
                 return Ok(g);
             }
         }
-        if repair != InertiaRepair::Strict && zero_inertia && !has_collision {
-            // A massive frame with no inertia and nothing to take one from (a sensor's or a
+        if repair == InertiaRepair::FromGeometry
+            && !has_collision
+            && mean.is_finite()
+            && mean > 1e-12
+        {
+            // No shapes to take an inertia from: balanced, as `balance` would.
+            notes.push(format!(
+                "link `{link}`: principal moments {moments:?} are not physical and it has no \
+                 collision shapes: set to their mean {mean:.6} (inertia = \"from-geometry\", \
+                 as \"balance\" would)"
+            ));
+            return Ok(Matrix3::identity() * mean);
+        }
+        if repair != InertiaRepair::Strict && no_inertia && !has_collision {
+            // A massive link with no inertia and no shapes to take one from (a sensor's or a
             // camera's optical frame): a small sphere's, as a simulator needs one.
             let r = 0.01;
             let small = 0.4 * mass * r * r;
             notes.push(format!(
                 "link `{link}`: mass {mass} kg with no inertia and nothing to take one from (a \
                  sensor's frame?): given a 1 cm sphere's, {small:.3e} kg·m² (inertia = \"{}\")",
-                match repair {
-                    InertiaRepair::Balance => "balance",
-                    _ => "from-geometry",
-                }
+                repair.name()
             ));
             return Ok(Matrix3::identity() * small);
         }
@@ -934,25 +981,29 @@ fn read_joint(
         ));
         limits = (f64::NEG_INFINITY, f64::INFINITY);
     }
-    let mimic =
-        match &j.mimic {
-            None => None,
-            Some(m) => {
-                let target = joint_index.get(m.joint.as_str()).copied().ok_or_else(|| {
-                    UrdfError::BadJoint {
-                        joint: j.name.clone(),
-                        message: format!("mimics joint `{}`, which does not exist", m.joint),
-                    }
-                })?;
-                if target == ji {
-                    return Err(UrdfError::BadJoint {
-                        joint: j.name.clone(),
-                        message: "mimics itself".into(),
-                    });
-                }
-                Some((target, m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0)))
+    let mimic = match &j.mimic {
+        None => None,
+        Some(m) => match joint_index.get(m.joint.as_str()).copied() {
+            None => {
+                // Bullet ignores mimics; a simulator that reads this file moves the joint
+                // on its own, as the twin then does (and `robot check` says it hangs free).
+                notes.push(format!(
+                    "joint `{}`: mimics joint `{}`, which does not exist: the mimic left out, \
+                         the joint moves on its own",
+                    j.name,
+                    crate::text::excerpt(&m.joint)
+                ));
+                None
             }
-        };
+            Some(target) if target == ji => {
+                return Err(UrdfError::BadJoint {
+                    joint: j.name.clone(),
+                    message: "mimics itself".into(),
+                });
+            }
+            Some(target) => Some((target, m.multiplier.unwrap_or(1.0), m.offset.unwrap_or(0.0))),
+        },
+    };
     Ok(Joint {
         name: j.name.clone(),
         kind,
@@ -985,6 +1036,9 @@ fn tree(
                     joint: j.name.clone(),
                 });
             }
+        }
+        if links.is_empty() {
+            return Err(UrdfError::NoLinks);
         }
         return Err(UrdfError::Roots(
             roots.iter().map(|&l| links[l].name.clone()).collect(),
