@@ -246,3 +246,22 @@ fn the_command_writes_the_scene_and_the_trials_run_on_it() {
     let row = csv.lines().nth(1).unwrap();
     assert_eq!(row.split(',').nth(4), Some("true"), "{csv}");
 }
+
+#[test]
+fn a_ur5_from_a_second_collection_its_meshes_behind_package_paths() {
+    // example-robot-data's UR5 (`scripts/setup_pybullet_data.sh` unpacks it): meshes named
+    // `package://example-robot-data/robots/…`, found by the folder's name; no gripper of its
+    // own (its `ur5_gripper.urdf`'s is fixed), so one is attached.
+    let erd = root().join("target/example-robot-data");
+    assert!(
+        erd.join(".example-robot-data-6.0.0").exists(),
+        "example-robot-data is not unpacked: run `bash scripts/setup_pybullet_data.sh`"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let urdf = erd.join("robots/ur_description/urdf/ur5_robot.urdf");
+    let (scene, model, notes) = onboard(&urdf, dir.path(), &InitOptions::default());
+    println!("{}", notes.join("\n"));
+    assert_eq!(scene.arm.joints.len(), 6);
+    assert!(scene.arm.attached_gripper.is_some());
+    places(&scene, &model, 4);
+}

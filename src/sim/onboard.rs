@@ -81,6 +81,8 @@ const PANDA_REACH_M: f64 = 1.084;
 const OMEGA: f64 = 25.0;
 /// Squeeze per side of the grasp, newtons.
 const SQUEEZE_N: f64 = 10.0;
+/// The most the grip probe raises the gripper's stiffness to (N/m or N·m/rad).
+const GRIPPER_STIFFNESS_MAX: f64 = 1e5;
 
 /// Make a scene for the arm at `urdf`, to be written at `scene_path` (its paths are made
 /// relative to that file's folder).
@@ -116,7 +118,7 @@ pub fn init(urdf: &Path, scene_path: &Path, opts: &InitOptions) -> Result<Onboar
     if repair != InertiaRepair::Strict {
         notes.push(format!(
             "its inertias load only repaired: the scene reads it with `inertia = \"{}\"`",
-            repair_name(repair)
+            repair.name()
         ));
     }
     // The gripper's joints.
@@ -428,7 +430,8 @@ pub fn init(urdf: &Path, scene_path: &Path, opts: &InitOptions) -> Result<Onboar
     for round in 0..4 {
         let scene = load_scene(&text, scene_path, dir)?;
         let model = scene.model().map_err(|e| InitError::Scene(e.to_string()))?;
-        let grip = probe_grip(&scene, &model, &layout).map_err(InitError::Scene)?;
+        let grip =
+            probe_grip(&scene, &model, &layout).map_err(|e| InitError::Scene(e.to_string()))?;
         let weakest = grip.force_n[0].min(grip.force_n[1]);
         let holds = weakest >= 0.6 * SQUEEZE_N && grip.lifted_m > 0.05;
         if holds || round == 3 {
@@ -448,7 +451,19 @@ pub fn init(urdf: &Path, scene_path: &Path, opts: &InitOptions) -> Result<Onboar
         }
         let scale = (SQUEEZE_N / weakest.max(0.5)).clamp(1.5, 10.0);
         let (k, d) = parts.gripper_gains;
-        parts.gripper_gains = (round_sig(k * scale), round_sig(d * scale.sqrt()));
+        if k >= GRIPPER_STIFFNESS_MAX {
+            notes.push(format!(
+                "grip measured in the twin: {:.1} N and {:.1} N a side, the cube lifted {:.0} mm, \
+                 at the largest stiffness tried ({GRIPPER_STIFFNESS_MAX}): the fingers do not \
+                 close on the cube (name the finger joints with --gripper?)",
+                grip.force_n[0],
+                grip.force_n[1],
+                grip.lifted_m * 1e3
+            ));
+            break;
+        }
+        let k2 = (k * scale).min(GRIPPER_STIFFNESS_MAX);
+        parts.gripper_gains = (round_sig(k2), round_sig(d * (k2 / k).sqrt()));
         text = scene_text(&parts);
     }
     let scene = load_scene(&text, scene_path, dir)?;
@@ -462,34 +477,37 @@ pub fn init(urdf: &Path, scene_path: &Path, opts: &InitOptions) -> Result<Onboar
     Ok(Onboarded { text, scene, notes })
 }
 
-fn repair_name(r: InertiaRepair) -> &'static str {
-    match r {
-        InertiaRepair::Strict => "strict",
-        InertiaRepair::Balance => "balance",
-        InertiaRepair::FromGeometry => "from-geometry",
-    }
-}
-
 fn round6(v: f64) -> f64 {
     (v * 1e6).round() / 1e6
 }
 
 /// Where a gripper goes on an arm without one: the link at the end of `last` (the chain's last
 /// joint) and the fixed links below it, the pose on its far face along the joint's axis (the
-/// side its collision shapes reach farther toward), the gripper's +z along that axis.
+/// side away from the rest of the arm), the gripper's +z along that axis.
 fn attach_site(model: &Model, last: usize) -> (usize, Isometry3<f64>) {
     let mut link = model.joints[last].child;
-    let mut carried = vec![link];
     loop {
         let below: Vec<&super::urdf::Joint> =
             model.joints.iter().filter(|j| j.parent == link).collect();
         match below.as_slice() {
-            [j] if j.kind == JointKind::Fixed => {
-                link = j.child;
-                carried.push(link);
-            }
+            [j] if j.kind == JointKind::Fixed => link = j.child,
             _ => break,
         }
+    }
+    // Everything fixed to the chain's end (a flange, fingers fixed in place): the gripper goes
+    // beyond it.
+    let mut carried = vec![model.joints[last].child];
+    let mut k = 0;
+    while k < carried.len() {
+        let l = carried[k];
+        carried.extend(
+            model
+                .joints
+                .iter()
+                .filter(|j| j.parent == l && j.kind == JointKind::Fixed)
+                .map(|j| j.child),
+        );
+        k += 1;
     }
     let poses = model.link_poses(&vec![0.0; model.joints.len()]);
     let inv = poses[link].inverse();
@@ -513,7 +531,20 @@ fn attach_site(model: &Model, last: usize) -> (usize, Isometry3<f64>) {
             .map(|p| p.coords.dot(a))
             .fold(0.0f64, f64::max)
     };
-    let a = if extent(&-axis) > extent(&axis) {
+    // Away from the rest of the arm (the other links' origins, in this link's frame); where
+    // the arm lies square to the axis, toward the side the link's shapes reach farther.
+    let rest: Vector3<f64> = (0..model.links.len())
+        .filter(|l| !carried.contains(l))
+        .map(|l| (inv * poses[l]).translation.vector)
+        .sum();
+    let toward_arm = rest.dot(&axis);
+    let a = if toward_arm.abs() > 1e-6 {
+        if toward_arm > 0.0 {
+            -axis
+        } else {
+            axis
+        }
+    } else if extent(&-axis) > extent(&axis) {
         -axis
     } else {
         axis
@@ -616,6 +647,22 @@ fn hand_rotation(approach: &Vector3<f64>, closing: &Vector3<f64>, yaw: f64) -> U
     UnitQuaternion::from_matrix(&(world * local.transpose()))
 }
 
+/// Why a layout is not taken.
+#[derive(Debug, thiserror::Error)]
+enum Miss {
+    #[error("the home point is not reached")]
+    Home,
+    #[error("the arm is singular at home")]
+    Singular,
+    #[error("grip point {point:.3?}: {source}")]
+    Grip {
+        point: [f64; 3],
+        source: super::ik::IkError,
+    },
+    #[error("the task brings a joint within {:.1} % of its limit", .0 * 100.0)]
+    NearLimit(f64),
+}
+
 /// A layout's IK: the chain's angles at home and at each grip point, the smallest margin to a
 /// limit met (a share of the joint's range).
 struct Solved {
@@ -633,7 +680,7 @@ fn solve_layout(
     point: &Vector3<f64>,
     rot: &UnitQuaternion<f64>,
     layout: &Layout,
-) -> Result<Solved, String> {
+) -> Result<Solved, Miss> {
     let mut ik = ChainIk::new(model, link);
     ik.point = *point;
     ik.joints = chain.to_vec();
@@ -661,10 +708,10 @@ fn solve_layout(
         }
     }
     let Some((mut worst, home)) = best else {
-        return Err("the home point is not reached".into());
+        return Err(Miss::Home);
     };
     if singular(&ik, &home) {
-        return Err("the arm is singular at home".into());
+        return Err(Miss::Singular);
     }
     // The grip points, from home, the rest drawn to home as the drive's IK is.
     ik.rest = home.clone();
@@ -673,16 +720,13 @@ fn solve_layout(
     for p in layout.grip_points() {
         let sol = ik
             .solve(&q, &target(p), true, (1e-4, 1e-3), 300)
-            .map_err(|e| format!("grip point {p:.3?}: {e}"))?;
+            .map_err(|source| Miss::Grip { point: p, source })?;
         worst = worst.min(margin(model, chain, &sol.q));
         q = sol.q;
         grips.push(chain.iter().map(|&ji| q[ji]).collect());
     }
     if worst < 0.02 {
-        return Err(format!(
-            "the task brings a joint within {:.1} % of its limit",
-            worst * 100.0
-        ));
+        return Err(Miss::NearLimit(worst));
     }
     Ok(Solved {
         home: chain.iter().map(|&ji| home[ji]).collect(),
@@ -810,8 +854,8 @@ struct Grip {
 /// The grip in the twin: the arm from home down to the cube (min-jerk over the first two grip
 /// points), the gripper closed for 0.6 s, each side's force read, the hand raised to the third
 /// grip point; how far the cube came with it.
-fn probe_grip(scene: &Scene, model: &Model, layout: &Layout) -> Result<Grip, String> {
-    let mut twin = super::Twin::new(scene, model).map_err(|e| e.to_string())?;
+fn probe_grip(scene: &Scene, model: &Model, layout: &Layout) -> Result<Grip, super::PhysicsError> {
+    let mut twin = super::Twin::new(scene, model)?;
     let mut at = layout.home.clone();
     let mut go = |twin: &mut super::Twin, to: &[f64], seconds: f64| {
         let from = at.clone();
@@ -824,10 +868,8 @@ fn probe_grip(scene: &Scene, model: &Model, layout: &Layout) -> Result<Grip, Str
         }
         at = to.to_vec();
     };
+    // (A layout is kept only with every grip point solved; an empty one would hold the arm.)
     let [above, down, up] = [0, 1, 2].map(|k| layout.grips.get(k).cloned().unwrap_or_default());
-    if up.is_empty() {
-        return Err("no grip points were solved".into());
-    }
     go(&mut twin, &above, 1.5);
     go(&mut twin, &down, 1.0);
     go(&mut twin, &down, 0.2);
@@ -1072,7 +1114,7 @@ fn scene_text(p: &SceneParts) -> String {
         r3(0.05 * s),
         r3(0.15 * s),
         p.background,
-        repair_name(p.repair)
+        p.repair.name()
     );
     t
 }
