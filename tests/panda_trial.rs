@@ -134,6 +134,25 @@ fn a_task_outside_the_omnis_range_is_refused_at_planning() {
 }
 
 #[test]
+fn a_grip_point_a_joint_limit_keeps_out_of_reach_names_the_limit() {
+    let (scene, mut model) = panda();
+    // The elbow (joint 4) held within 0.1 rad of its home angle: the hand cannot go down to
+    // the cube, and the planner says which limit binds and how close the hand came.
+    let j4 = model.joint("panda_joint4").unwrap();
+    model.joints[j4].limits = (-2.78, -2.68);
+    let e = task_goals(&scene, &model).unwrap_err();
+    let e = format!(
+        "{e}: {}",
+        std::error::Error::source(&e)
+            .map(|s| s.to_string())
+            .unwrap_or_default()
+    );
+    assert!(e.contains("`panda_joint4` at its"), "{e}");
+    assert!(e.contains("closest"), "{e}");
+    assert!(e.contains("widen the binding limit"), "{e}");
+}
+
+#[test]
 fn the_gimbal_turns_the_hand_where_the_scene_says_so() {
     let (mut scene, model) = panda();
     let hand_link = model.link("panda_hand").unwrap();

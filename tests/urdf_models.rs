@@ -408,9 +408,12 @@ fn massless_links_are_frames_and_bad_inertias_can_be_balanced_with_a_note() {
         joint("j1", "revolute", "a", "b")
     );
     std::fs::write(&p, urdf(&zero)).unwrap();
+    // Zeros have no mean to balance to; with no way to compute its shapes' inertia either, the
+    // error says what `balance` could not do and what would (not `balance` again).
+    let e = Model::load(&p, &balanced).unwrap_err().to_string();
     assert!(
-        Model::load(&p, &balanced).is_err(),
-        "zeros have no mean to balance to"
+        e.contains("`balance` cannot mend it") && e.contains("from-geometry"),
+        "{e}"
     );
     // Without a way to compute the shapes' inertia, the reader says so rather than guess.
     let without = LoadOptions {

@@ -109,7 +109,7 @@ fn goals_from(poses: [[f64; 3]; 5], home: [f64; 3]) -> Vec<Goal> {
 /// inside the mapping's `bounds_m`, and reachable by the arm (the drive's own IK tracking from
 /// the previous point, given 50 controls to get there, must put the end-effector within 1 mm of
 /// it).
-fn cartesian_goals(scene: &Scene, drive: &Drive) -> Result<Vec<Goal>, TaskError> {
+fn cartesian_goals(scene: &Scene, model: &Model, drive: &Drive) -> Result<Vec<Goal>, TaskError> {
     let mut probe = drive.clone();
     let mut poses = [[0.0; 3]; 5];
     for (k, p) in grip_points(scene).into_iter().enumerate() {
@@ -124,18 +124,22 @@ fn cartesian_goals(scene: &Scene, drive: &Drive) -> Result<Vec<Goal>, TaskError>
         for _ in 0..49 {
             probe.targets(&hand);
         }
-        let off = drive
-            .end_effector(probe.targets(&hand))
-            .map_or(f64::INFINITY, |e| {
-                (0..3).map(|i| (e[i] - p[i]).powi(2)).sum::<f64>().sqrt()
-            });
+        let reached = probe.targets(&hand).to_vec();
+        let off = drive.end_effector(&reached).map_or(f64::INFINITY, |e| {
+            (0..3).map(|i| (e[i] - p[i]).powi(2)).sum::<f64>().sqrt()
+        });
         if off > 1e-3 {
+            // Which joint limits hold the hand back where it came closest.
+            let mut q = vec![0.0; model.joints.len()];
+            for (&ji, v) in drive.arm_joints().iter().zip(&reached) {
+                q[ji] = *v;
+            }
             return Err(TaskError::Unreachable {
                 point: p,
                 source: IkError {
                     tolerance_m: 1e-3,
                     residual_m: off,
-                    at_limits: Vec::new(),
+                    at_limits: crate::sim::ik::limits_met(model, drive.arm_joints(), &q),
                 },
             });
         }
@@ -176,7 +180,7 @@ pub fn task_goals(scene: &Scene, model: &Model) -> Result<Vec<Goal>, TaskError> 
 /// [`task_goals`] with the scene's drive already built.
 fn goals_for(scene: &Scene, model: &Model, drive: &Drive) -> Result<Vec<Goal>, TaskError> {
     if drive.is_cartesian() {
-        return cartesian_goals(scene, drive);
+        return cartesian_goals(scene, model, drive);
     }
     let arm = &scene.arm;
     let joints = [

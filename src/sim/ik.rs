@@ -34,8 +34,8 @@ fn fix(at: &[(String, &'static str, f64)]) -> &'static str {
     }
 }
 
-/// The moved joints of `q` within `1e-4` of a limit.
-fn limits_met(model: &Model, joints: &[usize], q: &[f64]) -> Vec<(String, &'static str, f64)> {
+/// The moved joints of `q` within `1e-4` of a limit: (name, "lower" or "upper", the limit).
+pub fn limits_met(model: &Model, joints: &[usize], q: &[f64]) -> Vec<(String, &'static str, f64)> {
     joints
         .iter()
         .filter_map(|&j| {

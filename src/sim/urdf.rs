@@ -119,10 +119,12 @@ pub enum UrdfError {
         link: String,
     },
     /// A link's inertia is not physical.
-    #[error("link `{link}`: inertia is not positive definite or violates the triangle inequality (principal moments {moments:?}); a scene's `[physics] inertia = \"balance\"` sets such moments to their mean, `inertia = \"from-geometry\"` takes the inertia of the link's collision shapes")]
+    #[error("link `{link}`: inertia is not positive definite or violates the triangle inequality (principal moments {moments:?}); {}", inertia_advice(*.repair))]
     BadInertia {
         /// The link.
         link: String,
+        /// The repair in effect when it was refused.
+        repair: InertiaRepair,
         /// Its principal moments.
         moments: [f64; 3],
     },
@@ -180,6 +182,22 @@ pub enum InertiaRepair {
     /// like); each change is noted. A link without collision shapes stays an error.
     #[serde(rename = "from-geometry")]
     FromGeometry,
+}
+
+/// What to do about an inertia refused under `repair`: the repairs not yet tried, or what to
+/// change in the file when they were.
+fn inertia_advice(repair: InertiaRepair) -> &'static str {
+    match repair {
+        InertiaRepair::Strict => {
+            "a scene's `[physics] inertia = \"balance\"` sets such moments to their mean, `inertia = \"from-geometry\"` takes the inertia of the link's collision shapes"
+        }
+        InertiaRepair::Balance => {
+            "`balance` cannot mend it (its moments have no positive mean and no shapes could be used): `inertia = \"from-geometry\"` takes its collision shapes' inertia, or give the link an <inertial> with a physical inertia"
+        }
+        InertiaRepair::FromGeometry => {
+            "`from-geometry` cannot mend it (its collision shapes give no inertia, and its moments no positive mean): give the link an <inertial> with a physical inertia, or a <collision> shape"
+        }
+    }
 }
 
 impl InertiaRepair {
@@ -584,6 +602,7 @@ fn check_inertia(
                 }
                 return Err(UrdfError::BadInertia {
                     link: link.to_string(),
+                    repair,
                     moments,
                 });
             };
@@ -625,6 +644,7 @@ fn check_inertia(
         }
         return Err(UrdfError::BadInertia {
             link: link.to_string(),
+            repair,
             moments,
         });
     }
