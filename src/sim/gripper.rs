@@ -21,6 +21,16 @@ use super::urdf::{JointKind, Model, Placed, Shape};
 
 /// The links below `link`, itself included, parents before children.
 pub fn subtree(model: &Model, link: usize) -> Vec<usize> {
+    subtree_through(model, link, |_| true)
+}
+
+/// The links below `link` through the joints `through` takes, itself included, parents before
+/// children.
+pub fn subtree_through(
+    model: &Model,
+    link: usize,
+    through: impl Fn(&super::urdf::Joint) -> bool,
+) -> Vec<usize> {
     let mut out = vec![link];
     let mut k = 0;
     while k < out.len() {
@@ -29,7 +39,7 @@ pub fn subtree(model: &Model, link: usize) -> Vec<usize> {
             model
                 .joints
                 .iter()
-                .filter(|j| j.parent == l)
+                .filter(|j| j.parent == l && through(j))
                 .map(|j| j.child),
         );
         k += 1;

@@ -496,19 +496,9 @@ fn attach_site(model: &Model, last: usize) -> (usize, Isometry3<f64>) {
     }
     // Everything fixed to the chain's end (a flange, fingers fixed in place): the gripper goes
     // beyond it.
-    let mut carried = vec![model.joints[last].child];
-    let mut k = 0;
-    while k < carried.len() {
-        let l = carried[k];
-        carried.extend(
-            model
-                .joints
-                .iter()
-                .filter(|j| j.parent == l && j.kind == JointKind::Fixed)
-                .map(|j| j.child),
-        );
-        k += 1;
-    }
+    let carried = super::gripper::subtree_through(model, model.joints[last].child, |j| {
+        j.kind == JointKind::Fixed
+    });
     let poses = model.link_poses(&vec![0.0; model.joints.len()]);
     let inv = poses[link].inverse();
     let axis =
