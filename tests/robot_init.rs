@@ -265,3 +265,28 @@ fn a_ur5_from_a_second_collection_its_meshes_behind_package_paths() {
     assert!(scene.arm.attached_gripper.is_some());
     places(&scene, &model, 4);
 }
+
+#[test]
+fn a_package_folder_on_the_command_line_is_read_from_where_the_command_runs() {
+    // The UR5's URDF copied away from its collection: its `package://example-robot-data/…`
+    // meshes are found only through `--package-path target`, relative to the working folder
+    // (it was read against the URDF's folder before).
+    let erd = root().join("target/example-robot-data");
+    assert!(erd.join(".example-robot-data-6.0.0").exists());
+    let dir = tempfile::tempdir().unwrap();
+    let urdf = dir.path().join("ur5.urdf");
+    std::fs::copy(erd.join("robots/ur_description/urdf/ur5_robot.urdf"), &urdf).unwrap();
+    let check = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_teletwin"))
+            .current_dir(root())
+            .args(["robot", "check", urdf.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = check(&[]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stdout).contains("not found"));
+    let o = check(&["--package-path", "target"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+}

@@ -1308,7 +1308,7 @@ pub(crate) fn robot(a: RobotArgs) -> Result<()> {
     match a.action {
         RobotAction::Check(c) => {
             let opts = teletwin::sim::urdf::LoadOptions {
-                package_paths: c.package_paths.clone(),
+                package_paths: from_here(&c.package_paths),
                 ..teletwin::sim::urdf::LoadOptions::from_env()
             };
             let (report, model) = teletwin::sim::robot_check::check(&c.urdf, &opts);
@@ -1326,6 +1326,15 @@ pub(crate) fn robot(a: RobotArgs) -> Result<()> {
         }
         RobotAction::Init(a) => robot_init(&a),
     }
+}
+
+/// Folders named on the command line, as absolute paths (the loader reads a relative package
+/// folder against the URDF's own folder, as a scene's are against the scene's).
+fn from_here(paths: &[PathBuf]) -> Vec<PathBuf> {
+    paths
+        .iter()
+        .map(|p| std::path::absolute(p).unwrap_or_else(|_| p.clone()))
+        .collect()
 }
 
 /// `teletwin robot init`: [`teletwin::sim::onboard::init`], written, then a check trial.
@@ -1347,7 +1356,7 @@ fn robot_init(a: &RobotInitArgs) -> Result<()> {
     let opts = teletwin::sim::onboard::InitOptions {
         ee: a.ee.clone(),
         gripper: a.gripper.clone(),
-        package_paths: a.package_paths.clone(),
+        package_paths: from_here(&a.package_paths),
     };
     let made = teletwin::sim::onboard::init(&a.urdf, &out, &opts)?;
     std::fs::write(&out, &made.text).with_context(|| format!("writing {}", out.display()))?;

@@ -578,7 +578,11 @@ impl Scene {
                 .arm
                 .package_paths
                 .iter()
-                .map(|p| self.dir.join(p))
+                .map(|p| {
+                    // Absolute: the loader would read a relative one against the URDF's folder.
+                    let p = self.dir.join(p);
+                    std::path::absolute(&p).unwrap_or(p)
+                })
                 .collect(),
             inertia: self.physics.inertia,
             geometry_inertia: Some(super::shapes::TWIN_INERTIA),
