@@ -347,7 +347,9 @@ fn analyse(m: &Model, lines: &HashMap<String, u32>, report: &mut Report) {
         d
     };
     // Finger joints: movable, with at most finger tips (one more movable joint) below them.
-    let mut groups: HashMap<usize, Vec<usize>> = HashMap::new();
+    // Ordered by link, so that of two equal grippers (a two-armed robot's) the same is taken
+    // every run.
+    let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
     for (ji, j) in m.joints.iter().enumerate() {
         let finger = matches!(j.kind, JointKind::Prismatic | JointKind::Revolute);
         if finger && movable_depth(m, j.child) <= 1 {
