@@ -531,10 +531,18 @@ fn a_connection_flood_from_one_address_leaves_others_served() {
         }
         stop.store(true, Ordering::Release);
     });
-    // The flood still held: its share, the rest closed on arrival.
+    // The flood still held: its share, the rest closed on arrival. The server's accept loop
+    // counts a refusal when it reaches that connection, which on a loaded machine can be after
+    // the client's connect returned: wait for it (bounded), then check.
+    let want = (500 - MAX_PENDING_PER_SOURCE) as u64;
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while server.stats().refused < want && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
     let held = held_open(&flood);
     assert!(held <= MAX_PENDING_PER_SOURCE, "{held} held open");
-    assert!(server.stats().refused >= (500 - MAX_PENDING_PER_SOURCE) as u64);
+    let refused = server.stats().refused;
+    assert!(refused >= want, "{refused} refused, {want} expected");
     drop(flood);
     // Streams: one address gets its share, then 503; another still streams.
     server.publish(
