@@ -1367,7 +1367,7 @@ fn robot_init(a: &RobotInitArgs) -> Result<()> {
     if a.no_trial {
         return Ok(());
     }
-    let model = made.scene.model()?;
+    let model = &made.model;
     let mut placed = 0;
     let seeds = [1u64, 2];
     for seed in seeds {
@@ -1377,7 +1377,7 @@ fn robot_init(a: &RobotInitArgs) -> Result<()> {
             ..Default::default()
         };
         cfg.operator.seed = seed;
-        let r = trial::run_trial(&made.scene, &model, &cfg)?;
+        let r = trial::run_trial(&made.scene, model, &cfg)?;
         match (r.metrics.success, r.metrics.completion_s) {
             (true, Some(t)) => {
                 placed += 1;

@@ -222,6 +222,35 @@ impl<'a> ChainIk<'a> {
         self.model.link_poses(q)[self.link]
     }
 
+    /// The chain's Jacobian at link poses `poses` for the point `at` (root frame): three rows of
+    /// its velocity per joint rate, then, with `orientation`, three of the link's angular
+    /// velocity weighted by [`ChainIk::orientation_weight`].
+    pub fn jacobian(
+        &self,
+        poses: &[Isometry3<f64>],
+        at: &Vector3<f64>,
+        orientation: bool,
+    ) -> nalgebra::DMatrix<f64> {
+        let rows = if orientation { 6 } else { 3 };
+        let mut jac = nalgebra::DMatrix::<f64>::zeros(rows, self.joints.len());
+        for (c, &ji) in self.joints.iter().enumerate() {
+            let j = &self.model.joints[ji];
+            let frame = poses[j.child];
+            let a = frame.rotation * j.axis.into_inner();
+            let (jv, jw) = match j.kind {
+                JointKind::Prismatic => (a, Vector3::zeros()),
+                _ => (a.cross(&(at - frame.translation.vector)), a),
+            };
+            for r in 0..3 {
+                jac[(r, c)] = jv[r];
+                if orientation {
+                    jac[(r + 3, c)] = self.orientation_weight * jw[r];
+                }
+            }
+        }
+        jac
+    }
+
     /// Solve from `start` (all joints) for `target` (in the root frame), its orientation too
     /// when `orientation` is set, to within `tolerance_m` and `tolerance_rad`, in at most
     /// `max_iterations`; the best reached is in the error when it does not get there.
@@ -259,7 +288,7 @@ impl<'a> ChainIk<'a> {
         (tolerance_m, tolerance_rad): (f64, f64),
         max_iterations: usize,
     ) -> (ChainSolution, f64) {
-        use nalgebra::{DMatrix, DVector};
+        use nalgebra::DVector;
         let n = self.joints.len();
         let rows = if orientation { 6 } else { 3 };
         let w = self.orientation_weight;
@@ -280,22 +309,7 @@ impl<'a> ChainIk<'a> {
             if (ep.norm() < tolerance_m && ew.norm() < tolerance_rad) || it == max_iterations {
                 break;
             }
-            let mut jac = DMatrix::<f64>::zeros(rows, n);
-            for (c, &ji) in self.joints.iter().enumerate() {
-                let j = &self.model.joints[ji];
-                let frame = poses[j.child];
-                let a = frame.rotation * j.axis.into_inner();
-                let (jv, jw) = match j.kind {
-                    JointKind::Prismatic => (a, Vector3::zeros()),
-                    _ => (a.cross(&(at - frame.translation.vector)), a),
-                };
-                for r in 0..3 {
-                    jac[(r, c)] = jv[r];
-                    if orientation {
-                        jac[(r + 3, c)] = w * jw[r];
-                    }
-                }
-            }
+            let jac = self.jacobian(&poses, &at, orientation);
             let mut e = DVector::<f64>::zeros(rows);
             for r in 0..3 {
                 e[r] = ep[r];

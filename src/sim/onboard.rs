@@ -70,6 +70,8 @@ pub struct Onboarded {
     pub text: String,
     /// The scene, loaded from `text`.
     pub scene: Scene,
+    /// Its arm's model, as the scene reads it.
+    pub model: Model,
     /// One line per choice, for the person running it.
     pub notes: Vec<String>,
 }
@@ -267,8 +269,9 @@ pub fn init(urdf: &Path, scene_path: &Path, opts: &InitOptions) -> Result<Onboar
         geometry.grasp_point + geometry.approach.into_inner() * (geometry.tip_below_m - tip_below);
     // The servoed chain and the link the stylus drives.
     let hand = geometry.hand;
-    let (link, point) = match &opts.ee {
-        None => (hand, grasp),
+    // The link the stylus drives, and the hand's pose in it.
+    let (link, hand_in_link) = match &opts.ee {
+        None => (hand, Isometry3::identity()),
         Some(name) => {
             let ee = model.link(name).ok_or_else(|| {
                 InitError::Check(format!("--ee: `{name}` is not a link of the URDF"))
@@ -293,10 +296,11 @@ pub fn init(urdf: &Path, scene_path: &Path, opts: &InitOptions) -> Result<Onboar
                 offset = j.origin * offset;
                 at = j.parent;
             }
-            (ee, (offset * Point3::from(grasp)).coords)
+            (ee, offset)
         }
     };
-    let chain = chain_to(&model, link);
+    let point = (hand_in_link * Point3::from(grasp)).coords;
+    let chain = ChainIk::new(&model, link).joints;
     if chain.len() < 3 {
         return Err(InitError::Check(format!(
             "{}: {} movable joints lead to `{}`: the task needs the hand placed in three \
@@ -306,15 +310,8 @@ pub fn init(urdf: &Path, scene_path: &Path, opts: &InitOptions) -> Result<Onboar
             model.links[link].name
         )));
     }
-    let hand_axes = (geometry.approach, geometry.closing);
-    let hand_in_link = if link == hand {
-        Isometry3::identity()
-    } else {
-        let poses = model.link_poses(&vec![0.0; model.joints.len()]);
-        poses[link].inverse() * poses[hand]
-    };
-    let approach = hand_in_link.rotation * hand_axes.0.into_inner();
-    let closing = hand_in_link.rotation * hand_axes.1.into_inner();
+    let approach = hand_in_link.rotation * geometry.approach.into_inner();
+    let closing = hand_in_link.rotation * geometry.closing.into_inner();
     // Layouts: scales and yaws, each with its IK.
     let r = reach(&model, &chain, link, &point);
     let s0 = r / PANDA_REACH_M;
@@ -427,54 +424,55 @@ pub fn init(urdf: &Path, scene_path: &Path, opts: &InitOptions) -> Result<Onboar
     };
     // The grip measured in the twin, the gripper's stiffness raised until it holds.
     let mut text = scene_text(&parts);
-    for round in 0..4 {
+    let mut round = 0;
+    let (scene, loaded) = loop {
         let scene = load_scene(&text, scene_path, dir)?;
-        let model = scene.model().map_err(|e| InitError::Scene(e.to_string()))?;
+        let loaded = scene.model().map_err(|e| InitError::Scene(e.to_string()))?;
         let grip =
-            probe_grip(&scene, &model, &layout).map_err(|e| InitError::Scene(e.to_string()))?;
+            probe_grip(&scene, &loaded, &layout).map_err(|e| InitError::Scene(e.to_string()))?;
         let weakest = grip.force_n[0].min(grip.force_n[1]);
         let holds = weakest >= 0.6 * SQUEEZE_N && grip.lifted_m > 0.05;
-        if holds || round == 3 {
-            notes.push(format!(
-                "grip measured in the twin: {:.1} N and {:.1} N a side, the cube lifted {:.0} mm{}",
-                grip.force_n[0],
-                grip.force_n[1],
-                grip.lifted_m * 1e3,
-                if holds {
-                    String::new()
-                } else {
-                    " (weak: raise gripper_stiffness, or check the fingers' effort limits)"
-                        .to_string()
-                }
-            ));
-            break;
-        }
-        let scale = (SQUEEZE_N / weakest.max(0.5)).clamp(1.5, 10.0);
         let (k, d) = parts.gripper_gains;
-        if k >= GRIPPER_STIFFNESS_MAX {
+        let verdict = if holds {
+            Some(String::new())
+        } else if k >= GRIPPER_STIFFNESS_MAX {
+            Some(format!(
+                ", at the largest stiffness tried ({GRIPPER_STIFFNESS_MAX}): the fingers do not \
+                 close on the cube (name the finger joints with --gripper?)"
+            ))
+        } else if round == 3 {
+            Some(" (weak: raise gripper_stiffness, or check the fingers' effort limits)".into())
+        } else {
+            None
+        };
+        if let Some(verdict) = verdict {
             notes.push(format!(
-                "grip measured in the twin: {:.1} N and {:.1} N a side, the cube lifted {:.0} mm, \
-                 at the largest stiffness tried ({GRIPPER_STIFFNESS_MAX}): the fingers do not \
-                 close on the cube (name the finger joints with --gripper?)",
+                "grip measured in the twin: {:.1} N and {:.1} N a side, the cube lifted {:.0} mm\
+                 {verdict}",
                 grip.force_n[0],
                 grip.force_n[1],
                 grip.lifted_m * 1e3
             ));
-            break;
+            break (scene, loaded);
         }
+        let scale = (SQUEEZE_N / weakest.max(0.5)).clamp(1.5, 10.0);
         let k2 = (k * scale).min(GRIPPER_STIFFNESS_MAX);
         parts.gripper_gains = (round_sig(k2), round_sig(d * (k2 / k).sqrt()));
         text = scene_text(&parts);
-    }
-    let scene = load_scene(&text, scene_path, dir)?;
-    let loaded = scene.model().map_err(|e| InitError::Scene(e.to_string()))?;
+        round += 1;
+    };
     crate::human::task::task_goals(&scene, &loaded).map_err(|e| {
         InitError::Layout(format!(
             "{}: the task cannot be planned on the layout found: {e}",
             urdf.display()
         ))
     })?;
-    Ok(Onboarded { text, scene, notes })
+    Ok(Onboarded {
+        text,
+        scene,
+        model: loaded,
+        notes,
+    })
 }
 
 fn round6(v: f64) -> f64 {
@@ -546,20 +544,6 @@ fn attach_site(model: &Model, last: usize) -> (usize, Isometry3<f64>) {
         link,
         Isometry3::from_parts(Translation3::from(a * extent(&a)), rot),
     )
-}
-
-/// The movable, non-mimic joints from the root to `link`, root outwards.
-fn chain_to(model: &Model, mut link: usize) -> Vec<usize> {
-    let mut chain = Vec::new();
-    while let Some(ji) = model.joints.iter().position(|j| j.child == link) {
-        let j = &model.joints[ji];
-        if j.kind != JointKind::Fixed && j.mimic.is_none() {
-            chain.push(ji);
-        }
-        link = j.parent;
-    }
-    chain.reverse();
-    chain
 }
 
 /// The arm's length: the joint origins' offsets along the chain after its first joint, then the
@@ -755,20 +739,7 @@ fn margin(model: &Model, chain: &[usize], q: &[f64]) -> f64 {
 fn singular(ik: &ChainIk, q: &[f64]) -> bool {
     let poses = ik.model.link_poses(q);
     let at = (poses[ik.link] * Point3::from(ik.point)).coords;
-    let mut jac = nalgebra::DMatrix::<f64>::zeros(3, ik.joints.len());
-    for (c, &ji) in ik.joints.iter().enumerate() {
-        let j = &ik.model.joints[ji];
-        let frame = poses[j.child];
-        let a = frame.rotation * j.axis.into_inner();
-        let v = match j.kind {
-            JointKind::Prismatic => a,
-            _ => a.cross(&(at - frame.translation.vector)),
-        };
-        for r in 0..3 {
-            jac[(r, c)] = v[r];
-        }
-    }
-    jac.singular_values().min() < 0.01
+    ik.jacobian(&poses, &at, false).singular_values().min() < 0.01
 }
 
 /// The inertia about joint `ji`'s axis (mass along it, for a prismatic joint) of everything it
