@@ -130,12 +130,17 @@ impl Cdp {
 /// A headless Chromium on `url` with its DevTools on a port of its own, and a connection to the
 /// page.
 fn chromium(url: &str, profile: &std::path::Path) -> (Child, Cdp) {
+    chromium_with(url, profile, &["--disable-gpu"])
+}
+
+/// [`chromium`] with `extra` flags.
+fn chromium_with(url: &str, profile: &std::path::Path, extra: &[&str]) -> (Child, Cdp) {
     let devtools = common::free_tcp_port();
     let child = Command::new("chromium")
+        .args(extra)
         .args([
             "--headless",
             "--no-sandbox",
-            "--disable-gpu",
             "--no-first-run",
             "--disable-background-networking",
             "--disable-component-update",
@@ -604,6 +609,147 @@ fn a_cardboard_pages_head_orientation_reaches_the_operator() {
     assert!(s["input"]["head"].as_u64().unwrap() >= 2, "{s}");
     // The page's hand is not the session's: no device reads it.
     assert!(s["input"]["hand_rad"].is_null(), "{s}");
+    stop(browser);
+    stop(run);
+}
+
+/// What the page's script says, evaluated in it (`Runtime.evaluate`, the value returned).
+fn eval(cdp: &mut Cdp, expression: &str) -> Value {
+    let r = cdp.call(
+        "Runtime.evaluate",
+        json!({"expression": expression, "returnByValue": true}),
+    );
+    r["result"]["value"].clone()
+}
+
+/// The pan of a frame's stamp (`[w, x, y, z]`), degrees.
+fn pan_deg(stamp: &Value) -> f64 {
+    let q: [f64; 4] = std::array::from_fn(|i| stamp[i].as_f64().unwrap_or(f64::NAN));
+    teletwin::vr::view::pan_tilt_roll(&teletwin::vr::view::from_wire(q))[0].to_degrees()
+}
+
+/// The head-tracked view end to end (`teletwin run --head page`): a headless Chromium (WebGL on
+/// SwiftShader) opens the Cardboard page with `?head`; a device-orientation override turns the
+/// "head" 40° to the left; the orientation reaches the operator, goes up in the controls
+/// (predicted a round trip ahead), turns the remote's camera mount, and the frames that come
+/// back are stamped with the camera's new pan; the page draws each one reprojected to the head's
+/// newest reading (lit pixels on its canvas), says back what it displayed and how much of the
+/// view was left uncovered; and the page's reprojection map agrees with the Rust one at sample
+/// points of the frame's own geometry.
+#[test]
+fn a_head_tracked_page_steers_the_remote_camera_and_reprojects_each_frame() {
+    let port = common::free_tcp_port();
+    let dir = tempfile::tempdir().unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "--latency-ms", "200", "--duration", "300"])
+        .args(["--vr", &format!("127.0.0.1:{port}"), "--head", "page"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for_port(port);
+    let (browser, mut cdp) = chromium_with(
+        &format!("http://127.0.0.1:{port}/?head"),
+        &dir.path().join("profile"),
+        &["--use-angle=swiftshader", "--enable-unsafe-swiftshader"],
+    );
+    common::wait_until("the page to connect its input", || {
+        stats(port)["input"]["connections"].as_u64().unwrap_or(0) >= 1
+    });
+    let turn_head = |cdp: &mut Cdp, alpha: f64| {
+        cdp.call(
+            "DeviceOrientation.setDeviceOrientationOverride",
+            json!({"alpha": alpha, "beta": 90.0, "gamma": 0.0}),
+        );
+    };
+    // Upright, looking ahead: the reference. The page draws stamped frames with WebGL.
+    turn_head(&mut cdp, 0.0);
+    common::wait_until("the page to display stamped frames", || {
+        let v = eval(&mut cdp, "window.ttView");
+        v["webgl"] == true && v["shown"].as_u64().unwrap_or(0) >= 3 && v["stamp"].is_array()
+    });
+    let v = eval(&mut cdp, "window.ttView");
+    assert!(pan_deg(&v["stamp"]).abs() < 1.0, "{v}");
+    // The head turns 40° to the left: the camera follows, and the stamps say so.
+    turn_head(&mut cdp, 40.0);
+    common::wait_until("the camera's stamps to pan 40°", || {
+        let v = eval(&mut cdp, "window.ttView");
+        (pan_deg(&v["stamp"]) - 40.0).abs() < 1.0
+    });
+    let s = stats(port);
+    assert_eq!(s["input"]["refused"], 0, "{s}");
+    assert!(s["input"]["head_deg"][0].as_f64().unwrap() == 40.0, "{s}");
+    assert!(s["input"]["displayed"].as_u64().unwrap() >= 3, "{s}");
+    let uncovered = s["input"]["uncovered_mean"].as_f64().unwrap();
+    assert!((0.0..0.5).contains(&uncovered), "{s}");
+    // The canvas shows the scene: most of both eyes lit (the lens leaves the corners black).
+    let lit = eval(
+        &mut cdp,
+        "(() => { const c = document.getElementById('eyes'); const gl = c.getContext('webgl'); \
+         const px = new Uint8Array(4 * c.width * c.height); \
+         gl.readPixels(0, 0, c.width, c.height, gl.RGBA, gl.UNSIGNED_BYTE, px); let lit = 0; \
+         for (let i = 0; i < px.length; i += 4) lit += px[i] + px[i + 1] + px[i + 2] > 30 ? 1 : 0; \
+         return lit / (px.length / 4); })()",
+    );
+    assert!(lit.as_f64().unwrap() > 0.4, "lit share {lit}");
+    let v = eval(&mut cdp, "window.ttView");
+    assert!(v["error"].is_null(), "the page's drawing failed: {v}");
+    // The page's map and the Rust one, at points of the frame's geometry, for a turn of the head
+    // from the stamp.
+    let g = eval(&mut cdp, "window.ttView.header");
+    let num = |v: &Value| v.as_f64().unwrap();
+    let fields = teletwin::vr::view::Fields {
+        view_tan: [
+            num(&g["fields"]["view_tan"][0]),
+            num(&g["fields"]["view_tan"][1]),
+        ],
+        rendered_tan: [
+            num(&g["fields"]["rendered_tan"][0]),
+            num(&g["fields"]["rendered_tan"][1]),
+        ],
+    };
+    let lens = teletwin::vr::lens::LensConfig {
+        shift: teletwin::vr::lens::Shift::Cut(num(&g["lens"][3])),
+        k1: num(&g["lens"][0]),
+        k2: num(&g["lens"][1]),
+        ..Default::default()
+    };
+    assert_eq!(num(&g["lens"][2]), 1.0, "the Cardboard's inverse model");
+    let size = (
+        g["size"][0].as_u64().unwrap() as u32,
+        g["size"][1].as_u64().unwrap() as u32,
+    );
+    let turn = teletwin::vr::view::turn_of([0.2, -0.1, 0.05]);
+    let q = teletwin::vr::view::to_wire(&turn);
+    let mut compared = 0;
+    for eye in 0..2 {
+        for (fx, fy) in [(0.5, 0.5), (0.1, 0.2), (0.9, 0.8), (0.3, 0.95), (0.02, 0.5)] {
+            let p = (fx * size.0 as f64 * 0.9, fy * size.1 as f64);
+            let want = teletwin::vr::view::source_point(&lens, size, &fields, &turn, eye, p);
+            let got = eval(
+                &mut cdp,
+                &format!(
+                    "window.ttReproject(window.ttView.header, {q:?}, {eye}, {}, {})",
+                    p.0, p.1
+                ),
+            );
+            match want {
+                Some((x, y)) => {
+                    assert!(
+                        (num(&got[0]) - x).abs() < 1e-6 && (num(&got[1]) - y).abs() < 1e-6,
+                        "eye {eye} at {p:?}: the page {got}, Rust ({x}, {y})"
+                    );
+                    compared += 1;
+                }
+                None => assert!(
+                    got.is_null(),
+                    "eye {eye} at {p:?}: the page {got}, Rust none"
+                ),
+            }
+        }
+    }
+    assert!(compared >= 6, "{compared}");
     stop(browser);
     stop(run);
 }

@@ -126,6 +126,7 @@ fn flood<R>(target: &str, f: impl FnOnce() -> R) -> (R, u64) {
                 gimbal: [0.0; 3],
                 buttons: 1,
                 operator_t: 1.0,
+                head: None,
             };
             forger
                 .seal(Header::new(Kind::Control), &c.encode(), &mut buf)
@@ -219,6 +220,7 @@ fn a_peer_that_moves_is_followed_once_it_authenticates() {
         gimbal: [0.0; 3],
         buttons: 0,
         operator_t: t,
+        head: None,
     };
     let received = |s: &UdpSocket| {
         let mut n = 0;

@@ -550,6 +550,7 @@ fn a_connection_flood_from_one_address_leaves_others_served() {
             jpeg: vec![0xFF, 0xD8, 0xFF, 0xD9],
             width: 1,
             height: 1,
+            header: None,
         },
         None,
     );

@@ -497,6 +497,12 @@ pub(crate) struct VideoArgs {
     /// remote's next tick, up to a frame interval, depending on how the two sites' ticks fall).
     #[arg(long)]
     pub(crate) frames_on_tick: bool,
+    /// Put the camera on a pan-tilt mount that turns where the operator's head looks (the
+    /// scene's `[camera.mount]`, or where it has none the default: pan ±90°, tilt ±45°, 360°/s,
+    /// frames rendered 10° wider than the view on every side). The operator's `--head` implies
+    /// it; a remote in its own process needs it to turn its camera.
+    #[arg(long)]
+    pub(crate) camera_mount: bool,
     /// The seed the --reality perturbation is drawn with.
     #[arg(long, default_value_t = 1)]
     pub(crate) reality_seed: u64,
@@ -669,6 +675,16 @@ pub(crate) struct OperatorSide {
     /// `teletwin remote --model-updates`, or `teletwin run`, which asks for them itself).
     #[arg(long, value_enum, default_value_t = DisplayArg::Video)]
     pub(crate) display: DisplayArg,
+    /// A head-tracked view: `page` (the Cardboard page's phone, or a mouse drag on a desktop;
+    /// open the page with `?head`; needs `--vr`) or `replay:FILE` (a recorded head trace: the
+    /// MultiViewpoint360 format, or the project's CSV of heading, pitch and roll). The remote's
+    /// camera turns where the head is predicted to look a round trip ahead, and the page turns
+    /// each frame to the head's newest reading just before showing it.
+    #[arg(long)]
+    pub(crate) head: Option<String>,
+    /// The head's predictor (`hold`: none).
+    #[arg(long, default_value = "adaptive")]
+    pub(crate) head_filter: String,
     #[command(flatten)]
     pub(crate) access: AccessArgs,
 }

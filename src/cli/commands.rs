@@ -655,11 +655,14 @@ pub(crate) fn predict(a: PredictArgs) -> Result<()> {
 }
 
 /// The scene, the model and the remote site's settings of a video command.
-fn video_setup(v: &VideoArgs) -> Result<(Scene, Model, RemoteSiteConfig)> {
+fn video_setup(v: &VideoArgs, mount: bool) -> Result<(Scene, Model, RemoteSiteConfig)> {
     if !(v.duration.is_finite() && v.duration > 0.0) {
         bail!("--duration must be > 0");
     }
-    let (scene, model) = load_scene(&v.scene)?;
+    let (mut scene, model) = load_scene(&v.scene)?;
+    if (mount || v.camera_mount) && scene.camera.mount.is_none() {
+        scene.camera.mount = Some(Default::default());
+    }
     let (keyint, intra_refresh) = v.repair.keyint_and_refresh(v.keyint);
     let codec = teletwin::media::codec::CodecConfig {
         width: scene.camera.width,
@@ -798,8 +801,11 @@ fn operator_setup(
         nack: !video.repair.no_nack,
         recovery: video.repair.recovery(),
         liveness_s: side.liveness_s,
+        head_filter: side.head_filter.clone(),
         ..Default::default()
     };
+    // Check the head's predictor now, not at the first reading.
+    filters::build(&config.head_filter, &config.predictors)?;
     Ok((config, device, input))
 }
 
@@ -811,16 +817,24 @@ fn station_parts(
     scene: &Scene,
     model: &Model,
     input: Option<BrowserInput>,
-) -> Result<(StationParts, Option<teletwin::vr::server::MjpegServer>)> {
+) -> Result<(
+    StationParts,
+    Option<teletwin::vr::server::MjpegServer>,
+    Option<HeadSourceBox>,
+)> {
     let options = StationOptions {
         display: side.display.into(),
         vr: side.vr.is_some(),
+        head: side.head.is_some(),
     };
     let parts = StationParts::build(scene, model, &options, !video.state_only)?;
+    let takes_input = input.is_some();
+    // Every page may send its head's orientation (`?head`); the hand's input is read only where
+    // the session's device is the page.
+    let input = input.unwrap_or_else(|| BrowserInput::new(Default::default()));
     let server = match &side.vr {
         Some(addr) => {
-            let takes_input = input.is_some();
-            let server = start_server(addr, &side.access, input)?;
+            let server = start_server(addr, &side.access, input.clone())?;
             println!("Cardboard view on {}", server.url());
             if takes_input {
                 println!("the page operates the arm: arrow keys and W/S (or drag, or tilt the phone), Space to grip");
@@ -829,8 +843,40 @@ fn station_parts(
         }
         None => None,
     };
-    Ok((parts, server))
+    let head: Option<HeadSourceBox> = match side.head.as_deref() {
+        None => None,
+        Some("page") => {
+            let Some(srv) = &server else {
+                bail!("--head page reads the VR page's phone: give --vr ADDR too");
+            };
+            println!(
+                "head-tracked view: open {}{}head on the phone (the camera turns where it looks)",
+                srv.url(),
+                if srv.url().contains('?') { "&" } else { "?" }
+            );
+            Some(Box::new(teletwin::vr::view::PageHead::new(input)))
+        }
+        Some(spec) => match spec.strip_prefix("replay:") {
+            Some(file) => {
+                let trace = teletwin::trace::load(
+                    Path::new(file),
+                    teletwin::trace::TraceFormat::Auto,
+                    &Default::default(),
+                )?;
+                println!("head-tracked view: the head replayed from {file}");
+                Some(Box::new(teletwin::vr::view::ReplayHead::new(&trace)?))
+            }
+            None => bail!("--head is `page` or `replay:FILE` (got `{spec}`)"),
+        },
+    };
+    if head.is_some() && video.state_only {
+        bail!("--head turns the camera of the video; --state-only has none");
+    }
+    Ok((parts, server, head))
 }
+
+/// A head-tracked view's head.
+type HeadSourceBox = Box<dyn teletwin::vr::view::HeadSource>;
 
 /// The arm the remote site drives, as `--robot` names it; a ROS 2 robot is its own reality,
 /// so `--reality` is refused with it.
@@ -865,7 +911,7 @@ fn robot_spec(
 }
 
 pub(crate) fn remote(a: RemoteArgs) -> Result<()> {
-    let (scene, model, mut config) = video_setup(&a.video)?;
+    let (scene, model, mut config) = video_setup(&a.video, false)?;
     config.pipelined = !a.video.video_on_tick;
     config.frames_follow_controls = !a.video.frames_on_tick;
     let scene = remote_reality(&a.video, &scene, &mut config)?;
@@ -927,7 +973,7 @@ pub(crate) fn operator(a: OperatorArgs) -> Result<()> {
             video: a.video,
         });
     }
-    let (scene, model, _) = video_setup(&a.video)?;
+    let (scene, model, _) = video_setup(&a.video, a.side.head.is_some())?;
     let (config, device, input) = operator_setup(&a.side, &a.video, &scene, &model)?;
     let key = Keying::PreShared(teletwin::net::key::session_key(&a.key_file, false)?);
     let transport = UdpTransport::connect(&a.connect)?;
@@ -940,11 +986,12 @@ pub(crate) fn operator(a: OperatorArgs) -> Result<()> {
         config.horizon_s * 1e3,
         a.video.duration
     );
-    let (parts, vr_server) = station_parts(&a.side, &a.video, &scene, &model, input)?;
+    let (parts, vr_server, head) = station_parts(&a.side, &a.video, &scene, &model, input)?;
     let outputs = Outputs {
         parts,
         save_frame: a.save_frame.clone(),
         vr_server: vr_server.as_ref(),
+        head,
         ..Default::default()
     };
     let report = live::run_operator(
@@ -978,7 +1025,7 @@ fn failed_if_silent(report: &live::OperatorReport) -> Result<()> {
 }
 
 pub(crate) fn session(a: RunArgs) -> Result<()> {
-    let (scene, model, mut remote) = video_setup(&a.video)?;
+    let (scene, model, mut remote) = video_setup(&a.video, a.side.head.is_some())?;
     remote.pipelined = !a.video.video_on_tick;
     remote.frames_follow_controls = !a.video.frames_on_tick;
     if a.side.display == DisplayArg::GhostModel {
@@ -1028,11 +1075,12 @@ pub(crate) fn session(a: RunArgs) -> Result<()> {
     if let Some(t) = &telemetry {
         println!("Rerun: logging to {}", t.sink());
     }
-    let (parts, vr_server) = station_parts(&a.side, &a.video, &scene, &model, input)?;
+    let (parts, vr_server, head) = station_parts(&a.side, &a.video, &scene, &model, input)?;
     let outputs = Outputs {
         parts,
         save_frame: a.save_frame.clone(),
         vr_server: vr_server.as_ref(),
+        head,
         record,
         observer: telemetry
             .as_ref()
@@ -1083,7 +1131,7 @@ pub(crate) fn bench(a: BenchArgs) -> Result<()> {
     if a.frames == 0 {
         bail!("--frames must be at least 1");
     }
-    let setup = || video_setup(&a.video);
+    let setup = || video_setup(&a.video, false);
     match a.what {
         BenchWhat::Head => bench_head(&a.head)?,
         BenchWhat::Input => println!("{}", benches::input(a.frames)?),
@@ -1191,7 +1239,7 @@ pub(crate) fn vr(a: VrArgs) -> Result<()> {
     };
     let mut source = teletwin::media::source::VideoSource::open(&a.input)?;
     let mut view = teletwin::vr::VrView::new(&config, a.quality)?;
-    let server = start_server(&a.serve, &a.access, None)?;
+    let server = start_server(&a.serve, &a.access, BrowserInput::new(Default::default()))?;
     let local = server.addr();
     println!(
         "serving the Cardboard view of {} on {}",
@@ -1291,16 +1339,13 @@ fn operator_check(a: &CheckArgs) -> Result<()> {
 fn start_server(
     addr: &str,
     a: &AccessArgs,
-    input: Option<BrowserInput>,
+    input: BrowserInput,
 ) -> Result<teletwin::vr::server::MjpegServer> {
     use teletwin::vr::server::{Access, MjpegServer};
     let access = Access::for_address(addr, a.token.clone(), a.no_token);
     if access == Access::Open && a.no_token {
         eprintln!("warning: the VR page on {addr} is open to anyone who reaches it (--no-token)");
     }
-    // Every page may send its head's orientation (`?head`); the hand's input is read only where
-    // the session's device is the page.
-    let input = input.unwrap_or_else(|| BrowserInput::new(Default::default()));
     Ok(MjpegServer::start_with_input(addr, access, Some(input))?)
 }
 
@@ -1620,7 +1665,7 @@ fn study_person(
         );
     };
     let input = BrowserInput::new(Default::default());
-    let server = start_server(addr, &r.access, Some(input.clone()))?;
+    let server = start_server(addr, &r.access, input.clone())?;
     let s = study::start(
         protocol,
         person,

@@ -21,7 +21,12 @@
 //!   in its address (a phone in a Cardboard: DeviceOrientation, degrees, alpha in [0, 360), beta
 //!   in [−180, 180), gamma in [−90, 90)), sent once per displayed frame while it changes; it does
 //!   not move the hand (such a page sends no tilt) and is kept as a rotation
-//!   ([`BrowserInput::head`], [`head_rotation`]) for the head in the loop.
+//!   ([`BrowserInput::head`], [`head_rotation`]) for the head in the loop; with `"screen":
+//!   angle` (the screen's orientation angle, degrees: 90 in landscape) the view's frame is the
+//!   phone's turned by it ([`BrowserInput::head_view`]).
+//! - `{"shown": [frame, uncovered]}` — a head-tracked page displayed that frame, reprojected,
+//!   with that share of its view uncovered ([`InputStats::uncovered_mean`]); it does not move
+//!   the hand either.
 //!
 //! The angles stay inside the guard's joint ranges, less a margin. The device has no force
 //! output. A message's arrival is stamped on the monotonic clock (a device meets the world on its
@@ -107,10 +112,15 @@ struct Inner {
     /// The tilt now and where it was at the first tilt message, degrees.
     tilt: Option<[f64; 2]>,
     tilt_zero: Option<[f64; 2]>,
-    /// The head's orientation as the page last said it (degrees), and when.
-    head: Option<([f64; 3], Instant)>,
+    /// The head's orientation as the page last said it (degrees), the screen's orientation
+    /// angle with it (degrees), and when.
+    head: Option<([f64; 3], f64, Instant)>,
     last: Option<Instant>,
     counts: InputCounts,
+    /// A head-tracked page's displayed frames: the newest frame's number, and the sum of the
+    /// uncovered shares it reported.
+    shown: Option<u32>,
+    uncovered_sum: f64,
     /// The hand angles the device read last.
     hand: Option<[f64; 3]>,
     /// The rate limit's bucket: tokens, and when it was last filled.
@@ -132,6 +142,8 @@ pub struct InputCounts {
     pub connections: u64,
     /// Head orientations taken (pages opened with `?head`).
     pub head: u64,
+    /// Frames a head-tracked page said it displayed (reprojected to the head's newest reading).
+    pub displayed: u64,
 }
 
 /// The input's counts and where it has put the hand, as `/stats` gives them.
@@ -145,6 +157,10 @@ pub struct InputStats {
     /// The head's orientation the page said last: DeviceOrientation's alpha, beta, gamma,
     /// degrees.
     pub head_deg: Option<[f64; 3]>,
+    /// The newest frame a head-tracked page displayed.
+    pub displayed_frame: Option<u32>,
+    /// The mean share of the view its frames left uncovered after the reprojection.
+    pub uncovered_mean: Option<f64>,
 }
 
 /// The input a page sends, shared between the page's server (which applies messages) and the
@@ -190,13 +206,24 @@ impl BrowserInput {
         InputStats {
             counts: g.counts,
             hand_rad: g.hand,
-            head_deg: g.head.map(|(h, _)| h),
+            head_deg: g.head.map(|(h, _, _)| h),
+            displayed_frame: g.shown,
+            uncovered_mean: (g.counts.displayed > 0)
+                .then(|| g.uncovered_sum / g.counts.displayed as f64),
         }
     }
 
     /// The head's newest orientation as a rotation ([`head_rotation`]), and when it arrived.
     pub fn head(&self) -> Option<(nalgebra::UnitQuaternion<f64>, Instant)> {
-        self.lock().head.map(|(h, at)| (head_rotation(h), at))
+        self.lock().head.map(|(h, _, at)| (head_rotation(h), at))
+    }
+
+    /// The view's newest orientation (Earth ← the view frame: the phone's turned by the screen's
+    /// orientation angle, [`crate::vr::view::device_view`]), and when it arrived.
+    pub fn head_view(&self) -> Option<(nalgebra::UnitQuaternion<f64>, Instant)> {
+        self.lock()
+            .head
+            .map(|(h, screen, at)| (crate::vr::view::device_view(&head_rotation(h), screen), at))
     }
 
     /// Apply one message that arrived `at` (or refuse it, counted).
@@ -234,6 +261,8 @@ impl BrowserInput {
             drag: Option<[f64; 3]>,
             tilt: Option<[f64; 2]>,
             head: Option<[f64; 3]>,
+            screen: Option<f64>,
+            shown: Option<[f64; 2]>,
         }
         let m: Message = serde_json::from_str(text)
             .map_err(|e| InputRefused::Malformed(crate::text::excerpt(&e.to_string())))?;
@@ -252,6 +281,24 @@ impl BrowserInput {
                 ));
             }
         }
+        let says_no_hand =
+            m.keys.is_none() && m.grip.is_none() && m.drag.is_none() && m.tilt.is_none();
+        if let Some([frame, share]) = m.shown {
+            let whole = frame.is_finite()
+                && frame.fract() == 0.0
+                && (0.0..=u32::MAX as f64).contains(&frame);
+            if !(whole && share.is_finite() && (0.0..=1.0).contains(&share)) {
+                return Err(InputRefused::OutOfRange(
+                    "shown is [a frame number, an uncovered share in 0..=1]".into(),
+                ));
+            }
+            g.shown = Some(frame as u32);
+            g.uncovered_sum += share;
+            g.counts.displayed += 1;
+            if says_no_hand && m.head.is_none() {
+                return Ok(());
+            }
+        }
         if let Some(h) = m.head {
             let ok = h.iter().all(|v| v.is_finite())
                 && (0.0..=360.0).contains(&h[0])
@@ -262,10 +309,16 @@ impl BrowserInput {
                     "head is [alpha in 0..360, beta in ±180, gamma in ±90] degrees".into(),
                 ));
             }
-            g.head = Some((h, at));
+            let screen = m.screen.unwrap_or(0.0);
+            if !(screen.is_finite() && screen.abs() <= 360.0) {
+                return Err(InputRefused::OutOfRange(
+                    "screen is the screen's orientation angle, within ±360 degrees".into(),
+                ));
+            }
+            g.head = Some((h, screen, at));
             g.counts.head += 1;
             // The head says nothing of the hand: a page that sends only its head goes stale.
-            if m.keys.is_none() && m.grip.is_none() && m.drag.is_none() && m.tilt.is_none() {
+            if says_no_hand {
                 return Ok(());
             }
         }
@@ -495,11 +548,19 @@ mod tests {
             r#"{"head":[361, 0, 0]}"#,
             r#"{"head":[0, 0, 95]}"#,
             r#"{"head":[0, 0]}"#,
+            r#"{"head":[0, 90, 0], "screen": 1000}"#,
+            r#"{"shown":[3.5, 0.1]}"#,
+            r#"{"shown":[3, 1.5]}"#,
+            r#"{"shown":[-1, 0]}"#,
         ] {
             assert!(input.apply(m, t).is_err(), "{m}");
         }
         let c = input.counts();
-        assert_eq!((c.messages, c.refused, c.head), (0, 11, 0));
+        assert_eq!((c.messages, c.refused, c.head, c.displayed), (0, 15, 0, 0));
+        // A displayed frame is counted and moves no hand.
+        input.apply(r#"{"shown":[7, 0.25]}"#, t).unwrap();
+        let s = input.stats();
+        assert_eq!((s.displayed_frame, s.uncovered_mean), (Some(7), Some(0.25)));
         // A burst beyond the bucket at one instant: the excess refused as a flood.
         let flood = BrowserInput::new(BrowserConfig::default());
         let refused = (0..200)

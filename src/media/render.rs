@@ -211,6 +211,12 @@ pub struct Renderer {
     /// Whether the table and the target are drawn (false: the twin alone, for an overlay).
     world_visible: bool,
     view_proj: Matrix4<f64>,
+    globals: wgpu::Buffer,
+    globals_data: Globals,
+    /// The scene, for its camera when it turns.
+    scene: Scene,
+    /// The camera's turn from its rest.
+    turn: crate::vr::view::Turn,
     scratch: Vec<Instance>,
 }
 
@@ -492,16 +498,23 @@ struct Geometry {
     items: Vec<Item>,
 }
 
-/// The camera's view-projection (wgpu's clip space) and the shaders' globals with the lights.
-fn camera(scene: &Scene, width: u32, height: u32) -> (Matrix4<f64>, Globals) {
-    // Camera and lights.
+/// The camera's view-projection (wgpu's clip space), turned by `turn` from its rest (in the
+/// camera's frame, [`crate::vr::view`]), over the rendered field (the view's, or with a mount
+/// its margin wider).
+fn view_projection(
+    scene: &Scene,
+    width: u32,
+    height: u32,
+    turn: &crate::vr::view::Turn,
+) -> Matrix4<f64> {
     let cam = &scene.camera;
     let eye = Point3::from(cam.eye_m);
     let at = Point3::from(cam.look_at_m);
-    let view = Isometry3::look_at_rh(&eye, &at, &Vector3::z());
+    let view = Isometry3::from_parts(Default::default(), turn.inverse())
+        * Isometry3::look_at_rh(&eye, &at, &Vector3::z());
     let proj = Perspective3::new(
         width as f64 / height as f64,
-        cam.fov_y_deg.to_radians(),
+        cam.fields().rendered_fov_y_deg().to_radians(),
         0.01,
         20.0,
     );
@@ -509,7 +522,12 @@ fn camera(scene: &Scene, width: u32, height: u32) -> (Matrix4<f64>, Globals) {
     let mut gl_to_wgpu = Matrix4::identity();
     gl_to_wgpu[(2, 2)] = 0.5;
     gl_to_wgpu[(2, 3)] = 0.5;
-    let view_proj = gl_to_wgpu * proj.to_homogeneous() * view.to_homogeneous();
+    gl_to_wgpu * proj.to_homogeneous() * view.to_homogeneous()
+}
+
+/// The camera's view-projection at rest and the shaders' globals with the lights.
+fn camera(scene: &Scene, width: u32, height: u32) -> (Matrix4<f64>, Globals) {
+    let view_proj = view_projection(scene, width, height, &Default::default());
     let mut lights = [[0.0f32; 4]; 4];
     for (k, l) in scene.lights.iter().take(4).enumerate() {
         lights[k] = [
@@ -764,7 +782,7 @@ impl Renderer {
         let globals = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("globals"),
             contents: bytemuck::bytes_of(&globals_data),
-            usage: wgpu::BufferUsages::UNIFORM,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
         });
 
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -826,6 +844,10 @@ impl Renderer {
             items,
             world_visible: true,
             view_proj,
+            globals,
+            globals_data,
+            scene: scene.clone(),
+            turn: Default::default(),
             scratch: Vec::new(),
         };
         r.scratch.reserve(r.items.len());
@@ -932,6 +954,19 @@ impl Renderer {
                 },
             );
         }
+    }
+
+    /// Turn the camera by `turn` from its rest (its mount's orientation, [`crate::vr::view`]):
+    /// the frames from now on, and [`Renderer::project`], are from there.
+    pub fn set_turn(&mut self, turn: &crate::vr::view::Turn) {
+        if *turn == self.turn {
+            return;
+        }
+        self.turn = *turn;
+        self.view_proj = view_projection(&self.scene, self.width, self.height, turn);
+        self.globals_data.view_proj = to_f32_4x4(&self.view_proj);
+        self.queue
+            .write_buffer(&self.globals, 0, bytemuck::bytes_of(&self.globals_data));
     }
 
     /// Where a world point lands in the image, pixels (x right, y down), if in front of the

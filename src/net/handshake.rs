@@ -566,6 +566,7 @@ mod tests {
             gimbal: [0.0; 3],
             buttons: 0,
             operator_t: 1.0,
+            head: None,
         };
         assert!(link
             .seal(Header::new(Kind::Control), &c.encode(), &mut out)

@@ -44,8 +44,9 @@ pub const TAG: usize = 16;
 /// Largest payload of one datagram, bytes.
 pub const MAX_PAYLOAD: usize = MAX_DATAGRAM - HEADER - TAG;
 const MAGIC: u16 = 0x5754;
-/// The datagram format's version: 2 since the control carries the gimbal angles.
-const VERSION: u8 = 2;
+/// The datagram format's version: 3 since the control carries the head's orientation and the
+/// state the camera's (2: the gimbal angles).
+const VERSION: u8 = 3;
 
 /// Flag: the frame is a keyframe.
 pub const FLAG_KEYFRAME: u16 = 1;
@@ -471,11 +472,44 @@ pub struct Control {
     pub buttons: u32,
     /// The operator's time stamp, seconds (echoed in feedback to measure the round trip).
     pub operator_t: f64,
+    /// Where the head-tracked camera should look (the head as predicted a round trip ahead):
+    /// a unit quaternion `[w, x, y, z]` turning the camera from its rest, in the camera's frame
+    /// (x right, y up, z backward); None for a fixed camera (sent as four zeros).
+    pub head: Option<[f64; 4]>,
+}
+
+/// Write an optional unit quaternion as four f64 (zeros for none).
+fn put_quaternion(b: &mut Vec<u8>, q: Option<[f64; 4]>) {
+    for v in q.unwrap_or([0.0; 4]) {
+        b.extend_from_slice(&v.to_le_bytes());
+    }
+}
+
+/// Read the optional unit quaternion at `o`: four zeros are none; anything else must be finite
+/// and of norm 1 within 1e-6, and is renormalised.
+fn quaternion_at(b: &[u8], o: usize, kind: Kind) -> Result<Option<[f64; 4]>, WireError> {
+    let q = [
+        f64_at(b, o),
+        f64_at(b, o + 8),
+        f64_at(b, o + 16),
+        f64_at(b, o + 24),
+    ];
+    if q == [0.0; 4] {
+        return Ok(None);
+    }
+    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if !(n.is_finite() && (n - 1.0).abs() <= 1e-6) {
+        return Err(WireError::Payload(
+            kind,
+            "orientation is not a unit quaternion",
+        ));
+    }
+    Ok(Some(q.map(|v| v / n)))
 }
 
 impl Control {
     /// Encoded length, bytes.
-    pub const LEN: usize = 6 * 8 + 4 + 8;
+    pub const LEN: usize = 6 * 8 + 4 + 8 + 4 * 8;
 
     /// Encode.
     pub fn encode(&self) -> Vec<u8> {
@@ -485,13 +519,14 @@ impl Control {
         }
         b.extend_from_slice(&self.buttons.to_le_bytes());
         b.extend_from_slice(&self.operator_t.to_le_bytes());
+        put_quaternion(&mut b, self.head);
         b
     }
 
-    /// Decode, rejecting a wrong length or non-finite values.
+    /// Decode, rejecting a wrong length, non-finite values or a head that is not a rotation.
     pub fn decode(b: &[u8]) -> Result<Self, WireError> {
         if b.len() != Self::LEN {
-            return Err(WireError::Payload(Kind::Control, "length is not 60 bytes"));
+            return Err(WireError::Payload(Kind::Control, "length is not 92 bytes"));
         }
         let f = |o| f64_at(b, o);
         let c = Control {
@@ -499,6 +534,7 @@ impl Control {
             gimbal: [f(24), f(32), f(40)],
             buttons: u32::from_le_bytes([b[48], b[49], b[50], b[51]]),
             operator_t: f(52),
+            head: quaternion_at(b, 60, Kind::Control)?,
         };
         if c.joints
             .iter()
@@ -592,14 +628,19 @@ pub struct StateFrame {
     /// what that control had done after this long, which the operator's own twin can be
     /// compared with (its state that long after it applied the same control).
     pub since_applied_s: f64,
+    /// The orientation the frame was rendered at, for a camera that turns (a unit quaternion
+    /// `[w, x, y, z]` from the camera's rest, in its frame, as [`Control::head`]); None for a
+    /// fixed camera.
+    pub camera: Option<[f64; 4]>,
 }
 
 impl StateFrame {
     /// Encoded length, bytes.
-    pub const LEN: usize = 1 + 9 * 8;
+    pub const LEN: usize = 1 + 9 * 8 + 4 * 8;
 
     /// Encode: a flag byte (bit 0 grasped), the arm angles, the gripper, the object position,
-    /// the applied control's time stamp, the time since it was applied.
+    /// the applied control's time stamp, the time since it was applied, the camera's
+    /// orientation (four zeros for a fixed camera).
     pub fn encode(&self) -> Vec<u8> {
         let mut b = Vec::with_capacity(Self::LEN);
         b.push(self.grasped as u8);
@@ -612,13 +653,14 @@ impl StateFrame {
         {
             b.extend_from_slice(&v.to_le_bytes());
         }
+        put_quaternion(&mut b, self.camera);
         b
     }
 
     /// Decode, rejecting a wrong length, unknown flag bits or non-finite values.
     pub fn decode(b: &[u8]) -> Result<Self, WireError> {
         if b.len() != Self::LEN {
-            return Err(WireError::Payload(Kind::State, "length is not 73 bytes"));
+            return Err(WireError::Payload(Kind::State, "length is not 105 bytes"));
         }
         if b[0] & !1 != 0 {
             return Err(WireError::Payload(Kind::State, "unknown flag bits"));
@@ -631,6 +673,7 @@ impl StateFrame {
             object_m: [f(33), f(41), f(49)],
             applied_operator_t: f(57),
             since_applied_s: f(65),
+            camera: quaternion_at(b, 73, Kind::State)?,
         };
         if s.arm_q
             .iter()
@@ -1028,6 +1071,7 @@ mod tests {
             gimbal: [0.4, -0.5, 0.6],
             buttons: 1,
             operator_t: 12.5,
+            head: Some([0.5f64.sqrt(), 0.0, 0.5f64.sqrt(), 0.0]),
         };
         let mut d = Vec::new();
         let mut h = Header::new(Kind::Control);
@@ -1084,6 +1128,7 @@ mod tests {
             gimbal: [0.0; 3],
             buttons: 0,
             operator_t: 0.0,
+            head: None,
         };
         assert!(Control::decode(&c.encode()).is_err());
         let c = Control {
@@ -1091,8 +1136,26 @@ mod tests {
             gimbal: [0.0, f64::INFINITY, 0.0],
             buttons: 0,
             operator_t: 0.0,
+            head: None,
         };
         assert!(Control::decode(&c.encode()).is_err());
+        // A head that is not a rotation: refused, whatever its values.
+        let c = Control {
+            gimbal: [0.0; 3],
+            ..c
+        };
+        for q in [
+            [2.0, 0.0, 0.0, 0.0],
+            [f64::NAN, 0.0, 0.0, 0.0],
+            [0.5, 0.5, 0.5, 0.4],
+            [0.0, 0.0, 1e-9, 0.0],
+        ] {
+            let bad = Control { head: Some(q), ..c };
+            let e = Control::decode(&bad.encode()).unwrap_err();
+            assert!(e.to_string().contains("unit quaternion"), "{q:?}: {e}");
+        }
+        let none = Control { head: None, ..c };
+        assert_eq!(Control::decode(&none.encode()).unwrap().head, None);
     }
 
     #[test]
@@ -1148,8 +1211,16 @@ mod tests {
             object_m: [0.25, 0.0, 0.02],
             applied_operator_t: 3.5,
             since_applied_s: 0.02,
+            camera: Some([0.0, 0.0, 0.0, 1.0]),
         };
         assert_eq!(StateFrame::decode(&s.encode()).unwrap(), s);
+        let fixed = StateFrame { camera: None, ..s };
+        assert_eq!(StateFrame::decode(&fixed.encode()).unwrap(), fixed);
+        let skew = StateFrame {
+            camera: Some([0.9, 0.0, 0.0, 0.0]),
+            ..s
+        };
+        assert!(StateFrame::decode(&skew.encode()).is_err());
         let back = StateFrame {
             since_applied_s: -0.001,
             ..s
@@ -1298,7 +1369,7 @@ mod tests {
         b[2] = 9;
         assert_eq!(
             parse_header(&b).unwrap_err().to_string(),
-            "field `version`: 9 is not supported (expected 2)"
+            "field `version`: 9 is not supported (expected 3)"
         );
         let mut b = d.clone();
         b[3] = 77;

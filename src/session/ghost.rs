@@ -593,6 +593,12 @@ impl Overlay {
         })
     }
 
+    /// Draw from the camera turned by `turn` from its rest (the stamp of a head-tracked view's
+    /// frame, [`crate::vr::view`]).
+    pub fn set_turn(&mut self, turn: &crate::vr::view::Turn) {
+        self.renderer.set_turn(turn);
+    }
+
     /// `video` with `ghost` drawn over it. A frame of another size than the overlay's is given
     /// back as it is.
     pub fn draw(&mut self, video: &Image, ghost: &Ghost) -> Result<Image, RenderError> {

@@ -530,6 +530,8 @@ pub struct Outputs<'a, T: Transport> {
     pub observer: Option<Box<dyn StationObserver<T> + 'a>>,
     /// Ends the session once the display shows the task done (a person's trial).
     pub judge: Option<crate::human::task::TaskJudge>,
+    /// A head-tracked view's head ([`Station::with_head`]).
+    pub head: Option<Box<dyn crate::vr::view::HeadSource>>,
 }
 
 impl<T: Transport> Default for Outputs<'_, T> {
@@ -541,6 +543,7 @@ impl<T: Transport> Default for Outputs<'_, T> {
             record: None,
             observer: None,
             judge: None,
+            head: None,
         }
     }
 }
@@ -566,6 +569,9 @@ pub fn run_operator<T: Transport>(
     };
     let server = outputs.vr_server;
     let mut station = Station::new(site, device, outputs.parts);
+    if let Some(h) = outputs.head {
+        station = station.with_head(h);
+    }
     station.set_stopwatch(clock.stopwatch());
     if let Some(r) = outputs.record {
         station.record(r);

@@ -62,6 +62,9 @@ pub struct OperatorSiteConfig {
     /// How long the remote may be silent before the site says so and starts a new session,
     /// seconds (default [`LIVENESS_S`]).
     pub liveness_s: f64,
+    /// The predictor of the head's turn, for a head-tracked view (default `adaptive`; `hold`:
+    /// the camera is sent the head as it was read).
+    pub head_filter: String,
 }
 
 impl Default for OperatorSiteConfig {
@@ -79,6 +82,7 @@ impl Default for OperatorSiteConfig {
             nack_budget_s: None,
             recovery: Recovery::default(),
             liveness_s: LIVENESS_S,
+            head_filter: "adaptive".into(),
         }
     }
 }
@@ -190,6 +194,18 @@ pub struct OperatorStats {
     pub predictor_time: std::time::Duration,
     /// The horizon each control was predicted with, ms.
     pub horizon_ms: Vec<f64>,
+    /// Head readings observed (a head-tracked view).
+    pub head_readings: u64,
+    /// Controls sent with the head's predicted turn.
+    pub head_controls: u64,
+}
+
+/// The head of a head-tracked view at the operator site: its predictor and its newest reading.
+struct Head {
+    predictor: crate::vr::view::HeadPredictor,
+    /// Loop time of the newest reading, and the reading.
+    at: f64,
+    newest: crate::vr::view::Turn,
 }
 
 /// Seal `payload` under `header` and send it at `t`; false (nothing sent) before the session.
@@ -234,6 +250,7 @@ pub struct OperatorSite<T: Transport> {
     /// Since when the remote has been silent, while it is.
     silent_since: Option<f64>,
     liveness_s: f64,
+    head: Option<Head>,
 }
 
 /// How long the remote may be silent before the operator site says so and starts a new session,
@@ -297,7 +314,40 @@ impl<T: Transport> OperatorSite<T> {
             last_heard: None,
             silent_since: None,
             liveness_s: config.liveness_s,
+            head: None,
         })
+    }
+
+    /// The head's turn read at `t` (a head-tracked view, [`crate::vr::view`]): observed by the
+    /// head's predictor; every control from now on carries the turn predicted one horizon ahead
+    /// of the control ([`OperatorSite::horizon_s`], as the hand's), for the remote's camera.
+    pub fn observe_head(
+        &mut self,
+        t: f64,
+        turn: &crate::vr::view::Turn,
+    ) -> Result<(), SessionError> {
+        if self.head.is_none() {
+            let p = filters::build(&self.config.head_filter, &self.config.predictors)?;
+            self.head = Some(Head {
+                predictor: crate::vr::view::HeadPredictor::new(p),
+                at: t,
+                newest: *turn,
+            });
+        }
+        if let Some(h) = &mut self.head {
+            let lap = self.stopwatch.start();
+            h.predictor.observe(t, turn)?;
+            self.stats.predictor_time += lap.elapsed();
+            h.at = t;
+            h.newest = *turn;
+            self.stats.head_readings += 1;
+        }
+        Ok(())
+    }
+
+    /// The head's newest turn read, if a head is read.
+    pub fn head(&self) -> Option<crate::vr::view::Turn> {
+        self.head.as_ref().map(|h| h.newest)
     }
 
     /// Since when the remote has been silent (the loop time of the last datagram heard), while it
@@ -441,16 +491,21 @@ impl<T: Transport> OperatorSite<T> {
                 let q = self.predictor.predict(horizon);
                 self.stats.predictor_time += lap.elapsed();
                 self.stats.horizon_ms.push(horizon * 1e3);
+                let head = self.head.as_ref().map(|hd| {
+                    crate::vr::view::to_wire(&hd.predictor.predict(horizon + (t - hd.at)))
+                });
                 let c = Control {
                     joints: q,
                     gimbal: h.gimbal,
                     buttons: h.buttons,
                     operator_t: t,
+                    head,
                 };
                 let mut hd = Header::new(Kind::Control);
                 hd.sim_time = t;
                 if self.send(t, hd, &c.encode())? {
                     self.stats.controls += 1;
+                    self.stats.head_controls += c.head.is_some() as u64;
                     self.last_control = Some(c);
                     if let Some(g) = &mut self.ghost {
                         g.command(&c);

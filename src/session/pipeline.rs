@@ -179,6 +179,9 @@ fn frame(
     let drawn;
     let image = match &job.picture {
         Picture::Draw(poses) => {
+            if let Some(q) = job.state.camera {
+                renderer.set_turn(&crate::vr::view::from_wire(q));
+            }
             drawn = renderer.render(poses)?;
             &drawn
         }

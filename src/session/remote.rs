@@ -129,6 +129,8 @@ pub struct RemoteStats {
     pub model_updates: u64,
     /// Estimates made.
     pub estimates: u64,
+    /// Controls that carried the head's orientation (a head-tracked view's camera turns).
+    pub head_controls: u64,
 }
 
 struct VideoOut {
@@ -187,6 +189,9 @@ pub struct RemoteSite<T: Transport, R: Robot = Twin> {
     told: Vec<f64>,
     /// Scratch: what the encoders read.
     encoder: Vec<f64>,
+    /// The camera's pan-tilt mount, when the scene has one (the head-tracked view), and the
+    /// loop time it was last moved to.
+    mount: Option<(crate::vr::view::Mount, f64)>,
 }
 
 /// Seal `payload` under `header` and send it at `t`, counted (before a session, nothing is
@@ -338,7 +343,16 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
                 .map(super::estimate::Estimator::new),
             told,
             encoder: Vec::new(),
+            mount: match &scene.camera.mount {
+                Some(m) => Some((crate::vr::view::Mount::new(m)?, 0.0)),
+                None => None,
+            },
         })
+    }
+
+    /// The camera mount's pan, tilt and roll now, radians (None: a fixed camera).
+    pub fn mount_angles(&self) -> Option<[f64; 3]> {
+        self.mount.as_ref().map(|(m, _)| m.angles())
     }
 
     /// Since when the operator has been silent (the loop time of its last datagram of the
@@ -589,6 +603,10 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
                             self.robot.set_arm_targets(&self.offset_targets);
                         }
                         self.robot.set_gripper_closed(c.buttons & 1 == 1);
+                        if let (Some((m, _)), Some(q)) = (&mut self.mount, c.head) {
+                            m.command(&crate::vr::view::from_wire(q));
+                            self.stats.head_controls += 1;
+                        }
                         self.applied_operator_t = c.operator_t;
                         // Applied from the next step on: the state after that step is the first
                         // this control has acted on.
@@ -628,6 +646,10 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
             }
         }
         self.robot.step();
+        if let Some((m, at)) = &mut self.mount {
+            m.step(t - *at);
+            *at = t;
+        }
         self.estimate(t)?;
         // A frame the video thread finished leaves now; a frame whose turn came while it was
         // busy is taken now, late, rather than not at all.
@@ -714,6 +736,13 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
             object_m: o,
             applied_operator_t: self.applied_operator_t,
             since_applied_s: (self.robot.time() - self.applied_sim_t).max(0.0),
+            // A rendered frame is drawn where the mount looks now (a robot's own camera's
+            // picture is not: it has no stamp).
+            camera: self
+                .mount
+                .as_ref()
+                .filter(|_| self.camera.is_none())
+                .map(|(m, _)| crate::vr::view::to_wire(&m.turn())),
         };
         let frame_id = self.frame_id;
         self.frame_id = self.frame_id.wrapping_add(1);
@@ -759,6 +788,9 @@ impl<T: Transport, R: Robot> RemoteSite<T, R> {
         let image = match &self.camera {
             Some(picture) => picture,
             None => {
+                if let Some(q) = state.camera {
+                    v.renderer.set_turn(&crate::vr::view::from_wire(q));
+                }
                 rendering = v.renderer.render(&self.robot.poses(&self.model))?;
                 &rendering
             }

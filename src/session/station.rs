@@ -92,6 +92,9 @@ pub struct StationOptions {
     /// The Cardboard view of every displayed frame (Cardboard v1 lens, JPEG quality
     /// [`VR_JPEG_QUALITY`]); with video only (a state-only site has no pictures to show).
     pub vr: bool,
+    /// A head-tracked view ([`crate::vr::view`]): the VR stage sends each frame as rendered,
+    /// with its stamp, for the page to reproject and correct for the lens itself.
+    pub head: bool,
 }
 
 /// The JPEG quality of the Cardboard view.
@@ -135,7 +138,11 @@ impl StationParts {
             None
         };
         let vr = if options.vr && video {
-            Some(VrView::new(&Default::default(), VR_JPEG_QUALITY)?)
+            let view = VrView::new(&Default::default(), VR_JPEG_QUALITY)?;
+            Some(match options.head {
+                true => view.head_tracked(&scene.camera),
+                false => view,
+            })
         } else {
             None
         };
@@ -162,6 +169,7 @@ pub struct Station<T: Transport> {
     ghosted: Option<crate::media::Image>,
     stopwatch: Stopwatch,
     silent: Option<f64>,
+    head: Option<Box<dyn crate::vr::view::HeadSource>>,
 }
 
 impl<T: Transport> Station<T> {
@@ -192,7 +200,15 @@ impl<T: Transport> Station<T> {
             ghosted: None,
             stopwatch: Stopwatch::Real,
             silent: None,
+            head: None,
         }
+    }
+
+    /// Read the head from `source` (a head-tracked view): every reading goes to the site's head
+    /// predictor, and each control carries the head's turn predicted a round trip ahead.
+    pub fn with_head(mut self, source: Box<dyn crate::vr::view::HeadSource>) -> Self {
+        self.head = Some(source);
+        self
     }
 
     /// Measure the station's stages (the site's and the VR stage) with `stopwatch`: the loop's
@@ -227,6 +243,9 @@ impl<T: Transport> Station<T> {
         if let Some(h) = hand.filter(|h| h.buttons != self.buttons) {
             self.buttons = h.buttons;
             self.events.push((t, Event::Buttons(h.buttons)));
+        }
+        if let Some(turn) = self.head.as_mut().and_then(|h| h.read(t)) {
+            self.site.observe_head(t, &turn)?;
         }
         let holding = self.guard.holding();
         let sound = hand.filter(|_| !holding);
@@ -269,14 +288,31 @@ impl<T: Transport> Station<T> {
                     object_m: Some(s.object_m),
                 });
             }
+            let stamp = d.state.and_then(|s| s.camera);
             if let (Some(o), Some(g), Some(img)) = (&mut self.overlay, self.site.ghost(), &d.image)
             {
+                o.set_turn(&stamp.map(crate::vr::view::from_wire).unwrap_or_default());
                 self.ghosted = Some(o.draw(img, g)?);
             }
             let img = self.ghosted.as_ref().or(d.image.as_ref());
             if let (Some(view), Some(img)) = (&mut self.vr, img) {
                 let lap = self.stopwatch.start();
-                vr = Some(view.process(img)?);
+                vr = Some(match view.is_head_tracked() {
+                    true => view.process_stamped(
+                        img,
+                        &crate::vr::Stamp {
+                            frame_id: d.frame_id,
+                            camera: stamp,
+                            head: self.site.head().map(|h| crate::vr::view::to_wire(&h)),
+                            reference: self
+                                .head
+                                .as_ref()
+                                .and_then(|h| h.reference())
+                                .map(|r| crate::vr::view::to_wire(&r)),
+                        },
+                    )?,
+                    false => view.process(img)?,
+                });
                 self.vr_ms.push(lap.secs() * 1e3);
             }
         }

@@ -340,8 +340,22 @@ pub struct Camera {
     pub width: u32,
     /// Image height, pixels.
     pub height: u32,
-    /// Vertical field of view, degrees.
+    /// Vertical field of view, degrees (with a mount, the view's: the frames are rendered its
+    /// margin wider).
     pub fov_y_deg: f64,
+    /// A pan-tilt mount that turns the camera where the operator's head looks (the head-tracked
+    /// view, [`crate::vr::view`]); none: the camera is fixed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mount: Option<crate::vr::view::MountConfig>,
+}
+
+impl Camera {
+    /// The frames' fields: the view's, and the rendered one (its mount's margin wider; without a
+    /// mount the same).
+    pub fn fields(&self) -> crate::vr::view::Fields {
+        let margin = self.mount.map(|m| m.margin_deg).unwrap_or(0.0);
+        crate::vr::view::Fields::new(self.fov_y_deg, margin, self.width, self.height)
+    }
 }
 
 /// A directional light.
@@ -744,6 +758,18 @@ impl Scene {
                     cam.eye_m
                 ),
             ));
+        }
+        if let Some(m) = &cam.mount {
+            m.validate().map_err(|e| bad(&e.field, e.rule))?;
+            if cam.fov_y_deg + 2.0 * m.margin_deg > MAX_FOV_DEG {
+                return Err(bad(
+                    "camera.mount.margin_deg",
+                    format!(
+                        "the view's {}° and twice the margin must stay within {MAX_FOV_DEG}°",
+                        cam.fov_y_deg
+                    ),
+                ));
+            }
         }
         // The view's up is +z: a camera looking straight up or down has no image orientation.
         if look.normalize().cross(&nalgebra::Vector3::z()).norm() < 1e-6 {

@@ -1045,6 +1045,7 @@ pub fn run_person(
         let options = StationOptions {
             display: condition.display,
             vr: true,
+            head: false,
         };
         let parts = StationParts::build(scene, model, &options, setup.remote.video.is_some())
             .map_err(live_err(trial.index))?;

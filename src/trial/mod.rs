@@ -621,6 +621,7 @@ fn trial_sites<R: Robot>(
             nack_budget_s: None,
             recovery: cfg.recovery,
             liveness_s: crate::session::operator::LIVENESS_S,
+            head_filter: "hold".into(),
         },
         op_end,
         &Keying::Session(key),
@@ -628,6 +629,7 @@ fn trial_sites<R: Robot>(
     let options = StationOptions {
         display: cfg.display,
         vr: cfg.vr,
+        head: false,
     };
     let parts = StationParts::build(scene, model, &options, full)?;
     let device = OperatorDevice::scripted(scene, model, &cfg.operator)?;

@@ -6,6 +6,7 @@
 pub mod head;
 pub mod lens;
 pub mod server;
+pub mod view;
 
 use opencv::core::{self, Mat, Vector};
 use opencv::imgproc;
@@ -49,7 +50,8 @@ fn cv(what: &'static str) -> impl FnOnce(opencv::Error) -> VrError {
     move |source| VrError::OpenCv { what, source }
 }
 
-/// A processed frame: the side-by-side pair as JPEG.
+/// A processed frame: the side-by-side pair as JPEG (or, for a head-tracked view, the frame as
+/// rendered, with what the page needs to make the pair itself).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct VrFrame {
     /// The JPEG file.
@@ -58,6 +60,50 @@ pub struct VrFrame {
     pub width: u32,
     /// Its height.
     pub height: u32,
+    /// For a head-tracked view: the frame's stamp and the view's geometry, as JSON
+    /// ([`FrameHeader`]), sent with the picture (a header of its part of the stream).
+    pub header: Option<String>,
+}
+
+/// What a head-tracked view's frame is stamped with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stamp {
+    /// The frame's number.
+    pub frame_id: u32,
+    /// The camera's turn it was rendered at (`[w, x, y, z]`; None: a fixed camera).
+    pub camera: Option<[f64; 4]>,
+    /// The head's newest turn at the operator site when the frame was displayed there.
+    pub head: Option<[f64; 4]>,
+    /// The reference the head's turns are from (Earth ← reference), where the head is the page's.
+    pub reference: Option<[f64; 4]>,
+}
+
+/// The header a head-tracked view's frame carries to the page: its stamp, the fields, the lens.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FrameHeader {
+    /// The frame's number.
+    pub frame: u32,
+    /// The camera's turn it was rendered at (None: a fixed camera, rendered without margin).
+    pub stamp: Option<[f64; 4]>,
+    /// The head's newest turn at the operator site (the page's own reading is newer, where the
+    /// page has the head).
+    pub head: Option<[f64; 4]>,
+    /// The head's reference (Earth ← reference).
+    pub reference: Option<[f64; 4]>,
+    /// The view's and the rendered field's tangents of their half-angles.
+    pub fields: view::Fields,
+    /// The lens correction: k1, k2, whether the inverse model is shown (a Cardboard's), the eye
+    /// shift's signed cut as a fraction of the width.
+    pub lens: [f64; 4],
+    /// The frame's size, pixels.
+    pub size: [u32; 2],
+}
+
+/// A head-tracked view's fields: with the camera's mount, and without one.
+#[derive(Debug, Clone, Copy)]
+struct HeadFields {
+    mounted: view::Fields,
+    fixed: view::Fields,
 }
 
 struct Prepared {
@@ -94,6 +140,7 @@ pub struct VrView {
     bgr: Mat,
     out: Mat,
     jpeg: Vector<u8>,
+    head: Option<HeadFields>,
 }
 
 impl VrView {
@@ -115,6 +162,58 @@ impl VrView {
             bgr: Mat::default(),
             out: Mat::default(),
             jpeg: Vector::new(),
+            head: None,
+        })
+    }
+
+    /// The same stage for a head-tracked view of `camera` ([`VrView::process_stamped`]).
+    pub fn head_tracked(mut self, camera: &crate::sim::scene::Camera) -> Self {
+        let (w, h) = (camera.width, camera.height);
+        self.head = Some(HeadFields {
+            mounted: camera.fields(),
+            fixed: view::Fields::new(camera.fov_y_deg, 0.0, w, h),
+        });
+        self
+    }
+
+    /// Whether it is for a head-tracked view.
+    pub fn is_head_tracked(&self) -> bool {
+        self.head.is_some()
+    }
+
+    /// A head-tracked view's frame: `frame` as rendered, as JPEG, with its `stamp` and the
+    /// geometry the page makes the pair with (its reprojection and lens correction,
+    /// [`view::source_point`]). Without [`VrView::head_tracked`], [`VrView::process`].
+    pub fn process_stamped(&mut self, frame: &Image, stamp: &Stamp) -> Result<VrFrame, VrError> {
+        let Some(fields) = self.head else {
+            return self.process(frame);
+        };
+        jpeg::to_bgr(frame, &mut self.bgr)?;
+        jpeg::encode_bgr(&self.bgr, self.quality, &mut self.jpeg)?;
+        let c = &self.config;
+        let header = FrameHeader {
+            frame: stamp.frame_id,
+            stamp: stamp.camera,
+            head: stamp.head,
+            reference: stamp.reference,
+            // A frame without a stamp came from a camera without a mount: no margin.
+            fields: match stamp.camera {
+                Some(_) => fields.mounted,
+                None => fields.fixed,
+            },
+            lens: [
+                c.k1,
+                c.k2,
+                (c.direction == lens::Direction::Inverse) as u8 as f64,
+                c.shift.cut_fraction(),
+            ],
+            size: [frame.width, frame.height],
+        };
+        Ok(VrFrame {
+            jpeg: self.jpeg.to_vec(),
+            width: frame.width,
+            height: frame.height,
+            header: serde_json::to_string(&header).ok(),
         })
     }
 
@@ -220,6 +319,7 @@ impl VrView {
             jpeg: self.jpeg.to_vec(),
             width: self.out.cols() as u32,
             height: self.out.rows() as u32,
+            header: None,
         })
     }
 }

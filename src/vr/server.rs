@@ -73,6 +73,7 @@ const PAGE: &str = r#"<!doctype html>
 </head>
 <body>
 <img id="view" src="/stream.mjpg{QUERY}" alt="the remote scene, one picture per eye">
+<canvas id="eyes" style="position:fixed;inset:0;width:100vw;height:100vh;object-fit:contain;display:none"></canvas>
 <button id="fs" type="button">Full screen</button>
 <div id="input" style="position:fixed;left:.5em;bottom:.5em;color:#8f8;font:12px sans-serif;z-index:2"></div>
 <div id="notice" style="position:fixed;left:0;right:0;top:40%;display:flex;color:#fff;font:1.2em sans-serif;white-space:pre-line;text-shadow:0 0 6px #000;z-index:3;pointer-events:none"><span style="width:50%;text-align:center"></span><span style="width:50%;text-align:center"></span></div>
@@ -103,11 +104,12 @@ setInterval(async () => {
 // displayed frame while it changes, and a mouse drag turns it on a desktop.
 (() => {
   const headMode = window.ttHeadMode = new URLSearchParams(location.search).has("head");
+  const screenAngle = window.ttScreenAngle = () => (screen.orientation ? screen.orientation.angle : window.orientation || 0);
   let head = null, headSent = null;
   const status = document.getElementById("input");
   const url = (location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/input{QUERY}";
   let ws = null, held = new Set(), grip = false, tilt = null, lastSent = 0;
-  const send = (m) => { if (ws && ws.readyState === 1) ws.send(JSON.stringify(m)); };
+  const send = window.ttSend = (m) => { if (ws && ws.readyState === 1) ws.send(JSON.stringify(m)); };
   const state = () => { send({ keys: [...held], grip }); lastSent = performance.now(); };
   const open = () => {
     ws = new WebSocket(url);
@@ -128,10 +130,11 @@ setInterval(async () => {
   addEventListener("pointermove", (e) => {
     if (!drag) return;
     if (headMode) {
-      const h = head || [0, 0, 0];
+      // Without a phone the head starts upright, looking ahead (a phone held in portrait).
+      const h = head || [0, 90, 0];
       const alpha = ((h[0] - 0.2 * (e.clientX - drag[0])) % 360 + 360) % 360;
       const beta = Math.max(-179, Math.min(179, h[1] - 0.2 * (e.clientY - drag[1])));
-      head = [alpha, beta, h[2]];
+      head = window.ttHeadDeg = [alpha, beta, h[2]];
     } else {
       send({ drag: [e.clientX - drag[0], e.clientY - drag[1], 0] });
     }
@@ -140,12 +143,12 @@ setInterval(async () => {
   addEventListener("wheel", (e) => { send({ drag: [0, 0, Math.max(-400, Math.min(400, e.deltaY))] }); });
   addEventListener("deviceorientation", (e) => {
     if (e.beta === null || e.gamma === null) return;
-    if (headMode) head = [e.alpha === null ? 0 : e.alpha % 360, e.beta, e.gamma];
+    if (headMode) head = window.ttHeadDeg = [e.alpha === null ? 0 : e.alpha % 360, e.beta, e.gamma];
     else tilt = [e.beta, e.gamma];
   });
   const frame = () => {
     if (head && (!headSent || head.some((v, i) => v !== headSent[i]))) {
-      send({ head });
+      send({ head, screen: screenAngle() });
       headSent = head;
     }
     requestAnimationFrame(frame);
@@ -156,6 +159,209 @@ setInterval(async () => {
     if (tilt) send({ tilt });
     if (held.size > 0 || performance.now() - lastSent > 250) state();
   }, 50);
+})();
+// A head-tracked view (`?head`): the frames come as rendered, each with its stamp (the camera's
+// turn it was rendered at) in its part's X-Teletwin-Frame header. Just before every display the
+// page turns the newest frame from its stamp to the head's newest reading and corrects it for
+// the lens, both eyes, in a WebGL shader: the map of teletwin::vr::view::source_point, which
+// ttSource mirrors for the share of the view left uncovered (said back as "shown").
+(() => {
+  if (!window.ttHeadMode) return;
+  const ID = [1, 0, 0, 0];
+  const qmul = (a, b) => [
+    a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+    a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+    a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+    a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]];
+  const qconj = (a) => [a[0], -a[1], -a[2], -a[3]];
+  const qaxis = (ax, deg) => { const h = deg * Math.PI / 360, s = Math.sin(h); return [Math.cos(h), ax[0] * s, ax[1] * s, ax[2] * s]; };
+  // Row-major rotation matrix of a unit quaternion.
+  const qmat = ([w, x, y, z]) => [
+    1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+    2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+    2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)];
+  // DeviceOrientation's intrinsic Z-X'-Y'' angles (Earth <- phone), then the view's frame.
+  const viewQ = (h, screenDeg) => qmul(qmul(qmul(qaxis([0, 0, 1], h[0]), qaxis([1, 0, 0], h[1])), qaxis([0, 1, 0], h[2])), qaxis([0, 0, 1], -screenDeg));
+  const headTurn = (g) => {
+    if (window.ttHeadDeg && g.reference) return qmul(qconj(g.reference), viewQ(window.ttHeadDeg, window.ttScreenAngle()));
+    return g.head || ID;
+  };
+  const radius = (k1, k2, inv, rd) => {
+    const fwd = (r) => r * (1 + k1 * r * r + k2 * r * r * r * r);
+    if (inv) return fwd(rd);
+    let r = rd;
+    for (let i = 0; i < 30; i++) {
+      const d = 1 + 3 * k1 * r * r + 5 * k2 * r * r * r * r;
+      if (Math.abs(d) < 1e-9) return null;
+      const step = (fwd(r) - rd) / d;
+      r -= step;
+      if (Math.abs(step) < 1e-12) break;
+    }
+    return Math.abs(fwd(r) - rd) < 1e-6 && r >= 0 ? r : null;
+  };
+  const eyeWidth = (g) => Math.floor(Math.max(g.size[0] - Math.round(Math.abs(g.lens[3]) * g.size[0]), 1));
+  // Where in the frame pixel (ex, y) of eye `eye` samples, or null (M: the turn, row-major).
+  const ttSource = (g, M, eye, ex, y) => {
+    const [w, h] = g.size, [k1, k2, inv, cut] = g.lens;
+    const cutPx = Math.round(Math.abs(cut) * w), eyeW = eyeWidth(g);
+    const x0 = (eye === 0) === (cut >= 0) ? 0 : cutPx;
+    const cx = (eyeW - 1) / 2, cy = (h - 1) / 2, norm = Math.max(Math.hypot(cx, cy), 1);
+    const dx = ex - cx, dy = y - cy, rd = Math.hypot(dx, dy) / norm;
+    let k = 1;
+    if (rd > 1e-12) {
+      const rs = radius(k1, k2, inv > 0.5, rd);
+      if (rs === null) return null;
+      k = rs / rd;
+    }
+    const xv = x0 + cx + dx * k, yv = cy + dy * k;
+    const u = (2 * (xv + 0.5) / w - 1) * g.fields.view_tan[0];
+    const v = (1 - 2 * (yv + 0.5) / h) * g.fields.view_tan[1];
+    const d = [M[0] * u + M[1] * v - M[2], M[3] * u + M[4] * v - M[5], M[6] * u + M[7] * v - M[8]];
+    if (d[2] >= -1e-9) return null;
+    const xs = (d[0] / -d[2] / g.fields.rendered_tan[0] + 1) * 0.5 * w - 0.5;
+    const ys = (1 - d[1] / -d[2] / g.fields.rendered_tan[1]) * 0.5 * h - 0.5;
+    return xs >= -0.5 && xs <= w - 0.5 && ys >= -0.5 && ys <= h - 0.5 ? [xs, ys] : null;
+  };
+  window.ttReproject = (g, turn, eye, ex, y) => ttSource(g, qmat(turn), eye, ex, y);
+  const uncovered = (g, M) => {
+    const N = 32, eyeW = eyeWidth(g), rest = qmat(ID);
+    let bare = 0, seen = 0;
+    for (let eye = 0; eye < 2; eye++) for (let i = 0; i < N; i++) for (let j = 0; j < N; j++) {
+      const ex = (i + 0.5) / N * eyeW - 0.5, y = (j + 0.5) / N * g.size[1] - 0.5;
+      if (ttSource(g, rest, eye, ex, y) === null) continue;
+      seen++;
+      if (ttSource(g, M, eye, ex, y) === null) bare++;
+    }
+    return bare / Math.max(seen, 1);
+  };
+  const view = window.ttView = { frames: 0, shown: 0, frame: null, stamp: null, header: null, uncovered: null, webgl: false };
+  const canvas = document.getElementById("eyes");
+  const gl = canvas.getContext("webgl", { preserveDrawingBuffer: true });
+  if (!gl) return;
+  view.webgl = true;
+  const shader = (kind, text) => { const s = gl.createShader(kind); gl.shaderSource(s, text); gl.compileShader(s); return s; };
+  const prog = gl.createProgram();
+  gl.attachShader(prog, shader(gl.VERTEX_SHADER, "attribute vec2 p; void main() { gl_Position = vec4(p, 0.0, 1.0); }"));
+  gl.attachShader(prog, shader(gl.FRAGMENT_SHADER, `precision highp float;
+uniform sampler2D frame; uniform mat3 turn; uniform vec2 size; uniform vec4 lens; uniform vec4 fields;
+uniform float eyeW; uniform float cutPx; uniform float plain;
+float fwd(float r) { float r2 = r * r; return r * (1.0 + lens.x * r2 + lens.y * r2 * r2); }
+void main() {
+  float col = gl_FragCoord.x - 0.5, row = size.y - 0.5 - gl_FragCoord.y;
+  if (plain > 0.5) { gl_FragColor = texture2D(frame, vec2((col + 0.5) / (2.0 * eyeW), (row + 0.5) / size.y)); return; }
+  float eye = col < eyeW ? 0.0 : 1.0, ex = col - eye * eyeW;
+  float x0 = ((eye < 0.5) == (lens.w >= 0.0)) ? 0.0 : cutPx;
+  vec2 c = vec2((eyeW - 1.0) / 2.0, (size.y - 1.0) / 2.0);
+  vec2 d = vec2(ex, row) - c;
+  float rd = length(d) / max(length(c), 1.0), k = 1.0;
+  if (rd > 1e-6) {
+    float r = rd;
+    if (lens.z > 0.5) { r = fwd(rd); } else {
+      for (int i = 0; i < 20; i++) { float dr = 1.0 + 3.0 * lens.x * r * r + 5.0 * lens.y * r * r * r * r; r -= (fwd(r) - rd) / dr; }
+    }
+    k = r / rd;
+  }
+  vec2 pv = vec2(x0, 0.0) + c + d * k;
+  vec3 dir = turn * vec3((2.0 * (pv.x + 0.5) / size.x - 1.0) * fields.x, (1.0 - 2.0 * (pv.y + 0.5) / size.y) * fields.y, -1.0);
+  if (dir.z > -1e-6) { gl_FragColor = vec4(0.0, 0.0, 0.0, 1.0); return; }
+  vec2 s = vec2((dir.x / -dir.z / fields.z + 1.0) * 0.5, (1.0 - dir.y / -dir.z / fields.w) * 0.5);
+  if (s.x < 0.0 || s.x > 1.0 || s.y < 0.0 || s.y > 1.0) { gl_FragColor = vec4(0.0, 0.0, 0.0, 1.0); return; }
+  gl_FragColor = texture2D(frame, s);
+}`));
+  gl.linkProgram(prog);
+  gl.useProgram(prog);
+  const buf = gl.createBuffer();
+  gl.bindBuffer(gl.ARRAY_BUFFER, buf);
+  gl.bufferData(gl.ARRAY_BUFFER, new Float32Array([-1, -1, 1, -1, -1, 1, 1, 1]), gl.STATIC_DRAW);
+  const loc = gl.getAttribLocation(prog, "p");
+  gl.enableVertexAttribArray(loc);
+  gl.vertexAttribPointer(loc, 2, gl.FLOAT, false, 0, 0);
+  const tex = gl.createTexture();
+  gl.bindTexture(gl.TEXTURE_2D, tex);
+  for (const [k, v] of [[gl.TEXTURE_MIN_FILTER, gl.LINEAR], [gl.TEXTURE_MAG_FILTER, gl.LINEAR], [gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE], [gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE]])
+    gl.texParameteri(gl.TEXTURE_2D, k, v);
+  const u = (n) => gl.getUniformLocation(prog, n);
+  document.getElementById("view").style.display = "none";
+  canvas.style.display = "block";
+  let pending = null, current = null, fresh = false;
+  const got = (jpeg, header) => {
+    createImageBitmap(new Blob([jpeg], { type: "image/jpeg" })).then((bmp) => {
+      if (pending && pending.bmp.close) pending.bmp.close();
+      pending = { bmp, header: header ? JSON.parse(header) : null };
+      view.frames++;
+    }).catch(() => {});
+  };
+  // The stream read part by part, so that each picture keeps its header.
+  (async () => {
+    const res = await fetch("/stream.mjpg{QUERY}");
+    const reader = res.body.getReader();
+    let data = new Uint8Array(0);
+    const end = () => {
+      for (let i = 0; i + 3 < data.length; i++)
+        if (data[i] === 13 && data[i + 1] === 10 && data[i + 2] === 13 && data[i + 3] === 10) return i;
+      return -1;
+    };
+    for (;;) {
+      const e = end();
+      if (e >= 0) {
+        const head = new TextDecoder().decode(data.subarray(0, e));
+        const len = parseInt((head.match(/Content-Length: *(\d+)/i) || [])[1], 10);
+        const header = (head.match(/X-Teletwin-Frame: *(.*)/i) || [])[1];
+        if (len >= 0 && data.length >= e + 4 + len) {
+          got(data.slice(e + 4, e + 4 + len), header);
+          data = data.slice(e + 4 + len);
+          continue;
+        }
+      }
+      const { value, done } = await reader.read();
+      if (done) return;
+      const n = new Uint8Array(data.length + value.length);
+      n.set(data);
+      n.set(value, data.length);
+      data = n;
+    }
+  })().catch(() => {});
+  const draw = () => {
+    requestAnimationFrame(draw);
+    view.draws = (view.draws || 0) + 1;
+    try { drawNow(); } catch (e) { view.error = String(e); }
+  };
+  const drawNow = () => {
+    if (pending) {
+      current = pending;
+      pending = null;
+      fresh = true;
+      gl.bindTexture(gl.TEXTURE_2D, tex);
+      gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, current.bmp);
+    }
+    if (!current) return;
+    const g = current.header;
+    const w = current.bmp.width, h = current.bmp.height;
+    const eyeW = g ? eyeWidth(g) : w / 2;
+    if (canvas.width !== 2 * eyeW || canvas.height !== h) { canvas.width = 2 * eyeW; canvas.height = h; }
+    gl.viewport(0, 0, canvas.width, canvas.height);
+    const M = g ? qmat(qmul(qconj(g.stamp || ID), headTurn(g))) : qmat(ID);
+    gl.uniformMatrix3fv(u("turn"), false, [M[0], M[3], M[6], M[1], M[4], M[7], M[2], M[5], M[8]]);
+    gl.uniform2f(u("size"), w, h);
+    gl.uniform1f(u("plain"), g ? 0 : 1);
+    gl.uniform1f(u("eyeW"), eyeW);
+    if (g) {
+      gl.uniform4f(u("lens"), g.lens[0], g.lens[1], g.lens[2], g.lens[3]);
+      gl.uniform4f(u("fields"), g.fields.view_tan[0], g.fields.view_tan[1], g.fields.rendered_tan[0], g.fields.rendered_tan[1]);
+      gl.uniform1f(u("cutPx"), Math.round(Math.abs(g.lens[3]) * g.size[0]));
+    }
+    gl.drawArrays(gl.TRIANGLE_STRIP, 0, 4);
+    if (fresh && g) {
+      fresh = false;
+      view.shown++;
+      view.frame = g.frame;
+      view.stamp = g.stamp;
+      view.header = g;
+      view.uncovered = uncovered(g, M);
+      if (window.ttSend) window.ttSend({ shown: [g.frame, view.uncovered] });
+    }
+  };
+  requestAnimationFrame(draw);
 })();
 </script>
 </body>
@@ -236,6 +442,9 @@ fn random_token() -> String {
 struct Published {
     jpeg: Vec<u8>,
     g2g_ms: Option<f64>,
+    /// A head-tracked view's frame header (JSON, one line), sent as the part's
+    /// `X-Teletwin-Frame` header.
+    header: Option<String>,
 }
 
 #[derive(Debug, Default)]
@@ -472,6 +681,7 @@ impl MjpegServer {
         let p = Arc::new(Published {
             jpeg: frame.jpeg,
             g2g_ms,
+            header: frame.header.filter(|h| !h.contains(['\r', '\n'])),
         });
         {
             let mut l = self.shared.latest.lock().unwrap_or_else(|e| e.into_inner());
@@ -798,9 +1008,13 @@ fn stream_frames(mut stream: TcpStream, sh: &Shared) -> std::io::Result<()> {
         let Some(f) = frame else { continue };
         write!(
             stream,
-            "--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n\r\n",
+            "--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {}\r\n",
             f.jpeg.len()
         )?;
+        if let Some(h) = &f.header {
+            write!(stream, "X-Teletwin-Frame: {h}\r\n")?;
+        }
+        stream.write_all(b"\r\n")?;
         stream.write_all(&f.jpeg)?;
         stream.write_all(b"\r\n")?;
         sh.served.fetch_add(1, Ordering::AcqRel);
