@@ -473,6 +473,16 @@ impl Telemetry {
         Ok(())
     }
 
+    /// A head-tracked view's turn (the head read, predicted, or a frame's stamp) as its pan,
+    /// tilt and roll, degrees, under `path`.
+    fn head(&self, path: &str, turn: &crate::vr::view::Turn) -> Result<(), TelemetryError> {
+        let a = crate::vr::view::pan_tilt_roll(turn);
+        for (name, v) in ["pan_deg", "tilt_deg", "roll_deg"].iter().zip(a) {
+            self.scalar(&format!("{path}/{name}"), v.to_degrees())?;
+        }
+        Ok(())
+    }
+
     /// Log an event at loop time `t`.
     pub fn event(&self, t: f64, text: &str) -> Result<(), TelemetryError> {
         self.at(t);
@@ -739,6 +749,9 @@ impl OperatorProbe {
             if let Some(h) = hand {
                 tel.angles("true", &h.joints)?;
             }
+            if let Some(turn) = site.head() {
+                tel.head("head/read", &turn)?;
+            }
             let f = site.vibration_force(t);
             tel.scalar(
                 "haptics/vibration_n",
@@ -751,6 +764,9 @@ impl OperatorProbe {
             if let Some(c) = site.last_control() {
                 tel.at(c.operator_t);
                 tel.angles("predicted", &c.joints)?;
+                if let Some(q) = c.head {
+                    tel.head("head/predicted", &crate::vr::view::from_wire(q))?;
+                }
                 if let Some(h) = s.horizon_ms.last() {
                     tel.scalar("latency/horizon_ms", *h)?;
                 }
@@ -795,6 +811,9 @@ impl OperatorProbe {
         tel.at(d.shown_at);
         if let Some(st) = &d.state {
             tel.angles("displayed", &tel.mapping.hand_for(&st.arm_q))?;
+            if let Some(q) = st.camera {
+                tel.head("head/frame", &crate::vr::view::from_wire(q))?;
+            }
         }
         if let Some(g) = d.glass_to_glass_s {
             tel.scalar("latency/glass_to_glass_ms", g * 1e3)?;

@@ -599,3 +599,40 @@ fn a_session_outlives_a_viewer_that_goes_away_and_refuses_one_that_is_not_there(
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no Rerun viewer is listening"), "{err}");
 }
+
+/// A live session with a replayed head (`teletwin run --head replay:FILE --rrd`): the head as
+/// read, as predicted in the controls and as each displayed frame's stamp are logged, and the
+/// stamps follow the head (the mount turns; the replayed viewer looks around).
+#[test]
+fn a_head_tracked_session_logs_the_head_read_predicted_and_stamped() {
+    let trace = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/multiviewpoint360/user1_quaternion.txt");
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("head.rrd");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "--latency-ms", "200", "--duration", "6", "--head"])
+        .arg(format!("replay:{}", trace.display()))
+        .arg("--rrd")
+        .arg(&rrd)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("controls carried the predicted head"),
+        "{text}"
+    );
+    assert!(text.contains("the camera mount was turned by"), "{text}");
+    verify(&rrd);
+    let s = summary(&rrd);
+    for path in ["head/read", "head/predicted", "head/frame"] {
+        for axis in ["pan_deg", "tilt_deg", "roll_deg"] {
+            assert!(rows(&s, &format!("{path}/{axis}")) > 10, "{path}/{axis}");
+        }
+    }
+}

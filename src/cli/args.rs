@@ -458,9 +458,19 @@ pub(crate) struct HeadBenchArgs {
     /// `head`: the view's field (square), degrees.
     #[arg(long, default_value_t = 90.0)]
     pub(crate) fov_deg: f64,
+    /// `head`: what the predictor predicts: the rotation vector from an anchor that follows the
+    /// head (the live loop's), or heading, pitch and roll as three angles.
+    #[arg(long, value_enum, default_value_t = HeadCoordinates::RotationVector)]
+    pub(crate) coordinates: HeadCoordinates,
     /// `head`: also write the rows as JSON (`head.json`) into this folder.
     #[arg(long)]
     pub(crate) out: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum HeadCoordinates {
+    RotationVector,
+    Angles,
 }
 
 #[derive(Args, Clone)]

@@ -1494,13 +1494,17 @@ fn bench_head(a: &HeadBenchArgs) -> Result<()> {
     println!(
         "head-to-photon orientation error (degrees, median / p95) and the view's uncovered share \
          (mean / p95): {} trace(s) at {} fps, mount ≤ {}°/s, {}° margin on a {}° view, \
-         prediction by `{}`\n",
+         prediction by `{}` on {}\n",
         traces.len(),
         a.display_fps,
         a.mount_speed_deg_s,
         a.margin_deg,
         a.fov_deg,
-        a.filter
+        a.filter,
+        match a.coordinates {
+            HeadCoordinates::RotationVector => "the rotation vector from a moving anchor",
+            HeadCoordinates::Angles => "heading, pitch and roll",
+        }
     );
     println!("| latency | none | prediction | reprojection | both |\n|---:|---:|---:|---:|---:|");
     let mut rows = Vec::new();
@@ -1512,6 +1516,10 @@ fn bench_head(a: &HeadBenchArgs) -> Result<()> {
             margin_rad: a.margin_deg.to_radians(),
             fov_rad: [a.fov_deg.to_radians(); 2],
             sensor_age_s: 1.0 / a.display_fps,
+            coordinates: match a.coordinates {
+                HeadCoordinates::RotationVector => teletwin::vr::head::Coordinates::RotationVector,
+                HeadCoordinates::Angles => teletwin::vr::head::Coordinates::Angles,
+            },
         };
         let mut cells = Vec::new();
         for tech in Technique::ALL {

@@ -149,6 +149,27 @@ impl<P: Predictor + ?Sized> Predictor for Box<P> {
     }
 }
 
+impl<P: Predictor + ?Sized> Predictor for &mut P {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn observe(&mut self, sample: &Sample) -> Result<(), FilterError> {
+        (**self).observe(sample)
+    }
+    fn predict(&self, horizon: f64) -> Angles {
+        (**self).predict(horizon)
+    }
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+    fn restart(&mut self) {
+        (**self).restart()
+    }
+    fn initialisations(&self) -> u64 {
+        (**self).initialisations()
+    }
+}
+
 /// A prediction horizon: a number of frames at a frame rate, or seconds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Horizon {

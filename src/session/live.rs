@@ -126,6 +126,9 @@ pub struct RemoteReport {
     pub adapter: String,
     /// With a robot it reaches (ROS 2): what the link to it counted.
     pub robot: Option<super::robot::RobotCounts>,
+    /// With a camera mount: controls that turned it, and where it pointed at the end (pan,
+    /// tilt, roll, degrees).
+    pub mount: Option<(u64, [f64; 3])>,
 }
 
 impl std::fmt::Display for RemoteReport {
@@ -161,6 +164,13 @@ impl std::fmt::Display for RemoteReport {
         }
         if let Some(r) = &self.robot {
             write!(f, "\nremote: ROS 2 robot: {r}")?;
+        }
+        if let Some((n, a)) = self.mount {
+            write!(
+                f,
+                "\nremote: the camera mount was turned by {n} controls; at the end pan {:.1}°, tilt {:.1}°, roll {:.1}°",
+                a[0], a[1], a[2]
+            )?;
         }
         kernel_line(f, "remote", self.kernel)
     }
@@ -200,6 +210,9 @@ fn remote_report<T: Transport, R: Robot>(
         frames_late: s.frames_late,
         adapter: site.adapter().unwrap_or("none (state mode)").to_string(),
         robot: site.robot().counts(),
+        mount: site
+            .mount_angles()
+            .map(|a| (s.head_controls, a.map(f64::to_degrees))),
     }
 }
 
@@ -278,6 +291,8 @@ pub struct OperatorReport {
     pub ghost_object_mm: Percentiles,
     /// With the ghost adopting the remote's estimates: what it took up.
     pub ghost_adopted: Option<super::ghost::Adoptions>,
+    /// A head-tracked view: head readings observed, controls sent with the predicted head.
+    pub head: Option<(u64, u64)>,
 }
 
 impl std::fmt::Display for OperatorReport {
@@ -340,6 +355,12 @@ impl std::fmt::Display for OperatorReport {
                 a.object,
                 a.declined,
                 a.received
+            )?;
+        }
+        if let Some((readings, controls)) = self.head {
+            write!(
+                f,
+                "\noperator: head-tracked view: {readings} head readings, {controls} controls carried the predicted head"
             )?;
         }
         kernel_line(f, "operator", self.kernel)?;
@@ -677,6 +698,7 @@ pub fn run_operator<T: Transport>(
         ghost_arm_deg: Percentiles::of(&divergence(site, |d| d.arm_deg)),
         ghost_object_mm: Percentiles::of(&divergence(site, |d| d.object_mm)),
         ghost_adopted: site.ghost().filter(|g| g.learns()).map(|g| g.adoptions()),
+        head: site.head().map(|_| (s.head_readings, s.head_controls)),
     })
 }
 

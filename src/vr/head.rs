@@ -20,9 +20,11 @@
 //!   nothing — the **uncovered share** of the view.
 //!
 //! Orientations are the traces' heading, pitch and roll (a Y-X-Z decomposition whose
-//! singularity sits at looking straight up or down, [`crate::trace::mvp360`]), which the
-//! predictors predict as three angles; the errors are the angles of the rotations between
-//! orientations, so that no parameterisation enters them.
+//! singularity sits at looking straight up or down, [`crate::trace::mvp360`]). The predictors
+//! predict them as the live loop does, on the rotation vector from a moving anchor
+//! ([`crate::vr::view::HeadPredictor`], [`Coordinates::RotationVector`], the default), or as the
+//! three angles themselves ([`Coordinates::Angles`]); the errors are the angles of the rotations
+//! between orientations, so that no parameterisation enters them.
 
 use nalgebra::{UnitQuaternion, Vector3};
 
@@ -45,6 +47,20 @@ pub struct HeadConfig {
     /// How old the newest head orientation is when the page reprojects, seconds (default one
     /// display tick).
     pub sensor_age_s: f64,
+    /// What the predictor predicts (default: the rotation vector, as the loop).
+    pub coordinates: Coordinates,
+}
+
+/// The coordinates a head predictor works in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Coordinates {
+    /// The rotation vector from an anchor that follows the head
+    /// ([`crate::vr::view::HeadPredictor`]; the live loop's).
+    #[default]
+    RotationVector,
+    /// Heading, pitch and roll as three angles (singular at looking straight up or down).
+    Angles,
 }
 
 impl Default for HeadConfig {
@@ -56,6 +72,7 @@ impl Default for HeadConfig {
             margin_rad: 10f64.to_radians(),
             fov_rad: [90f64.to_radians(); 2],
             sensor_age_s: 1.0 / 60.0,
+            coordinates: Coordinates::default(),
         }
     }
 }
@@ -163,17 +180,27 @@ pub fn run(
         if s.is_empty() {
             continue;
         }
-        predictor.restart();
         let head: Vec<UnitQuaternion<f64>> = s.iter().map(|x| orientation(&x.q)).collect();
         // The commands sent at each tick.
         let mut commands = Vec::with_capacity(s.len());
+        let mut anchored = crate::vr::view::HeadPredictor::new(&mut *predictor);
+        anchored.restart();
         for (k, x) in s.iter().enumerate() {
-            if technique.predicts() {
-                predictor.observe(&x.sample())?;
-                commands.push(orientation(&predictor.predict(config.latency_s)));
-            } else {
+            if !technique.predicts() {
                 commands.push(head[k]);
+                continue;
             }
+            commands.push(match config.coordinates {
+                Coordinates::RotationVector => {
+                    anchored.observe(x.t, &head[k])?;
+                    anchored.predict(config.latency_s)
+                }
+                Coordinates::Angles => {
+                    let p = anchored.inner_mut();
+                    p.observe(&x.sample())?;
+                    orientation(&p.predict(config.latency_s))
+                }
+            });
         }
         // The mount at each tick, turning toward the newest command that has arrived.
         let mut mount = Vec::with_capacity(s.len());

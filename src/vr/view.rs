@@ -209,16 +209,16 @@ pub const REANCHOR_RAD: f64 = std::f64::consts::FRAC_PI_4;
 pub const HEAD_HISTORY: usize = 120;
 
 /// Any predictor, on the head's rotation vector from an anchor (see the module docs).
-pub struct HeadPredictor {
-    inner: Box<dyn Predictor>,
+pub struct HeadPredictor<P: Predictor = Box<dyn Predictor>> {
+    inner: P,
     anchor: Option<Turn>,
     history: VecDeque<(f64, Turn)>,
     anchors: u64,
 }
 
-impl HeadPredictor {
+impl<P: Predictor> HeadPredictor<P> {
     /// Predict with `inner` (restarted when a new anchor is taken).
-    pub fn new(inner: Box<dyn Predictor>) -> Self {
+    pub fn new(inner: P) -> Self {
         HeadPredictor {
             inner,
             anchor: None,
@@ -230,6 +230,11 @@ impl HeadPredictor {
     /// The predictor's name.
     pub fn name(&self) -> &str {
         self.inner.name()
+    }
+
+    /// The predictor it wraps.
+    pub fn inner_mut(&mut self) -> &mut P {
+        &mut self.inner
     }
 
     /// How many anchors it has taken (the first included).
@@ -280,6 +285,14 @@ impl HeadPredictor {
     /// Forget everything.
     pub fn reset(&mut self) {
         self.inner.reset();
+        self.anchor = None;
+        self.history.clear();
+    }
+
+    /// The motion was interrupted: start again from the next observation (what the predictor
+    /// has learned, if anything, is kept; [`Predictor::restart`]).
+    pub fn restart(&mut self) {
+        self.inner.restart();
         self.anchor = None;
         self.history.clear();
     }
