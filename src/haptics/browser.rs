@@ -219,11 +219,11 @@ impl BrowserInput {
     }
 
     /// The view's newest orientation (Earth ← the view frame: the phone's turned by the screen's
-    /// orientation angle, [`crate::vr::view::device_view`]), and when it arrived.
+    /// orientation angle, [`view_rotation`]), and when it arrived.
     pub fn head_view(&self) -> Option<(nalgebra::UnitQuaternion<f64>, Instant)> {
         self.lock()
             .head
-            .map(|(h, screen, at)| (crate::vr::view::device_view(&head_rotation(h), screen), at))
+            .map(|(h, screen, at)| (view_rotation(&head_rotation(h), screen), at))
     }
 
     /// Apply one message that arrived `at` (or refuse it, counted).
@@ -361,6 +361,20 @@ pub fn head_rotation(deg: [f64; 3]) -> nalgebra::UnitQuaternion<f64> {
     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a)
         * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), b)
         * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), g)
+}
+
+/// The phone's view frame (x right, y up, z toward the eyes: the phone's own turned by the
+/// screen's orientation angle, degrees, as `screen.orientation.angle` gives it) from the phone's
+/// orientation `device` (Earth ← device).
+pub fn view_rotation(
+    device: &nalgebra::UnitQuaternion<f64>,
+    screen_deg: f64,
+) -> nalgebra::UnitQuaternion<f64> {
+    device
+        * nalgebra::UnitQuaternion::from_axis_angle(
+            &nalgebra::Vector3::z_axis(),
+            -screen_deg.to_radians(),
+        )
 }
 
 /// The page's input as an operator's device (see the module docs).

@@ -140,7 +140,11 @@ impl StationParts {
         let vr = if options.vr && video {
             let view = VrView::new(&Default::default(), VR_JPEG_QUALITY)?;
             Some(match options.head {
-                true => view.head_tracked(&scene.camera),
+                true => {
+                    let c = &scene.camera;
+                    let fixed = crate::vr::view::Fields::new(c.fov_y_deg, 0.0, c.width, c.height);
+                    view.head_tracked(c.fields(), fixed)
+                }
                 false => view,
             })
         } else {

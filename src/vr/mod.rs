@@ -166,13 +166,11 @@ impl VrView {
         })
     }
 
-    /// The same stage for a head-tracked view of `camera` ([`VrView::process_stamped`]).
-    pub fn head_tracked(mut self, camera: &crate::sim::scene::Camera) -> Self {
-        let (w, h) = (camera.width, camera.height);
-        self.head = Some(HeadFields {
-            mounted: camera.fields(),
-            fixed: view::Fields::new(camera.fov_y_deg, 0.0, w, h),
-        });
+    /// The same stage for a head-tracked view ([`VrView::process_stamped`]) whose frames have
+    /// the fields `mounted` when they come from a camera on a mount (stamped), `fixed` when not
+    /// (the same view without the margin).
+    pub fn head_tracked(mut self, mounted: view::Fields, fixed: view::Fields) -> Self {
+        self.head = Some(HeadFields { mounted, fixed });
         self
     }
 

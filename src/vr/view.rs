@@ -42,11 +42,9 @@ use crate::text::Invalid;
 /// A turn of the view from its rest: a rotation in the view's frame (x right, y up, z back).
 pub type Turn = UnitQuaternion<f64>;
 
-/// The phone's view frame (turned by the screen's orientation angle, degrees, as
-/// `screen.orientation.angle` gives it) from the phone's orientation `device` (Earth ← device).
-pub fn device_view(device: &UnitQuaternion<f64>, screen_deg: f64) -> UnitQuaternion<f64> {
-    device * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -screen_deg.to_radians())
-}
+/// The phone's view frame from its orientation and the screen's orientation angle (the page
+/// input's own rule).
+pub use crate::haptics::browser::view_rotation as device_view;
 
 /// The level reference at `view`'s heading (Earth ← reference): looking where `view` looks,
 /// projected on the horizontal (where `view` looks straight up or down, where its top points),
