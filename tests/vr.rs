@@ -551,6 +551,7 @@ fn a_connection_flood_from_one_address_leaves_others_served() {
             width: 1,
             height: 1,
             header: None,
+            frame_id: None,
         },
         None,
     );

@@ -121,6 +121,8 @@ struct Inner {
     /// uncovered shares it reported.
     shown: Option<u32>,
     uncovered_sum: f64,
+    /// The newest `shown` message not yet taken: its frame and when it arrived.
+    shown_untaken: Option<(u32, Instant)>,
     /// The hand angles the device read last.
     hand: Option<[f64; 3]>,
     /// The rate limit's bucket: tokens, and when it was last filled.
@@ -226,6 +228,12 @@ impl BrowserInput {
             .map(|(h, screen, at)| (view_rotation(&head_rotation(h), screen), at))
     }
 
+    /// The frame the newest `shown` message named and when it arrived, once (None when none came
+    /// since the last call): the page's server times the page's stage with it.
+    pub fn take_shown(&self) -> Option<(u32, Instant)> {
+        self.lock().shown_untaken.take()
+    }
+
     /// Apply one message that arrived `at` (or refuse it, counted).
     pub fn apply(&self, text: &str, at: Instant) -> Result<(), InputRefused> {
         let mut g = self.lock();
@@ -293,6 +301,7 @@ impl BrowserInput {
                 ));
             }
             g.shown = Some(frame as u32);
+            g.shown_untaken = Some((frame as u32, at));
             g.uncovered_sum += share;
             g.counts.displayed += 1;
             if says_no_hand && m.head.is_none() {

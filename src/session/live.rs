@@ -293,6 +293,9 @@ pub struct OperatorReport {
     pub ghost_adopted: Option<super::ghost::Adoptions>,
     /// A head-tracked view: head readings observed, controls sent with the predicted head.
     pub head: Option<(u64, u64)>,
+    /// A head-tracked page's stage: from a frame's publishing to the page's word that it
+    /// displayed it, ms.
+    pub page_ms: Percentiles,
 }
 
 impl std::fmt::Display for OperatorReport {
@@ -361,6 +364,16 @@ impl std::fmt::Display for OperatorReport {
             write!(
                 f,
                 "\noperator: head-tracked view: {readings} head readings, {controls} controls carried the predicted head"
+            )?;
+        }
+        if self.page_ms.n > 0 {
+            write!(
+                f,
+                "\noperator: the page displayed {} frames, each {:.1} ms (median; p95 {:.1}) after it was published (stream, decode, the next display, the word back); glass-to-glass to the page ≈ {:.1} ms",
+                self.page_ms.n,
+                self.page_ms.median,
+                self.page_ms.p95,
+                self.glass_to_glass_ms.median + self.vr_ms.median + self.page_ms.median
             )?;
         }
         kernel_line(f, "operator", self.kernel)?;
@@ -699,6 +712,7 @@ pub fn run_operator<T: Transport>(
         ghost_object_mm: Percentiles::of(&divergence(site, |d| d.object_mm)),
         ghost_adopted: site.ghost().filter(|g| g.learns()).map(|g| g.adoptions()),
         head: site.head().map(|_| (s.head_readings, s.head_controls)),
+        page_ms: Percentiles::of(&server.map(|srv| srv.page_ms()).unwrap_or_default()),
     })
 }
 

@@ -63,6 +63,8 @@ pub struct VrFrame {
     /// For a head-tracked view: the frame's stamp and the view's geometry, as JSON
     /// ([`FrameHeader`]), sent with the picture (a header of its part of the stream).
     pub header: Option<String>,
+    /// For a head-tracked view: the frame's number (the page says back which it displayed).
+    pub frame_id: Option<u32>,
 }
 
 /// What a head-tracked view's frame is stamped with.
@@ -212,6 +214,7 @@ impl VrView {
             width: frame.width,
             height: frame.height,
             header: serde_json::to_string(&header).ok(),
+            frame_id: Some(stamp.frame_id),
         })
     }
 
@@ -318,6 +321,7 @@ impl VrView {
             width: self.out.cols() as u32,
             height: self.out.rows() as u32,
             header: None,
+            frame_id: None,
         })
     }
 }

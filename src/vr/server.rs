@@ -475,6 +475,32 @@ struct Shared {
     input: Option<BrowserInput>,
     /// What the page shows over the view (a study's "trial k of n", a break, the end).
     notice: Mutex<String>,
+    /// Head-tracked frames published lately: their numbers and when.
+    published_at: Mutex<VecDeque<(u32, Instant)>>,
+    /// From a head-tracked frame's publishing to the page's word that it displayed it, ms (the
+    /// page's stage; at most [`PAGE_SAMPLES`] kept).
+    page_ms: Mutex<Vec<f64>>,
+}
+
+/// Most page-stage samples kept (an hour at 24 fps).
+pub const PAGE_SAMPLES: usize = 86_400;
+
+impl Shared {
+    /// A head-tracked page said it displayed `frame`, its word arriving `at`.
+    fn displayed(&self, frame: u32, at: Instant) {
+        let published = self
+            .published_at
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .iter()
+            .find(|(f, _)| *f == frame)
+            .map(|(_, t)| *t);
+        let Some(p) = published else { return };
+        let mut ms = self.page_ms.lock().unwrap_or_else(|e| e.into_inner());
+        if ms.len() < PAGE_SAMPLES {
+            ms.push(at.saturating_duration_since(p).as_secs_f64() * 1e3);
+        }
+    }
 }
 
 /// What a source address holds a slot of.
@@ -582,6 +608,9 @@ pub struct ServerStats {
     pub input: Option<InputStats>,
     /// What the page shows over the view ([`MjpegServer::set_notice`]; empty: nothing).
     pub notice: String,
+    /// A head-tracked page's stage ([`MjpegServer::page_ms`]): median and p95, ms, and how many
+    /// frames.
+    pub page_ms: Option<[f64; 3]>,
 }
 
 /// Errors of the server.
@@ -647,6 +676,8 @@ impl MjpegServer {
             sources: Mutex::new(HashMap::new()),
             input,
             notice: Mutex::new(String::new()),
+            published_at: Mutex::new(VecDeque::new()),
+            page_ms: Mutex::new(Vec::new()),
         });
         let sh = Arc::clone(&shared);
         let accept = std::thread::Builder::new()
@@ -678,6 +709,17 @@ impl MjpegServer {
 
     /// Make `frame` the newest; `g2g_ms` is its glass-to-glass latency where known.
     pub fn publish(&self, frame: VrFrame, g2g_ms: Option<f64>) {
+        if let Some(id) = frame.frame_id {
+            let mut p = self
+                .shared
+                .published_at
+                .lock()
+                .unwrap_or_else(|e| e.into_inner());
+            p.push_back((id, Instant::now()));
+            while p.len() > 256 {
+                p.pop_front();
+            }
+        }
         let p = Arc::new(Published {
             jpeg: frame.jpeg,
             g2g_ms,
@@ -722,6 +764,17 @@ impl MjpegServer {
     pub fn note_video(&self, counts: &impl serde::Serialize) {
         let v = serde_json::to_value(counts).unwrap_or(serde_json::Value::Null);
         *self.shared.video.lock().unwrap_or_else(|e| e.into_inner()) = v;
+    }
+
+    /// The page's stage of a head-tracked view, per frame a page said it displayed: from the
+    /// frame's publishing here to the page's word that it displayed it, ms (the stream to the
+    /// page, its decoding, the wait for its next display, and the word back).
+    pub fn page_ms(&self) -> Vec<f64> {
+        self.shared
+            .page_ms
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
     }
 
     /// The numbers `/stats` gives.
@@ -770,6 +823,13 @@ fn stats(sh: &Shared) -> ServerStats {
         video: sh.video.lock().unwrap_or_else(|e| e.into_inner()).clone(),
         input: sh.input.as_ref().map(BrowserInput::stats),
         notice: sh.notice.lock().unwrap_or_else(|e| e.into_inner()).clone(),
+        page_ms: {
+            let ms = sh.page_ms.lock().unwrap_or_else(|e| e.into_inner());
+            (!ms.is_empty()).then(|| {
+                let p = crate::stats::Percentiles::of(&ms);
+                [p.median, p.p95, ms.len() as f64]
+            })
+        },
     }
 }
 
@@ -1048,6 +1108,9 @@ fn input_socket(
             Ok(tungstenite::Message::Text(t)) => {
                 heard = Instant::now();
                 let _ = input.apply(t.as_str(), heard);
+                if let Some((frame, at)) = input.take_shown() {
+                    sh.displayed(frame, at);
+                }
             }
             Ok(tungstenite::Message::Binary(_)) => {
                 heard = Instant::now();
