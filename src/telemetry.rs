@@ -863,7 +863,14 @@ impl<T: Transport> StationObserver<T> for OperatorProbe {
     fn station(&mut self, t: f64, station: &Station<T>, tick: &Tick) -> Result<(), ObserverError> {
         let vr = tick.vr.as_ref().map(|f| f.jpeg.as_slice());
         let ghosted = station.ghosted().filter(|_| tick.shown);
-        Ok(self.record(t, station.site(), tick.hand.as_ref(), vr, ghosted)?)
+        self.record(t, station.site(), tick.hand.as_ref(), vr, ghosted)?;
+        // The VR stage's time for the view it made this tick (stereo and lens correction and
+        // JPEG; for a head-tracked page, the JPEG of the frame as rendered).
+        if let (Some(_), Some(ms)) = (&tick.vr, station.vr_ms().last()) {
+            self.tel.at(t);
+            self.tel.scalar("latency/vr_ms", *ms)?;
+        }
+        Ok(())
     }
 
     fn event(&mut self, t: f64, event: &Event) -> Result<(), ObserverError> {

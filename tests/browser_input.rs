@@ -686,7 +686,10 @@ fn a_head_tracked_page_steers_the_remote_camera_and_reprojects_each_frame() {
     // The page's stage, timed by the server from each frame's publishing to the page's word.
     let page = &s["page_ms"];
     assert!(page[2].as_f64().unwrap() >= 3.0, "{s}");
-    assert!(page[0].as_f64().unwrap() > 0.0 && page[1].as_f64().unwrap() < 10_000.0, "{s}");
+    assert!(
+        page[0].as_f64().unwrap() > 0.0 && page[1].as_f64().unwrap() < 10_000.0,
+        "{s}"
+    );
     // The canvas shows the scene: most of both eyes lit (the lens leaves the corners black).
     let lit = eval(
         &mut cdp,

@@ -611,7 +611,16 @@ fn a_head_tracked_session_logs_the_head_read_predicted_and_stamped() {
     let rrd = dir.path().join("head.rrd");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_teletwin"))
         .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(["run", "--latency-ms", "200", "--duration", "6", "--head"])
+        .args([
+            "run",
+            "--latency-ms",
+            "200",
+            "--duration",
+            "6",
+            "--vr",
+            "127.0.0.1:0",
+            "--head",
+        ])
         .arg(format!("replay:{}", trace.display()))
         .arg("--rrd")
         .arg(&rrd)
@@ -630,6 +639,19 @@ fn a_head_tracked_session_logs_the_head_read_predicted_and_stamped() {
     assert!(text.contains("the camera mount was turned by"), "{text}");
     verify(&rrd);
     let s = summary(&rrd);
+    // The VR stage's time for each view it made, beside the other stages.
+    for stage in [
+        "render_ms",
+        "encode_ms",
+        "decode_ms",
+        "vr_ms",
+        "glass_to_glass_ms",
+    ] {
+        assert!(
+            rows(&s, &format!("latency/{stage}")) > 10,
+            "latency/{stage}"
+        );
+    }
     for path in ["head/read", "head/predicted", "head/frame"] {
         for axis in ["pan_deg", "tilt_deg", "roll_deg"] {
             assert!(rows(&s, &format!("{path}/{axis}")) > 10, "{path}/{axis}");
