@@ -513,6 +513,11 @@ pub(crate) struct VideoArgs {
     /// it; a remote in its own process needs it to turn its camera.
     #[arg(long)]
     pub(crate) camera_mount: bool,
+    /// Live sessions: make the Cardboard view in the operator loop's tick that displays the
+    /// frame, as the trials do, instead of on a thread of its own (for comparison: the loop then
+    /// waits for the stereo, lens correction and JPEG of every frame).
+    #[arg(long)]
+    pub(crate) vr_on_tick: bool,
     /// The seed the --reality perturbation is drawn with.
     #[arg(long, default_value_t = 1)]
     pub(crate) reality_seed: u64,

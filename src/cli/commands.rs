@@ -992,6 +992,7 @@ pub(crate) fn operator(a: OperatorArgs) -> Result<()> {
         save_frame: a.save_frame.clone(),
         vr_server: vr_server.as_ref(),
         head,
+        vr_on_tick: a.video.vr_on_tick,
         ..Default::default()
     };
     let report = live::run_operator(
@@ -1081,6 +1082,7 @@ pub(crate) fn session(a: RunArgs) -> Result<()> {
         save_frame: a.save_frame.clone(),
         vr_server: vr_server.as_ref(),
         head,
+        vr_on_tick: a.video.vr_on_tick,
         record,
         observer: telemetry
             .as_ref()

@@ -296,6 +296,10 @@ pub struct OperatorReport {
     /// A head-tracked page's stage: from a frame's publishing to the page's word that it
     /// displayed it, ms.
     pub page_ms: Percentiles,
+    /// Ticks the operator's loop skipped (it fell behind real time).
+    pub skipped_ticks: u64,
+    /// Displayed frames the VR stage on its own thread did not take (busy with the last).
+    pub vr_not_taken: u64,
 }
 
 impl std::fmt::Display for OperatorReport {
@@ -334,10 +338,11 @@ impl std::fmt::Display for OperatorReport {
         if self.vr_ms.n > 0 {
             write!(
                 f,
-                "\noperator: VR stage {} views, median {:.2} ms (p95 {:.2}), {} JPEG parts served",
-                self.vr_ms.n, self.vr_ms.median, self.vr_ms.p95, self.vr_served
+                "\noperator: VR stage {} views, median {:.2} ms (p95 {:.2}), {} JPEG parts served, {} displayed frames not taken (the stage busy)",
+                self.vr_ms.n, self.vr_ms.median, self.vr_ms.p95, self.vr_served, self.vr_not_taken
             )?;
         }
+        write!(f, "\noperator: {} ticks skipped", self.skipped_ticks)?;
         if self.ghost_arm_deg.n > 0 {
             write!(
                 f,
@@ -566,6 +571,9 @@ pub struct Outputs<'a, T: Transport> {
     pub judge: Option<crate::human::task::TaskJudge>,
     /// A head-tracked view's head ([`Station::with_head`]).
     pub head: Option<Box<dyn crate::vr::view::HeadSource>>,
+    /// Make the Cardboard view on the loop's thread, in the tick that displays the frame, instead
+    /// of on a thread of its own (the default; [`Station::vr_on_own_thread`]).
+    pub vr_on_tick: bool,
 }
 
 impl<T: Transport> Default for Outputs<'_, T> {
@@ -578,6 +586,7 @@ impl<T: Transport> Default for Outputs<'_, T> {
             observer: None,
             judge: None,
             head: None,
+            vr_on_tick: false,
         }
     }
 }
@@ -605,6 +614,9 @@ pub fn run_operator<T: Transport>(
     let mut station = Station::new(site, device, outputs.parts);
     if let Some(h) = outputs.head {
         station = station.with_head(h);
+    }
+    if !outputs.vr_on_tick {
+        station.vr_on_own_thread()?;
     }
     station.set_stopwatch(clock.stopwatch());
     if let Some(r) = outputs.record {
@@ -713,6 +725,8 @@ pub fn run_operator<T: Transport>(
         ghost_adopted: site.ghost().filter(|g| g.learns()).map(|g| g.adoptions()),
         head: site.head().map(|_| (s.head_readings, s.head_controls)),
         page_ms: Percentiles::of(&server.map(|srv| srv.page_ms()).unwrap_or_default()),
+        skipped_ticks: clock.skipped(),
+        vr_not_taken: station.vr_not_taken(),
     })
 }
 

@@ -154,13 +154,74 @@ impl StationParts {
     }
 }
 
+/// The VR stage: on the loop's thread (the trials': the same seed, the same run), or on a thread
+/// of its own (the live loops': the loop's 1 kHz tick never waits for it).
+enum VrStage {
+    Inline(Box<VrView>),
+    Thread(VrThread),
+}
+
+/// The VR stage on a thread of its own: each displayed frame handed over (one waiting at most: a
+/// frame that comes while one waits is not taken, counted), each view it made taken back on a
+/// later tick.
+struct VrThread {
+    jobs: Option<std::sync::mpsc::SyncSender<(crate::media::Image, crate::vr::Stamp)>>,
+    done: std::sync::mpsc::Receiver<Result<(VrFrame, f64), crate::vr::VrError>>,
+    handle: Option<std::thread::JoinHandle<()>>,
+    not_taken: u64,
+}
+
+impl VrThread {
+    fn spawn(mut view: VrView, stopwatch: Stopwatch) -> Result<Self, SessionError> {
+        let (jobs, rx) =
+            std::sync::mpsc::sync_channel::<(crate::media::Image, crate::vr::Stamp)>(1);
+        let (tx, done) = std::sync::mpsc::channel();
+        let handle = std::thread::Builder::new()
+            .name("vr-stage".into())
+            .spawn(move || {
+                for (image, stamp) in rx {
+                    let lap = stopwatch.start();
+                    let made = view
+                        .process_stamped(&image, &stamp)
+                        .map(|f| (f, lap.secs() * 1e3));
+                    if tx.send(made).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(SessionError::Thread)?;
+        Ok(VrThread {
+            jobs: Some(jobs),
+            done,
+            handle: Some(handle),
+            not_taken: 0,
+        })
+    }
+
+    fn submit(&mut self, image: &crate::media::Image, stamp: crate::vr::Stamp) {
+        let Some(jobs) = &self.jobs else { return };
+        if jobs.try_send((image.clone(), stamp)).is_err() {
+            self.not_taken += 1;
+        }
+    }
+}
+
+impl Drop for VrThread {
+    fn drop(&mut self) {
+        self.jobs = None;
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
 /// The operator station (see the module docs).
 pub struct Station<T: Transport> {
     site: OperatorSite<T>,
     device: OperatorDevice,
     guard: InputGuard,
     force_limit: f64,
-    vr: Option<VrView>,
+    vr: Option<VrStage>,
     record: Option<Recording>,
     guard_seen: usize,
     buttons: u32,
@@ -191,7 +252,7 @@ impl<T: Transport> Station<T> {
             device,
             guard: InputGuard::new(GuardConfig::default()),
             force_limit,
-            vr: parts.vr,
+            vr: parts.vr.map(|v| VrStage::Inline(Box::new(v))),
             record: None,
             guard_seen: 0,
             buttons: 0,
@@ -205,6 +266,24 @@ impl<T: Transport> Station<T> {
             stopwatch: Stopwatch::Real,
             silent: None,
             head: None,
+        }
+    }
+
+    /// Run the VR stage on a thread of its own (the live loops'): each displayed frame is handed
+    /// over and the tick goes on; the view comes back in a later tick's [`Tick::vr`]. A frame
+    /// displayed while the last is still being made is not taken ([`Station::vr_not_taken`]).
+    pub fn vr_on_own_thread(&mut self) -> Result<(), SessionError> {
+        if let Some(VrStage::Inline(view)) = self.vr.take() {
+            self.vr = Some(VrStage::Thread(VrThread::spawn(*view, self.stopwatch)?));
+        }
+        Ok(())
+    }
+
+    /// Displayed frames the VR stage on its own thread did not take (busy with the last).
+    pub fn vr_not_taken(&self) -> u64 {
+        match &self.vr {
+            Some(VrStage::Thread(t)) => t.not_taken,
+            _ => 0,
         }
     }
 
@@ -299,25 +378,31 @@ impl<T: Transport> Station<T> {
                 self.ghosted = Some(o.draw(img, g)?);
             }
             let img = self.ghosted.as_ref().or(d.image.as_ref());
-            if let (Some(view), Some(img)) = (&mut self.vr, img) {
-                let lap = self.stopwatch.start();
-                vr = Some(match view.is_head_tracked() {
-                    true => view.process_stamped(
-                        img,
-                        &crate::vr::Stamp {
-                            frame_id: d.frame_id,
-                            camera: stamp,
-                            head: self.site.head().map(|h| crate::vr::view::to_wire(&h)),
-                            reference: self
-                                .head
-                                .as_ref()
-                                .and_then(|h| h.reference())
-                                .map(|r| crate::vr::view::to_wire(&r)),
-                        },
-                    )?,
-                    false => view.process(img)?,
-                });
-                self.vr_ms.push(lap.secs() * 1e3);
+            let stamp = crate::vr::Stamp {
+                frame_id: d.frame_id,
+                camera: stamp,
+                head: self.site.head().map(|h| crate::vr::view::to_wire(&h)),
+                reference: self
+                    .head
+                    .as_ref()
+                    .and_then(|h| h.reference())
+                    .map(|r| crate::vr::view::to_wire(&r)),
+            };
+            match (&mut self.vr, img) {
+                (Some(VrStage::Inline(view)), Some(img)) => {
+                    let lap = self.stopwatch.start();
+                    vr = Some(view.process_stamped(img, &stamp)?);
+                    self.vr_ms.push(lap.secs() * 1e3);
+                }
+                (Some(VrStage::Thread(t)), Some(img)) => t.submit(img, stamp),
+                _ => {}
+            }
+        }
+        if let Some(VrStage::Thread(t)) = &mut self.vr {
+            if let Ok(made) = t.done.try_recv() {
+                let (view, ms) = made?;
+                vr = Some(view);
+                self.vr_ms.push(ms);
             }
         }
         let silent = self.site.silent_since();
