@@ -717,14 +717,13 @@ impl OperatorProbe {
     }
 
     /// Log what is new at the operator site at loop time `t` (call after each step), with the
-    /// hand as read, the VR frame made from the newest displayed frame, if one was, and that
-    /// frame with the ghost drawn over it, if it is.
+    /// hand as read and the newest displayed frame with the ghost drawn over it, if it is (the
+    /// VR stage's view is logged by the station's observer, when the stage gives it back).
     pub fn record<T: Transport>(
         &mut self,
         t: f64,
         site: &OperatorSite<T>,
         hand: Option<&DeviceState>,
-        vr_jpeg: Option<&[u8]>,
         ghosted: Option<&crate::media::Image>,
     ) -> Result<(), TelemetryError> {
         let tel = &self.tel;
@@ -846,29 +845,32 @@ impl OperatorProbe {
                 )
                 .map_err(log_err)?;
         }
-        if let Some(j) = vr_jpeg {
-            tel.rec
-                .log(
-                    "vr/view",
-                    &rerun::EncodedImage::from_file_contents(j.to_vec())
-                        .with_media_type(rerun::MediaType::jpeg()),
-                )
-                .map_err(log_err)?;
-        }
         Ok(())
     }
 }
 
 impl<T: Transport> StationObserver<T> for OperatorProbe {
     fn station(&mut self, t: f64, station: &Station<T>, tick: &Tick) -> Result<(), ObserverError> {
-        let vr = tick.vr.as_ref().map(|f| f.jpeg.as_slice());
         let ghosted = station.ghosted().filter(|_| tick.shown);
-        self.record(t, station.site(), tick.hand.as_ref(), vr, ghosted)?;
-        // The VR stage's time for the view it made this tick (stereo and lens correction and
-        // JPEG; for a head-tracked page, the JPEG of the frame as rendered).
-        if let (Some(_), Some(ms)) = (&tick.vr, station.vr_ms().last()) {
-            self.tel.at(t);
-            self.tel.scalar("latency/vr_ms", *ms)?;
+        self.record(t, station.site(), tick.hand.as_ref(), ghosted)?;
+        // The view the VR stage made (this tick, or on its own thread since a frame was shown)
+        // and its time (stereo and lens correction and JPEG; for a head-tracked page, the JPEG of
+        // the frame as rendered).
+        if let Some(f) = &tick.vr {
+            let tel = &self.tel;
+            tel.at(t);
+            if let Some(ms) = station.vr_ms().last() {
+                tel.scalar("latency/vr_ms", *ms)?;
+            }
+            if tel.config.frames {
+                tel.rec
+                    .log(
+                        "vr/view",
+                        &rerun::EncodedImage::from_file_contents(f.jpeg.clone())
+                            .with_media_type(rerun::MediaType::jpeg()),
+                    )
+                    .map_err(log_err)?;
+            }
         }
         Ok(())
     }

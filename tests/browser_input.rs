@@ -127,6 +127,14 @@ impl Cdp {
     }
 }
 
+/// One headless Chromium at a time: each test's timing (a held key restated within the device's
+/// staleness, the page's frames) must not depend on another test's browser loading the cores.
+static BROWSERS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_browser_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    BROWSERS.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// A headless Chromium on `url` with its DevTools on a port of its own, and a connection to the
 /// page.
 fn chromium(url: &str, profile: &std::path::Path) -> (Child, Cdp) {
@@ -214,6 +222,7 @@ fn hand(port: u16) -> [f64; 3] {
 
 #[test]
 fn keys_and_tilt_in_a_real_browser_move_the_operators_hand() {
+    let _browser = one_browser_at_a_time();
     let port = common::free_tcp_port();
     let dir = tempfile::tempdir().unwrap();
     let record = dir.path().join("hand.csv");
@@ -425,6 +434,7 @@ fn person_study(
 
 #[test]
 fn a_person_runs_a_study_from_the_page_alone() {
+    let _browser = one_browser_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let (mut study, port, out) = person_study(
         dir.path(),
@@ -572,6 +582,7 @@ fn a_persons_study_takes_another_device_and_waits_for_the_page() {
 /// session's own (the scripted operator's here).
 #[test]
 fn a_cardboard_pages_head_orientation_reaches_the_operator() {
+    let _browser = one_browser_at_a_time();
     let port = common::free_tcp_port();
     let dir = tempfile::tempdir().unwrap();
     let run = Command::new(env!("CARGO_BIN_EXE_teletwin"))
@@ -638,6 +649,7 @@ fn pan_deg(stamp: &Value) -> f64 {
 /// points of the frame's own geometry.
 #[test]
 fn a_head_tracked_page_steers_the_remote_camera_and_reprojects_each_frame() {
+    let _browser = one_browser_at_a_time();
     let port = common::free_tcp_port();
     let dir = tempfile::tempdir().unwrap();
     let run = Command::new(env!("CARGO_BIN_EXE_teletwin"))

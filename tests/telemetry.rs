@@ -449,10 +449,12 @@ fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
     ] {
         assert!(rows(&s, e) > 0, "{e} streamed");
     }
-    // Frames kept coming, and every one on the operator's screen reached the viewer as a VR view:
-    // counted against the session's own report (how many there are in three seconds depends on
-    // the machine's load; the wall clock runs this session). Two frames that complete in one tick
-    // are both decoded and counted shown, but only the newer is on screen and made a VR view.
+    // Frames kept coming, and every one on the operator's screen reached the viewer as a VR view
+    // or was not taken by the VR stage (on its own thread, busy with the last): counted against
+    // the session's own report (how many there are in three seconds depends on the machine's
+    // load; the wall clock runs this session). Two frames that complete in one tick are both
+    // decoded and counted shown, but only the newer is on screen and handed to the VR stage; the
+    // last one handed over may still be in the stage when the session ends.
     let count = |prefix: &str, suffix: &str| -> u64 {
         text.lines()
             .filter_map(|l| l.strip_prefix("operator: "))
@@ -463,8 +465,13 @@ fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
     let shown = count("", " frames shown");
     let replaced = count("", " replaced within a tick");
     let views = count("VR stage ", " views");
+    let not_taken = count("", " displayed frames not taken (the stage busy)");
     assert!(shown >= 2, "{text}");
-    assert_eq!(views, shown - replaced, "{text}");
+    let on_screen = shown - replaced;
+    assert!(
+        views + not_taken <= on_screen && on_screen <= views + not_taken + 1,
+        "{text}"
+    );
     assert_eq!(rows(&s, "vr/view"), views, "{:?}\n{text}", s["vr/view"]);
 }
 

@@ -283,7 +283,7 @@ void main() {
   const u = (n) => gl.getUniformLocation(prog, n);
   document.getElementById("view").style.display = "none";
   canvas.style.display = "block";
-  let pending = null, current = null, fresh = false;
+  let pending = null, current = null, fresh = false, drawnHead = null;
   const got = (jpeg, header) => {
     createImageBitmap(new Blob([jpeg], { type: "image/jpeg" })).then((bmp) => {
       if (pending && pending.bmp.close) pending.bmp.close();
@@ -327,6 +327,11 @@ void main() {
     try { drawNow(); } catch (e) { view.error = String(e); }
   };
   const drawNow = () => {
+    // Drawn again when a frame comes or the head has moved since the last drawing (nothing
+    // else changes the view).
+    const headNow = JSON.stringify([window.ttHeadDeg || null, window.ttScreenAngle()]);
+    if (!pending && headNow === drawnHead) return;
+    drawnHead = headNow;
     if (pending) {
       current = pending;
       pending = null;
