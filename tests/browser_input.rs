@@ -39,6 +39,19 @@ fn session(port: u16, record: &std::path::Path) -> Child {
         .unwrap()
 }
 
+/// `teletwin run` with the scripted operator and the VR page on `port`, and `extra` flags.
+fn scripted_session(port: u16, extra: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "--latency-ms", "200", "--duration", "300"])
+        .args(["--vr", &format!("127.0.0.1:{port}")])
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
 fn wait_for_port(port: u16) {
     let t0 = Instant::now();
     while TcpStream::connect(("127.0.0.1", port)).is_err() {
@@ -585,14 +598,7 @@ fn a_cardboard_pages_head_orientation_reaches_the_operator() {
     let _browser = one_browser_at_a_time();
     let port = common::free_tcp_port();
     let dir = tempfile::tempdir().unwrap();
-    let run = Command::new(env!("CARGO_BIN_EXE_teletwin"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(["run", "--latency-ms", "200", "--duration", "300"])
-        .args(["--vr", &format!("127.0.0.1:{port}")])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let run = scripted_session(port, &[]);
     wait_for_port(port);
     let (browser, mut cdp) = chromium(
         &format!("http://127.0.0.1:{port}/?head"),
@@ -652,14 +658,7 @@ fn a_head_tracked_page_steers_the_remote_camera_and_reprojects_each_frame() {
     let _browser = one_browser_at_a_time();
     let port = common::free_tcp_port();
     let dir = tempfile::tempdir().unwrap();
-    let run = Command::new(env!("CARGO_BIN_EXE_teletwin"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(["run", "--latency-ms", "200", "--duration", "300"])
-        .args(["--vr", &format!("127.0.0.1:{port}"), "--head", "page"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let run = scripted_session(port, &["--head", "page"]);
     wait_for_port(port);
     let (browser, mut cdp) = chromium_with(
         &format!("http://127.0.0.1:{port}/?head"),

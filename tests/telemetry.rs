@@ -72,6 +72,17 @@ fn verify(rrd: &Path) {
     );
 }
 
+/// What a command that must have succeeded printed (its output, with its errors, if it failed).
+fn succeeded(out: &std::process::Output) -> String {
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    text
+}
+
 /// Entity path (without the leading slash) → its summary (rows, static_rows, fields).
 fn summary(rrd: &Path) -> BTreeMap<String, Value> {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/support/rrd_summary.py");
@@ -395,12 +406,7 @@ fn a_live_run_streams_to_a_rerun_server_and_to_the_vr_page() {
         ])
         .output()
         .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = succeeded(&out);
     assert!(
         text.contains("Cardboard view on http://127.0.0.1:"),
         "{text}"
@@ -633,12 +639,7 @@ fn a_head_tracked_session_logs_the_head_read_predicted_and_stamped() {
         .arg(&rrd)
         .output()
         .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let text = succeeded(&out);
     assert!(
         text.contains("controls carried the predicted head"),
         "{text}"

@@ -128,47 +128,33 @@ pub trait Predictor: Send {
     fn initialisations(&self) -> u64;
 }
 
-impl<P: Predictor + ?Sized> Predictor for Box<P> {
-    fn name(&self) -> &str {
-        (**self).name()
-    }
-    fn observe(&mut self, sample: &Sample) -> Result<(), FilterError> {
-        (**self).observe(sample)
-    }
-    fn predict(&self, horizon: f64) -> Angles {
-        (**self).predict(horizon)
-    }
-    fn reset(&mut self) {
-        (**self).reset()
-    }
-    fn restart(&mut self) {
-        (**self).restart()
-    }
-    fn initialisations(&self) -> u64 {
-        (**self).initialisations()
-    }
+/// A box of, or a mutable borrow of, a predictor predicts as the predictor does.
+macro_rules! forward_predictor {
+    ($($pointer:ty),*) => {$(
+        impl<P: Predictor + ?Sized> Predictor for $pointer {
+            fn name(&self) -> &str {
+                (**self).name()
+            }
+            fn observe(&mut self, sample: &Sample) -> Result<(), FilterError> {
+                (**self).observe(sample)
+            }
+            fn predict(&self, horizon: f64) -> Angles {
+                (**self).predict(horizon)
+            }
+            fn reset(&mut self) {
+                (**self).reset()
+            }
+            fn restart(&mut self) {
+                (**self).restart()
+            }
+            fn initialisations(&self) -> u64 {
+                (**self).initialisations()
+            }
+        }
+    )*};
 }
 
-impl<P: Predictor + ?Sized> Predictor for &mut P {
-    fn name(&self) -> &str {
-        (**self).name()
-    }
-    fn observe(&mut self, sample: &Sample) -> Result<(), FilterError> {
-        (**self).observe(sample)
-    }
-    fn predict(&self, horizon: f64) -> Angles {
-        (**self).predict(horizon)
-    }
-    fn reset(&mut self) {
-        (**self).reset()
-    }
-    fn restart(&mut self) {
-        (**self).restart()
-    }
-    fn initialisations(&self) -> u64 {
-        (**self).initialisations()
-    }
-}
+forward_predictor!(Box<P>, &mut P);
 
 /// A prediction horizon: a number of frames at a frame rate, or seconds.
 #[derive(Debug, Clone, Copy, PartialEq)]
