@@ -365,3 +365,50 @@ fn an_operator_notices_a_dead_remote_and_takes_up_with_a_restarted_one() {
         "{text}"
     );
 }
+
+/// The head-tracked view over real UDP: `teletwin remote --camera-mount` and `teletwin operator
+/// --head replay:FILE` (a recorded viewer's head): every control carries the head predicted a
+/// round trip ahead (the wire format's version 3), the remote's mount is turned by them, and
+/// the frames the operator shows come stamped with where the camera looked.
+#[test]
+fn a_replayed_head_turns_the_remote_camera_over_udp() {
+    let dir = tempfile::tempdir().unwrap();
+    let key = dir.path().join("session.key");
+    let addr = format!("127.0.0.1:{}", common::free_udp_port());
+    let trace = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/multiviewpoint360/user2_quaternion.txt");
+    let remote = spawn_remote(&addr, &key, &["--duration", "300", "--camera-mount"], None);
+    let op = Command::new(env!("CARGO_BIN_EXE_teletwin"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["operator", "--connect", &addr, "--duration", "5"])
+        .args(["--latency-ms", "100", "--head"])
+        .arg(format!("replay:{}", trace.display()))
+        .arg("--key-file")
+        .arg(&key)
+        .output()
+        .unwrap();
+    let remote = interrupt(remote);
+    let (op_out, remote_out) = (
+        String::from_utf8_lossy(&op.stdout).to_string(),
+        String::from_utf8_lossy(&remote.stdout).to_string(),
+    );
+    assert!(
+        op.status.success(),
+        "{op_out}{}",
+        String::from_utf8_lossy(&op.stderr)
+    );
+    let controls = number_after(&op_out, "head readings, ");
+    assert!(controls >= 20.0, "{op_out}");
+    let turned = number_after(&remote_out, "the camera mount was turned by ");
+    assert!(
+        turned >= 20.0 && turned <= controls,
+        "{remote_out}\n{op_out}"
+    );
+    // The mount followed the recorded viewer somewhere other than straight ahead.
+    let angle = |before: &str| -> f64 {
+        let i = remote_out.find(before).unwrap() + before.len();
+        remote_out[i..].split('°').next().unwrap().parse().unwrap()
+    };
+    let off = angle("at the end pan ").abs() + angle("°, tilt ").abs();
+    assert!(off > 0.0, "{remote_out}");
+}
