@@ -6,6 +6,11 @@ mod common;
 
 use std::process::{Command, Stdio};
 
+/// What a process printed on its standard output.
+fn stdout(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stdout).to_string()
+}
+
 fn number_after(text: &str, before: &str) -> f64 {
     let i = text
         .find(before)
@@ -80,10 +85,7 @@ fn remote_and_operator_stream_to_each_other_over_loopback() {
         .output()
         .unwrap();
     let remote = interrupt(remote);
-    let (op_out, remote_out) = (
-        String::from_utf8_lossy(&op.stdout).to_string(),
-        String::from_utf8_lossy(&remote.stdout).to_string(),
-    );
+    let (op_out, remote_out) = (stdout(&op), stdout(&remote));
     assert!(
         op.status.success(),
         "{op_out}{}",
@@ -388,10 +390,7 @@ fn a_replayed_head_turns_the_remote_camera_over_udp() {
         .output()
         .unwrap();
     let remote = interrupt(remote);
-    let (op_out, remote_out) = (
-        String::from_utf8_lossy(&op.stdout).to_string(),
-        String::from_utf8_lossy(&remote.stdout).to_string(),
-    );
+    let (op_out, remote_out) = (stdout(&op), stdout(&remote));
     assert!(
         op.status.success(),
         "{op_out}{}",

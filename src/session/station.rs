@@ -371,16 +371,16 @@ impl<T: Transport> Station<T> {
                     object_m: Some(s.object_m),
                 });
             }
-            let stamp = d.state.and_then(|s| s.camera);
+            let camera = d.state.and_then(|s| s.camera);
             if let (Some(o), Some(g), Some(img)) = (&mut self.overlay, self.site.ghost(), &d.image)
             {
-                o.set_turn(&stamp.map(crate::vr::view::from_wire).unwrap_or_default());
+                o.set_turn(&camera.map(crate::vr::view::from_wire).unwrap_or_default());
                 self.ghosted = Some(o.draw(img, g)?);
             }
             let img = self.ghosted.as_ref().or(d.image.as_ref());
             let stamp = crate::vr::Stamp {
                 frame_id: d.frame_id,
-                camera: stamp,
+                camera,
                 head: self.site.head().map(|h| crate::vr::view::to_wire(&h)),
                 reference: self
                     .head

@@ -178,6 +178,44 @@ impl LensConfig {
     }
 }
 
+/// Where each eye's picture lies in a frame and its lens centre: the eye shift's rule (see the
+/// module docs), shared by the remap tables and the page's reprojection
+/// ([`crate::vr::view::source_point`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Eyes {
+    /// One eye's width, pixels (the frame's less the cut).
+    pub width: f64,
+    /// Where each eye's picture starts in the frame (left, right), pixels.
+    pub x0: [f64; 2],
+    /// The lens centre in an eye's picture, pixels.
+    pub centre: (f64, f64),
+    /// The radius the distortion model's r is normalised by (the half-diagonal), pixels.
+    pub norm: f64,
+}
+
+impl Eyes {
+    /// For a `width` × `height` frame.
+    pub fn of(config: &LensConfig, width: u32, height: u32) -> Self {
+        let cut = config.shift.cut_fraction();
+        let cut_px = (cut.abs() * width as f64).round();
+        let eye_w = (width as f64 - cut_px).max(1.0);
+        // The left eye keeps the left part when the cut is positive (cut from its right), the
+        // right eye the right part.
+        let x0 = if cut >= 0.0 {
+            [0.0, cut_px]
+        } else {
+            [cut_px, 0.0]
+        };
+        let (cx, cy) = ((eye_w - 1.0) / 2.0, (height as f64 - 1.0) / 2.0);
+        Eyes {
+            width: eye_w,
+            x0,
+            centre: (cx, cy),
+            norm: (cx * cx + cy * cy).sqrt().max(1.0),
+        }
+    }
+}
+
 /// The remap tables from a frame of one size to the side-by-side pair.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Maps {
@@ -200,20 +238,11 @@ impl Maps {
         if width < 8 || height < 8 {
             return Err(VrError::FrameSize { width, height });
         }
-        let cut = config.shift.cut_fraction();
-        let cut_px = (cut.abs() * width as f64).round();
-        let eye_w = (width as f64 - cut_px).max(1.0);
-        let eye_width = eye_w as u32;
+        let eyes = Eyes::of(config, width, height);
+        let eye_width = eyes.width as u32;
         let (out_w, out_h) = (2 * eye_width, height);
-        // Where each eye's image starts in the frame: the left eye keeps the left part when the
-        // cut is positive (cut from its right), the right eye the right part.
-        let (left_x0, right_x0) = if cut >= 0.0 {
-            (0.0, cut_px)
-        } else {
-            (cut_px, 0.0)
-        };
-        let (cx, cy) = ((eye_w - 1.0) / 2.0, (height as f64 - 1.0) / 2.0);
-        let norm = (cx * cx + cy * cy).sqrt().max(1.0);
+        let (cx, cy) = eyes.centre;
+        let norm = eyes.norm;
         let scales: Vec<f64> = match config.chromatic {
             Some(s) => s.to_vec(),
             None => vec![1.0],
@@ -239,8 +268,7 @@ impl Maps {
                     };
                     let i = y as usize * out_w as usize + x as usize;
                     if let Some(k) = k {
-                        let x0 = if eye == 0 { left_x0 } else { right_x0 };
-                        xs[c][i] = (x0 + cx + dx * k) as f32;
+                        xs[c][i] = (eyes.x0[eye] + cx + dx * k) as f32;
                         ys[c][i] = (cy + dy * k) as f32;
                     }
                 }

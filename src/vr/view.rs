@@ -460,24 +460,17 @@ pub fn source_point(
     (ex, y): (f64, f64),
 ) -> Option<(f64, f64)> {
     let (w, h) = (width as f64, height as f64);
-    let cut = lens.shift.cut_fraction();
-    let cut_px = (cut.abs() * w).round();
-    let eye_w = (w - cut_px).max(1.0).floor();
-    let x0 = match (eye, cut >= 0.0) {
-        (0, true) | (1, false) => 0.0,
-        _ => cut_px,
-    };
-    let (cx, cy) = ((eye_w - 1.0) / 2.0, (h - 1.0) / 2.0);
-    let norm = (cx * cx + cy * cy).sqrt().max(1.0);
+    let eyes = super::lens::Eyes::of(lens, width, height);
+    let (cx, cy) = eyes.centre;
     let (dx, dy) = (ex - cx, y - cy);
-    let rd = (dx * dx + dy * dy).sqrt() / norm;
+    let rd = (dx * dx + dy * dy).sqrt() / eyes.norm;
     let k = if rd < 1e-12 {
         1.0
     } else {
         lens.source_radius(rd)? / rd
     };
     // The point of the view (a frame-sized image of the view's field).
-    let (xv, yv) = (x0 + cx + dx * k, cy + dy * k);
+    let (xv, yv) = (eyes.x0[eye.min(1)] + cx + dx * k, cy + dy * k);
     let u = (2.0 * (xv + 0.5) / w - 1.0) * fields.view_tan[0];
     let v = (1.0 - 2.0 * (yv + 0.5) / h) * fields.view_tan[1];
     let d = turn * Vector3::new(u, v, -1.0);
@@ -495,10 +488,10 @@ pub fn source_point(
 /// each eye; pixels the lens leaves black count as covered: they are black without a turn too).
 pub fn uncovered_share(lens: &LensConfig, frame: (u32, u32), fields: &Fields, turn: &Turn) -> f64 {
     const N: usize = 32;
-    let (w, h) = (frame.0 as f64, frame.1 as f64);
-    let eye_w = (w - (lens.shift.cut_fraction().abs() * w).round())
-        .max(1.0)
-        .floor();
+    let (eye_w, h) = (
+        super::lens::Eyes::of(lens, frame.0, frame.1).width,
+        frame.1 as f64,
+    );
     let (mut bare, mut seen) = (0usize, 0usize);
     for eye in 0..2 {
         for i in 0..N {
