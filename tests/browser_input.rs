@@ -212,13 +212,20 @@ fn stop(mut child: Child) {
     }
 }
 
-/// Hold ← on the page until the hand the device read satisfies `moved` (or [`HANG`] passes),
-/// then let go: what a fixed hold would do on an idle machine, whatever the load.
-fn hold_left_until(cdp: &mut Cdp, port: u16, moved: impl Fn([f64; 3]) -> bool) {
+/// Hold ← on the page until the hand the device read satisfies `moved` (or [`HANG`] passes, or
+/// `going` says the trial the hold is for is over), then let go: what a fixed hold would do on an
+/// idle machine, whatever the load.
+fn hold_left_until(
+    cdp: &mut Cdp,
+    port: u16,
+    moved: impl Fn([f64; 3]) -> bool,
+    mut going: impl FnMut(&mut Cdp) -> bool,
+) {
     cdp.key("keyDown", "ArrowLeft", 37);
     let t0 = Instant::now();
     // Until it has moved, or the session has ended (its server gone).
     while TcpStream::connect(("127.0.0.1", port)).is_ok()
+        && going(cdp)
         && !moved(hand(port))
         && t0.elapsed() < HANG
     {
@@ -252,7 +259,7 @@ fn keys_and_tilt_in_a_real_browser_move_the_operators_hand() {
 
     // ← held (until joint 1 has turned, at 0.8 rad/s: about half a second on an idle machine,
     // longer where a busy one delays the page), then let go: it stops.
-    hold_left_until(&mut cdp, port, |h| h[0] - start[0] > 0.35);
+    hold_left_until(&mut cdp, port, |h| h[0] - start[0] > 0.35, |_| true);
     std::thread::sleep(Duration::from_millis(300));
     let turned = hand(port);
     assert!(
@@ -481,7 +488,13 @@ fn a_person_runs_a_study_from_the_page_alone() {
         }
         if n.contains("Trial 1 of 2: go") && !pressed {
             let from = hand(port);
-            hold_left_until(&mut cdp, port, |h| (h[0] - from[0]).abs() > 0.15);
+            // While the first trial lasts: a hold that outlived it would miss the second.
+            hold_left_until(
+                &mut cdp,
+                port,
+                |h| (h[0] - from[0]).abs() > 0.15,
+                |c| notice(c).contains("Trial 1 of 2: go"),
+            );
             pressed = true;
         }
         std::thread::sleep(Duration::from_millis(100));
